@@ -1,0 +1,36 @@
+"""DAROM: Delay-Aware RL for highway On-Ramp Merging under stochastic latency.
+
+Importing the package checks that SUMO (pip ``eclipse-sumo`` + ``libsumo``) is
+usable and fails fast with an install hint otherwise; it registers the Gymnasium
+environment ``darom/OnRampMerge-v0``. Heavy parts (torch, SB3) load lazily:
+``darom.train`` and ``darom.evaluate`` import them on first use.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+from darom._sumo import SumoNotFoundError, require_libsumo
+
+__version__ = "0.1.0"
+
+require_libsumo()
+
+import gymnasium as _gym  # noqa: E402
+
+ENV_ID = "darom/OnRampMerge-v0"
+if ENV_ID not in _gym.registry:
+    _gym.register(id=ENV_ID, entry_point="darom.env:OnRampMergeEnv")
+
+_LAZY = {"train": ("darom.train", "train"), "evaluate": ("darom.evaluate", "evaluate")}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        module, attr = _LAZY[name]
+        return getattr(importlib.import_module(module), attr)
+    raise AttributeError(f"module 'darom' has no attribute {name!r}")
+
+
+__all__ = ["ENV_ID", "SumoNotFoundError", "train", "evaluate", "__version__"]

@@ -1,0 +1,22 @@
+"""``python -m darom bench <target>``: speed benchmarks that print figures.
+
+Each target lives in its own module (``darom.bench.<target>``) exposing
+``bench(args) -> dict``; with ``--json`` the dict is printed as the last line.
+Benchmarks measure a baseline in the same run wherever one exists and report
+the ratio. Tests never assert wall-clock times.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+from typing import Any
+
+TARGETS = ("env", "mpc", "train", "evaluate")
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Dispatch to ``darom.bench.<args.target>.bench(args)``."""
+    if args.target not in TARGETS:
+        raise ValueError(f"unknown bench target {args.target!r}; allowed: {', '.join(TARGETS)}")
+    module = importlib.import_module(f"darom.bench.{args.target}")
+    return module.bench(args)
