@@ -1,0 +1,123 @@
+"""The paper's experiment grids, run in worker processes and cached on disk.
+
+- main results: every method of the main table x Easy/Medium/Hard;
+- ablations: the ablation variants and the full DAROM-GRU, Hard;
+- delay profiles: DAROM-GRU trained on uniform delays, evaluated on all five.
+
+Training runs and evaluations are pure functions of their configs and reused
+when they exist (see :mod:`darom.train`, :func:`darom.evaluate.evaluate`), so
+rerunning a grid only does the missing work. Each job runs in its own process
+(one libsumo each); ``jobs`` of them at a time.
+"""
+from __future__ import annotations
+
+import logging
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+from tqdm.auto import tqdm
+
+from darom.methods import ABLATION_METHODS, DIFFICULTIES, MAIN_METHODS, get_method
+from darom.presets import get_preset
+
+log = logging.getLogger("darom.experiments")
+DELAY_PROFILE_METHOD = "darom-gru"
+
+
+def grid(kind: str) -> list[tuple[str, str]]:
+    """(method, difficulty) pairs of a table: ``main``, ``ablation`` or ``delay_profiles``."""
+    if kind == "main":
+        return [(m, d) for d in DIFFICULTIES for m in MAIN_METHODS]
+    if kind == "ablation":
+        return [(m, "hard") for m in ABLATION_METHODS]
+    if kind == "delay_profiles":
+        return [(DELAY_PROFILE_METHOD, "hard")]
+    raise ValueError(f"unknown grid {kind!r}; allowed: main, ablation, delay_profiles")
+
+
+def training_jobs(kinds: Iterable[str], preset: str) -> list[dict[str, Any]]:
+    """Distinct training runs the given tables need (learned methods x train seeds)."""
+    seeds = get_preset(preset)["train_seeds"]
+    seen, jobs = set(), []
+    for kind in kinds:
+        for method, difficulty in grid(kind):
+            for seed in seeds:
+                if get_method(method).learned and (method, difficulty, seed) not in seen:
+                    seen.add((method, difficulty, seed))
+                    jobs.append({"method": method, "difficulty": difficulty, "seed": seed, "preset": preset})
+    return jobs
+
+
+def _train_job(job: dict[str, Any]) -> str:
+    from darom.train import train
+
+    return str(train(job["method"], job["difficulty"], job["seed"], preset=job["preset"], out=job["out"],
+                     overrides=job.get("overrides"), progress_bar=False))
+
+
+def _run_pool(fn: Any, jobs: Sequence[dict[str, Any]], n_jobs: int, desc: str) -> list[Any]:
+    results: list[Any] = [None] * len(jobs)
+    if n_jobs <= 0:
+        raise ValueError(f"jobs must be a positive integer, got {n_jobs!r}")
+    with ProcessPoolExecutor(max(1, min(n_jobs, len(jobs) or 1)), mp_context=get_context("spawn")) as pool:
+        futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
+        for fut in tqdm(as_completed(futures), total=len(futures), desc=desc):
+            results[futures[fut]] = fut.result()
+    return results
+
+
+def train_grid(kinds: Iterable[str], preset: str, out: str | os.PathLike = "runs", jobs: int = 1,
+               overrides: dict[str, Any] | None = None) -> dict[tuple[str, str, int], Path]:
+    """Train (or reuse) every run the given tables need; returns their directories."""
+    todo = [{**j, "out": str(out), "overrides": overrides} for j in training_jobs(kinds, preset)]
+    dirs = _run_pool(_train_job, todo, jobs, f"training ({preset})")
+    return {(j["method"], j["difficulty"], j["seed"]): Path(d) for j, d in zip(todo, dirs)}
+
+
+def _eval_job(job: dict[str, Any]) -> dict[str, Any]:
+    from darom.evaluate import evaluate
+
+    return evaluate(job["method"], job["difficulty"], job["profile"], job["episodes"], job["seeds"], job["run"],
+                    workers=1, env_config=job["env_config"], out=job["out"])
+
+
+def evaluate_grid(kind: str, preset: str, out: str | os.PathLike = "runs", jobs: int = 1,
+                  profiles: Sequence[str] = ("uniform",), overrides: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """Evaluate a table's grid with its preset's protocol; returns the summaries in grid order.
+
+    With one training seed the preset's ``table_repeats`` evaluation seeds re-run
+    that model (the paper's protocol); with several, each seed has its own run.
+    """
+    cfg = get_preset(preset)
+    runs = train_grid([kind], preset, out, jobs, overrides)
+    seeds = cfg["train_seeds"]
+    eval_seeds = list(range(cfg["table_repeats"])) if len(seeds) == 1 else list(seeds)
+    todo = []
+    for method, difficulty in grid(kind):
+        learned = get_method(method).learned
+        run = ([str(runs[(method, difficulty, s)]) for s in seeds] if len(seeds) > 1 else
+               str(runs[(method, difficulty, seeds[0])])) if learned else None
+        for profile in profiles:
+            todo.append({"method": method, "difficulty": difficulty, "profile": profile,
+                         "episodes": cfg["table_episodes"], "seeds": eval_seeds, "run": run,
+                         "env_config": cfg["env"],
+                         "out": str(Path(out) / "eval" / preset / method / difficulty / profile)})
+    return _run_pool(_eval_job, todo, jobs, f"evaluating {kind} ({preset})")
+
+
+def load_grid_curves(kind: str, preset: str, out: str | os.PathLike = "runs",
+                     overrides: dict[str, Any] | None = None) -> dict[tuple[str, str], Any]:
+    """Learning curves (``curves.csv``) of a table's runs, first training seed."""
+    from darom.train import load_curves, resolve_config, run_dir_for
+
+    seed = get_preset(preset)["train_seeds"][0]
+    curves = {}
+    for method, difficulty in grid(kind):
+        if get_method(method).learned:
+            d = run_dir_for(resolve_config(method, difficulty, seed, preset, overrides=overrides), out)
+            if (d / "curves.csv").exists():
+                curves[(method, difficulty)] = load_curves(d)
+    return curves

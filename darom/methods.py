@@ -1,0 +1,112 @@
+"""Every row of the paper's tables as a recipe.
+
+A :class:`Method` says what the agent sees (the delay layer's view), how it
+encodes it (a Delay-Aware Encoder, SB3's flat default, or none for the MPC),
+whether the physics-based safety controller filters its actions, and which
+reward weights it trains on. Training, evaluation and the notebooks look
+methods up here by name; nothing else defines "DAROM-GRU".
+
+Whatever reward a method trains on, evaluation scores every episode with the
+DAROM reward (the environment's default weights) as the tables report.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+# Reward weights that differ from the environment's defaults, by reward name.
+# "darom" is the paper's reward (the env's default_config weights).
+REWARDS: dict[str, dict[str, float]] = {
+    "darom": {},
+    # DRL-ORMOC (IEEE 9922428) has no public code and its paper is not
+    # available here. Our reading of "tuned the reward hyperparameters": the
+    # same components, with a stronger comfort term and a weaker progress
+    # term than DAROM's (a smoother, less aggressive merging controller).
+    "drl-ormoc": {"progress": 1.0, "comfort": 3.0},
+}
+
+
+@dataclass(frozen=True)
+class Method:
+    """One method of the paper's tables.
+
+    :param name: registry key, e.g. ``"darom-gru"``
+    :param label: how the paper's tables print it, e.g. ``"DAROM-GRU"``
+    :param view: delay-layer view of the augmented state x_t (see :mod:`darom.delay.layout`)
+    :param encoder: ``"mlp"``, ``"gru"``, ``"transformer"``, ``"none"`` (SB3's flat
+        default) for SAC agents; ``None`` for the MPC
+    :param safety: whether the safety controller filters the actions
+    :param reward: key of :data:`REWARDS` the agent trains on
+    :param group: ``"main"`` (main-results table) or ``"ablation"``
+    :param description: one line for the README and notebooks
+    """
+
+    name: str
+    label: str
+    view: str
+    encoder: str | None
+    safety: bool
+    reward: str = "darom"
+    group: str = "main"
+    description: str = ""
+
+    @property
+    def learned(self) -> bool:
+        """Whether the method is a SAC agent that needs training."""
+        return self.encoder is not None
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+_ALL = [
+    Method("mpc", "MPC", "delay", None, safety=False,
+           description="three-phase MPC on delay-compensated positions (L-BFGS-B)"),
+    Method("drl-ormoc", "DRL-ORMOC", "delayed_only", "none", safety=True, reward="drl-ormoc",
+           description="deep-RL merging controller on the latest received observation, no delay compensation"),
+    Method("no-encoder", "No Encoder", "full", "none", safety=True,
+           description="raw flat augmented state into SB3's default MLP"),
+    Method("darom-mlp", "DAROM-MLP", "full", "mlp", safety=True,
+           description="Delay-Aware Encoder, flat action buffer"),
+    Method("darom-gru-nosc", "DAROM-GRU w/o SC", "full", "gru", safety=False,
+           description="DAROM-GRU without the safety controller"),
+    Method("darom-gru", "DAROM-GRU", "full", "gru", safety=True,
+           description="Delay-Aware Encoder, GRU over the action buffer"),
+    Method("darom-transformer", "DAROM-Transformer", "full", "transformer", safety=True,
+           description="Delay-Aware Encoder, self-attention over entity tokens"),
+    Method("delayed-only", "Delayed State Only", "delayed_only", "gru", safety=True, group="ablation",
+           description="o_t only (the GRU encoder's observation stream and fusion)"),
+    Method("delayed-delay", "Delayed State + Delay Magnitude", "delay", "gru", safety=True, group="ablation",
+           description="o_t and ω_t, no action buffer"),
+    Method("delayed-actions", "Delayed State + Action Buffer", "actions", "gru", safety=True, group="ablation",
+           description="o_t and u_t, no delay magnitude"),
+    Method("linear-predictor", "Linear State Predictor", "linear_predictor", "gru", safety=True,
+           group="ablation",
+           description="neighbours moved forward by dv·ω·Δt; neither u_t nor ω_t"),
+]
+METHODS: dict[str, Method] = {m.name: m for m in _ALL}
+MAIN_METHODS: tuple[str, ...] = tuple(m.name for m in _ALL if m.group == "main")
+ABLATION_METHODS: tuple[str, ...] = tuple(m.name for m in _ALL if m.group == "ablation") + ("darom-gru",)
+DIFFICULTIES: tuple[str, ...] = ("easy", "medium", "hard")
+
+
+def get_method(name: str) -> Method:
+    """Look a method up by name; ``ValueError`` names the allowed ones."""
+    try:
+        return METHODS[name]
+    except KeyError:
+        raise ValueError(f"unknown method {name!r}; allowed methods: {', '.join(METHODS)}") from None
+
+
+def check_difficulty(difficulty: str) -> str:
+    """Return ``difficulty`` or raise ``ValueError`` naming the allowed ones."""
+    if difficulty not in DIFFICULTIES:
+        raise ValueError(f"unknown difficulty {difficulty!r}; allowed: {', '.join(DIFFICULTIES)}")
+    return difficulty
+
+
+def reward_weights(reward: str) -> dict[str, float]:
+    """Weight overrides of a named reward (empty for the DAROM reward)."""
+    if reward not in REWARDS:
+        raise ValueError(f"unknown reward {reward!r}; allowed: {', '.join(REWARDS)}")
+    return dict(REWARDS[reward])

@@ -1,0 +1,112 @@
+"""The paper's figures. Every function takes data (DataFrames, arrays), draws
+with matplotlib/seaborn, labels axes with units, and saves atomically to the
+given paths (PNG at 150 dpi; PDF where the path says so)."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Iterable, Mapping, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import seaborn as sns  # noqa: E402
+
+from darom.utils import atomic_write  # noqa: E402
+
+sns.set_theme(style="whitegrid", context="paper")
+
+
+def save_figure(fig: plt.Figure, paths: Iterable[str | os.PathLike]) -> list[Path]:
+    """Save ``fig`` atomically to each path (format from the suffix) and close it."""
+    out = []
+    for p in paths:
+        p = Path(p)
+        fmt = p.suffix.lstrip(".") or "png"
+        out.append(atomic_write(p, lambda tmp, fmt=fmt: fig.savefig(tmp, format=fmt, dpi=150,
+                                                                      bbox_inches="tight")))
+    plt.close(fig)
+    return out
+
+
+def smooth(values: pd.Series, window: int = 20) -> pd.Series:
+    """Rolling mean over ``window`` episodes (min 1) for readable learning curves."""
+    return values.rolling(window, min_periods=1).mean()
+
+
+def fig_learning_curves(curves: Mapping[tuple[str, str], pd.DataFrame], labels: Mapping[str, str],
+                        columns: Sequence[str], rows: Sequence[tuple[str, str]],
+                        paths: Iterable[str | os.PathLike], window: int = 20,
+                        title: str | None = None) -> list[Path]:
+    """Grid of learning curves: one column per ``columns`` entry (e.g. a difficulty), one
+    row per ``(curve column, y label)``; one line per method.
+
+    :param curves: ``{(method, column): curves DataFrame}`` with ``env_steps`` and the row columns
+    :param labels: method name -> legend label
+    """
+    fig, axes = plt.subplots(len(rows), len(columns), figsize=(4.2 * len(columns), 2.8 * len(rows)),
+                             squeeze=False, sharex="col")
+    palette = dict(zip(labels, sns.color_palette("tab10", len(labels))))
+    for j, col in enumerate(columns):
+        for i, (key, ylabel) in enumerate(rows):
+            ax = axes[i][j]
+            for method, label in labels.items():
+                df = curves.get((method, col))
+                if df is None or df.empty or df[key].isna().all():
+                    continue
+                ax.plot(df["env_steps"] / 1e6, smooth(df[key], window), label=label, color=palette[method], lw=1.3)
+            if i == 0:
+                ax.set_title(str(col).title())
+            if j == 0:
+                ax.set_ylabel(ylabel)
+            if i == len(rows) - 1:
+                ax.set_xlabel("environment steps (millions)")
+    handles, names = [], []
+    for ax in axes.flat:
+        for h, n in zip(*ax.get_legend_handles_labels()):
+            if n not in names:
+                handles.append(h), names.append(n)
+    if handles:
+        fig.legend(handles, names, loc="lower center", ncol=min(len(names), 4), bbox_to_anchor=(0.5, -0.02 - 0.03 * (len(names) > 4)))
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    return save_figure(fig, paths)
+
+
+CURVE_ROWS = [("episode_return", "average return"), ("critic_loss", "critic loss"), ("actor_loss", "actor loss")]
+
+
+def fig_main_performance(curves: Mapping[tuple[str, str], pd.DataFrame], labels: Mapping[str, str],
+                         paths: Iterable[str | os.PathLike], difficulties: Sequence[str] = ("easy", "medium", "hard"),
+                         window: int = 20) -> list[Path]:
+    """The paper's main-performance figure: rows return / critic loss / actor loss, columns difficulties."""
+    return fig_learning_curves(curves, labels, difficulties, CURVE_ROWS, paths, window)
+
+
+def fig_ablation(curves: Mapping[str, pd.DataFrame], labels: Mapping[str, str], paths: Iterable[str | os.PathLike],
+                 window: int = 20) -> list[Path]:
+    """The paper's Hard-mode ablation figure: average return against env steps per variant."""
+    return fig_learning_curves({(m, "hard"): df for m, df in curves.items()}, labels, ["hard"],
+                               [("episode_return", "average return")], paths, window,
+                               title="Ablation study (Hard)")
+
+
+def fig_delay_profiles(samples: Mapping[str, np.ndarray], max_delay: int, paths: Iterable[str | os.PathLike],
+                       dt: float = 0.1) -> list[Path]:
+    """Histograms of the delay profiles (delay in steps, and seconds on a twin axis)."""
+    names = list(samples)
+    fig, axes = plt.subplots(1, len(names), figsize=(2.6 * len(names), 2.6), sharey=True, squeeze=False)
+    bins = np.arange(-0.5, max_delay + 1.5)
+    for ax, name in zip(axes[0], names):
+        ax.hist(samples[name], bins=bins, density=True, color=sns.color_palette()[0], edgecolor="white")
+        ax.set_title(name)
+        ax.set_xlabel(f"delay ω (steps of {dt:g} s)")
+        sec = ax.secondary_xaxis("top", functions=(lambda s: s * dt, lambda x: x / dt))
+        sec.set_xlabel("delay (s)")
+    axes[0][0].set_ylabel("probability")
+    fig.tight_layout()
+    return save_figure(fig, paths)

@@ -1,0 +1,75 @@
+"""The paper's tables from evaluation summaries, as CSV, Markdown and LaTeX (booktabs).
+
+The CSV keeps numbers (``<metric>_mean`` and ``<metric>_ci95`` columns) for
+machines; Markdown and LaTeX show ``mean ± ci95`` in the paper's layout.
+Every file is written atomically.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+import pandas as pd
+
+from darom.utils import atomic_write, atomic_write_text
+
+HEADERS = {
+    "success_rate": "Success Rate (%)", "collision_rate": "Collision Rate (%)",
+    "no_merge_rate": "No Merge Rate (%)", "avg_return": "Avg. Return",
+    "avg_velocity": "Avg. Ego Vel. (m/s)", "avg_jerk": "Avg. Jerk (m/s³)",
+}
+KINDS: dict[str, dict[str, Any]] = {
+    "main": {"keys": [("difficulty", "Difficulty"), ("label", "Method")],
+             "metrics": list(HEADERS)},
+    "ablation": {"keys": [("label", "Ablation Variant")],
+                 "metrics": ["success_rate", "collision_rate", "no_merge_rate", "avg_return"]},
+    "delay_profiles": {"keys": [("delay_profile", "Delay Profile")],
+                       "metrics": ["success_rate", "collision_rate", "no_merge_rate", "avg_return"]},
+}
+
+
+def summaries_frame(summaries: Iterable[dict[str, Any]]) -> pd.DataFrame:
+    """One numeric row per evaluation summary (see :func:`darom.evaluate.evaluate`)."""
+    rows = []
+    for s in summaries:
+        row = {k: s.get(k) for k in ("method", "label", "difficulty", "delay_profile", "n_episodes",
+                                      "n_seeds", "protocol")}
+        for metric in HEADERS:
+            row[f"{metric}_mean"] = s[metric]["mean"]
+            row[f"{metric}_ci95"] = s[metric]["ci95"]
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _cell(mean: float, ci: float) -> str:
+    if mean is None or (isinstance(mean, float) and np.isnan(mean)):
+        return "–"
+    return f"{mean:.2f} ± {ci:.2f}" if ci is not None and not np.isnan(ci) else f"{mean:.2f}"
+
+
+def format_table(df: pd.DataFrame, kind: str = "main") -> pd.DataFrame:
+    """Strings in the paper's layout for a table kind (``main``, ``ablation``, ``delay_profiles``)."""
+    if kind not in KINDS:
+        raise ValueError(f"unknown table kind {kind!r}; allowed: {', '.join(KINDS)}")
+    spec = KINDS[kind]
+    out = pd.DataFrame({header: df[col].astype(str).str.title() if col == "difficulty" or col == "delay_profile"
+                        else df[col] for col, header in spec["keys"]})
+    for metric in spec["metrics"]:
+        out[HEADERS[metric]] = [_cell(m, c) for m, c in zip(df[f"{metric}_mean"], df[f"{metric}_ci95"])]
+    return out.reset_index(drop=True)
+
+
+def write_table(df: pd.DataFrame, name: str, kind: str = "main", folder: str | os.PathLike = "figures",
+                caption: str | None = None) -> dict[str, Path]:
+    """Write ``<name>.csv`` (numbers), ``<name>.md`` and ``<name>.tex`` (booktabs) into ``folder``."""
+    folder = Path(folder)
+    pretty = format_table(df, kind)
+    paths = {"csv": atomic_write(folder / f"{name}.csv", lambda tmp: df.to_csv(tmp, index=False))}
+    paths["md"] = atomic_write_text(folder / f"{name}.md", pretty.to_markdown(index=False) + "\n")
+    n_keys = len(KINDS[kind]["keys"])
+    tex = pretty.style.hide(axis="index").to_latex(
+        hrules=True, column_format="l" * n_keys + "c" * (pretty.shape[1] - n_keys), caption=caption)
+    paths["tex"] = atomic_write_text(folder / f"{name}.tex", tex.replace("±", r"$\pm$").replace("³", r"$^3$"))
+    return paths

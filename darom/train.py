@@ -1,0 +1,135 @@
+"""Train one agent with Stable-Baselines3 SAC: ``darom.train(...)`` or
+``python -m darom train --method darom-gru --difficulty hard --seed 0``.
+
+A run is a pure function of its resolved config. Its directory
+``<out>/<method>/<difficulty>/s<seed>-<hash>`` holds:
+
+- ``config.json``: the whole resolved config (written first);
+- ``model.zip``: the final SB3 model (``SAC.load`` reloads it);
+- ``best_model.zip``: best in-training success rate, when evaluation runs;
+- ``curves.csv``: per training episode: env steps, DAROM return, success,
+  critic loss, actor loss, entropy coefficient (the learning-curve figures);
+- ``logs/``: SB3's human-readable ``log.txt`` and ``progress.csv``;
+- ``checkpoint/``: model + replay buffer every ``checkpoint_freq`` steps;
+  a rerun of an interrupted run resumes from there;
+- ``done.json``: written last; a run with it is reused, never retrained.
+
+Every file is written atomically (temp file, then rename).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from darom.methods import check_difficulty, get_method
+from darom.presets import apply_overrides, get_preset, parse_set
+from darom.utils import atomic_write, atomic_write_json, config_hash
+
+DEFAULT_OUT = Path(os.environ.get("DAROM_RUNS", "runs"))
+
+
+def resolve_config(method: str, difficulty: str = "hard", seed: int = 0, preset: str = "quick",
+                   timesteps: int | None = None, delay_profile: str = "uniform", max_delay: int = 20,
+                   overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The whole config of a training run (what its hash names).
+
+    :param method: a name of :data:`darom.methods.METHODS` that is learned
+    :param difficulty: ``"easy"``, ``"medium"`` or ``"hard"``
+    :param seed: training seed (SAC, the environment's traffic and delays)
+    :param preset: ``"smoke"``, ``"quick"`` or ``"paper"``
+    :param timesteps: env steps; ``None`` takes the preset's
+    :param delay_profile: training delay profile (the paper: uniform)
+    :param max_delay: Ω_max in steps
+    :param overrides: preset keys to change, e.g. ``{"sac.batch_size": 256}``
+    """
+    m = get_method(method)
+    if not m.learned:
+        raise ValueError(f"method {method!r} is a controller, not a learned agent: nothing to train")
+    check_difficulty(difficulty)
+    if not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    cfg = apply_overrides(get_preset(preset), overrides)
+    if timesteps is not None:
+        if int(timesteps) <= 0:
+            raise ValueError(f"timesteps must be positive, got {timesteps!r}")
+        cfg["timesteps"] = int(timesteps)
+    cfg.pop("train_seeds", None), cfg.pop("table_episodes", None), cfg.pop("table_repeats", None)
+    return {"method": m.to_dict(), "difficulty": difficulty, "seed": int(seed), "preset": preset,
+            "delay_profile": delay_profile, "max_delay": int(max_delay), **cfg}
+
+
+def run_dir_for(config: dict[str, Any], out: str | os.PathLike | None = None) -> Path:
+    """Where a config's run lives."""
+    base = Path(out) if out is not None else DEFAULT_OUT
+    return base / config["method"]["name"] / config["difficulty"] / f"s{config['seed']}-{config_hash(config)}"
+
+
+def is_done(run_dir: str | os.PathLike) -> bool:
+    """Whether a run finished (its ``done.json`` exists)."""
+    return (Path(run_dir) / "done.json").exists()
+
+
+def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int | None = None,
+          preset: str = "quick", out: str | os.PathLike | None = None, delay_profile: str = "uniform",
+          max_delay: int = 20, overrides: dict[str, Any] | None = None, progress_bar: bool = True,
+          device: str = "auto") -> Path:
+    """Train (or resume, or reuse) one agent and return its run directory.
+
+    Parameters as :func:`resolve_config`, plus:
+
+    :param out: root folder of runs (default ``$DAROM_RUNS`` or ``./runs``)
+    :param progress_bar: show SB3's progress bar
+    :param device: torch device for SB3 (``"auto"`` uses a GPU when there is one)
+    """
+    config = resolve_config(method, difficulty, seed, preset, timesteps, delay_profile, max_delay, overrides)
+    run_dir = run_dir_for(config, out)
+    if is_done(run_dir):
+        return run_dir
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(run_dir / "config.json", config)
+    from darom._sac import run_training
+
+    run_training(config, run_dir, progress_bar=progress_bar, device=device)
+    atomic_write_json(run_dir / "done.json", {"finished": time.strftime("%Y-%m-%dT%H:%M:%S")})
+    return run_dir
+
+
+def load_curves(run_dir: str | os.PathLike) -> pd.DataFrame:
+    """The ``curves.csv`` of a run as a DataFrame (columns in :data:`darom._sac.CURVE_COLUMNS`)."""
+    return pd.read_csv(Path(run_dir) / "curves.csv")
+
+
+def write_csv(df: pd.DataFrame, path: str | os.PathLike) -> Path:
+    """Atomically write a DataFrame as CSV."""
+    return atomic_write(path, lambda tmp: df.to_csv(tmp, index=False))
+
+
+def add_train_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``python -m darom train``."""
+    p.add_argument("--method", required=True, help="a learned method, e.g. darom-gru")
+    p.add_argument("--difficulty", default="hard", help="easy, medium or hard")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--timesteps", type=int, default=None, help="env steps (default: the preset's)")
+    p.add_argument("--preset", default="quick", help="smoke, quick or paper")
+    p.add_argument("--delay-profile", default="uniform")
+    p.add_argument("--max-delay", type=int, default=20, help="Ω_max in steps")
+    p.add_argument("--out", default=None, help="root folder of runs (default ./runs)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a preset key (repeatable)")
+    p.add_argument("--device", default="auto")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON line")
+
+
+def train_from_cli(args: argparse.Namespace) -> dict[str, Any]:
+    """``python -m darom train`` -> ``{"run_dir": ...}``."""
+    run_dir = train(args.method, args.difficulty, args.seed, args.timesteps, args.preset, args.out,
+                    args.delay_profile, args.max_delay, parse_set(args.set), not args.no_progress,
+                    args.device)
+    return {"run_dir": str(run_dir), "config": json.loads((run_dir / "config.json").read_text())["method"]["name"]}

@@ -1,0 +1,44 @@
+"""Tables render in the paper's layout as CSV (numbers), Markdown and booktabs LaTeX."""
+import math
+
+import pandas as pd
+import pytest
+
+from darom.tables import format_table, summaries_frame, write_table
+
+
+def _summary(method, label, difficulty, success, ci=1.0, profile="uniform"):
+    metric = lambda m, c=ci: {"mean": m, "ci95": c}  # noqa: E731
+    return {"method": method, "label": label, "difficulty": difficulty, "delay_profile": profile,
+            "n_episodes": 10, "n_seeds": 3, "protocol": "re-runs of one model",
+            "success_rate": metric(success), "collision_rate": metric(100 - success - 5),
+            "no_merge_rate": metric(5.0), "avg_return": metric(170.123), "avg_velocity": metric(29.4),
+            "avg_jerk": metric(-0.3)}
+
+
+def test_main_table_layout_and_files(tmp_path):
+    df = summaries_frame([_summary("mpc", "MPC", "easy", 83.37, 3.07), _summary("darom-gru", "DAROM-GRU", "hard", 99.8)])
+    pretty = format_table(df, "main")
+    assert list(pretty.columns[:3]) == ["Difficulty", "Method", "Success Rate (%)"]
+    assert pretty.iloc[0]["Success Rate (%)"] == "83.37 ± 3.07" and pretty.iloc[1]["Difficulty"] == "Hard"
+    paths = write_table(df, "table_main_results", "main", tmp_path)
+    back = pd.read_csv(paths["csv"])
+    assert back["success_rate_mean"].tolist() == [83.37, 99.8]
+    assert "DAROM-GRU" in paths["md"].read_text()
+    tex = paths["tex"].read_text()
+    assert r"\toprule" in tex and r"\bottomrule" in tex and r"$\pm$" in tex
+
+
+def test_single_seed_interval_is_shown_as_missing_not_zero():
+    df = summaries_frame([_summary("mpc", "MPC", "easy", 80.0, float("nan"))])
+    assert format_table(df, "ablation").iloc[0]["Success Rate (%)"] == "80.00"
+    assert math.isnan(df["success_rate_ci95"][0])
+
+
+def test_delay_profile_table_and_bad_kind():
+    df = summaries_frame([_summary("darom-gru", "DAROM-GRU", "hard", 100.0, 0.0, p) for p in ("uniform", "bursty")])
+    pretty = format_table(df, "delay_profiles")
+    assert pretty["Delay Profile"].tolist() == ["Uniform", "Bursty"]
+    assert "Avg. Ego Vel. (m/s)" not in pretty.columns
+    with pytest.raises(ValueError, match="unknown table kind"):
+        format_table(df, "nope")
