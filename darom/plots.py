@@ -110,3 +110,18 @@ def fig_delay_profiles(samples: Mapping[str, np.ndarray], max_delay: int, paths:
     axes[0][0].set_ylabel("probability")
     fig.tight_layout()
     return save_figure(fig, paths)
+
+
+def fig_toy_curves(curves: Mapping[str, pd.DataFrame], paths: Iterable[str | os.PathLike],
+                   window: int = 5) -> list[Path]:
+    """Learning curves of the toy task, one line per view of the augmented state."""
+    fig, ax = plt.subplots(figsize=(5.5, 3.2))
+    for view, df in curves.items():
+        if not df.empty:
+            ax.plot(df["env_steps"] / 1e3, smooth(df["episode_return"], window), label=view, lw=1.5)
+    ax.set_xlabel("environment steps (thousands)")
+    ax.set_ylabel("episode return")
+    ax.set_title("Pendulum under random observation delay")
+    ax.legend(title="view")
+    fig.tight_layout()
+    return save_figure(fig, paths)

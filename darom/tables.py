@@ -73,3 +73,37 @@ def write_table(df: pd.DataFrame, name: str, kind: str = "main", folder: str | o
         hrules=True, column_format="l" * n_keys + "c" * (pretty.shape[1] - n_keys), caption=caption)
     paths["tex"] = atomic_write_text(folder / f"{name}.tex", tex.replace("±", r"$\pm$").replace("³", r"$^3$"))
     return paths
+
+
+def write_frame(df: pd.DataFrame, name: str, folder: str | os.PathLike = "figures",
+                caption: str | None = None) -> dict[str, Path]:
+    """Write any small table as ``<name>.csv``, ``.md`` and booktabs ``.tex``."""
+    folder = Path(folder)
+    paths = {"csv": atomic_write(folder / f"{name}.csv", lambda tmp: df.to_csv(tmp, index=False))}
+    paths["md"] = atomic_write_text(folder / f"{name}.md", df.to_markdown(index=False) + "\n")
+    tex = df.style.hide(axis="index").to_latex(hrules=True, caption=caption)
+    paths["tex"] = atomic_write_text(folder / f"{name}.tex", tex.replace("ω", r"$\omega$"))
+    return paths
+
+
+PAPER_RESULTS = Path(__file__).resolve().parents[1] / "data" / "paper_results.csv"
+
+
+def paper_results(table: str) -> pd.DataFrame:
+    """The paper's numbers of a table (``main``, ``ablation``, ``delay_profiles``) from ``data/``."""
+    df = pd.read_csv(PAPER_RESULTS)
+    if table not in set(df["table"]):
+        raise ValueError(f"unknown paper table {table!r}; allowed: {', '.join(sorted(set(df['table'])))}")
+    return df[df["table"] == table].reset_index(drop=True)
+
+
+def compare_with_paper(ours: pd.DataFrame, table: str,
+                       metrics: tuple[str, ...] = ("success_rate", "collision_rate", "no_merge_rate", "avg_return")
+                       ) -> pd.DataFrame:
+    """Our means beside the paper's, one row per (method, difficulty, delay profile)."""
+    keys = ["method", "difficulty", "delay_profile"]
+    paper = paper_results(table)[keys + [f"{m}_mean" for m in metrics]]
+    mine = ours[keys + [f"{m}_mean" for m in metrics]]
+    both = mine.merge(paper, on=keys, how="left", suffixes=("", "_paper"))
+    cols = keys + [c for m in metrics for c in (f"{m}_mean", f"{m}_mean_paper")]
+    return both[cols].rename(columns=lambda c: c.replace("_mean_paper", " (paper)").replace("_mean", " (ours)"))

@@ -13,6 +13,8 @@ import gymnasium as gym
 import numpy as np
 import pandas as pd
 
+TOY_BUDGETS: dict[str, int] = {"smoke": 300, "quick": 12_000, "paper": 40_000}  # SAC steps per view
+
 
 def make_delayed_pendulum(view: str = "full", max_delay: int = 5, profile: Any = "uniform") -> gym.Env:
     """Pendulum-v1 wrapped as a random-delay MDP.

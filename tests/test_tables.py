@@ -42,3 +42,19 @@ def test_delay_profile_table_and_bad_kind():
     assert "Avg. Ego Vel. (m/s)" not in pretty.columns
     with pytest.raises(ValueError, match="unknown table kind"):
         format_table(df, "nope")
+
+
+def test_compare_with_paper_puts_the_papers_numbers_beside_ours():
+    from darom.tables import compare_with_paper
+
+    df = summaries_frame([_summary("darom-gru", "DAROM-GRU", "hard", 42.0)])
+    both = compare_with_paper(df, "main")
+    assert both.loc[0, "success_rate (ours)"] == 42.0
+    assert both.loc[0, "success_rate (paper)"] == 99.80
+
+
+def test_write_frame_writes_three_formats(tmp_path):
+    from darom.tables import write_frame
+
+    paths = write_frame(pd.DataFrame({"t": [1, 2], "omega_t": [0, 1]}), "example", tmp_path)
+    assert set(paths) == {"csv", "md", "tex"} and r"\toprule" in paths["tex"].read_text()
