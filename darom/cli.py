@@ -17,11 +17,22 @@ Handler = Callable[[argparse.Namespace], Any]
 _COMMANDS: dict[str, Handler] = {}
 
 
+def _finite(obj: Any) -> Any:
+    """NaN and infinities become null, so the JSON line is valid JSON."""
+    if isinstance(obj, float) and obj != obj or obj in (float("inf"), float("-inf")):
+        return None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
 def _print_result(result: Any, as_json: bool) -> None:
     if result is None:
         return
     if as_json:
-        print(json.dumps(result, sort_keys=True, default=str))
+        print(json.dumps(_finite(result), sort_keys=True, default=str, allow_nan=False))
     elif isinstance(result, dict):
         for key, value in result.items():
             print(f"{key}: {value}")

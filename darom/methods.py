@@ -14,15 +14,16 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
-# Reward weights that differ from the environment's defaults, by reward name.
-# "darom" is the paper's reward (the env's default_config weights).
+# Reward weights w_k (env config "reward_weights") that differ from the
+# environment's defaults, by reward name. "darom" is the paper's reward: every
+# component weighted 0.1 (the release's total scale).
 REWARDS: dict[str, dict[str, float]] = {
     "darom": {},
     # DRL-ORMOC (IEEE 9922428) has no public code and its paper is not
     # available here. Our reading of "tuned the reward hyperparameters": the
-    # same components, with a stronger comfort term and a weaker progress
-    # term than DAROM's (a smoother, less aggressive merging controller).
-    "drl-ormoc": {"progress": 1.0, "comfort": 3.0},
+    # same components, with twice DAROM's comfort and gap weights and half its
+    # progress weight (a smoother, more cautious merging controller).
+    "drl-ormoc": {"progress": 0.05, "comfort": 0.2, "gap": 0.2},
 }
 
 

@@ -104,7 +104,7 @@ def fig_delay_profiles(samples: Mapping[str, np.ndarray], max_delay: int, paths:
     for ax, name in zip(axes[0], names):
         ax.hist(samples[name], bins=bins, density=True, color=sns.color_palette()[0], edgecolor="white")
         ax.set_title(name)
-        ax.set_xlabel(f"delay ω (steps of {dt:g} s)")
+        ax.set_xlabel(f"state delay d_t (steps of {dt:g} s)")
         sec = ax.secondary_xaxis("top", functions=(lambda s: s * dt, lambda x: x / dt))
         sec.set_xlabel("delay (s)")
     axes[0][0].set_ylabel("probability")
@@ -123,5 +123,44 @@ def fig_toy_curves(curves: Mapping[str, pd.DataFrame], paths: Iterable[str | os.
     ax.set_ylabel("episode return")
     ax.set_title("Pendulum under random observation delay")
     ax.legend(title="view")
+    fig.tight_layout()
+    return save_figure(fig, paths)
+
+
+def fig_scenario(lanes: Sequence[tuple[np.ndarray, float]], paths: Iterable[str | os.PathLike],
+                 annotations: Mapping[str, tuple[float, float]] | None = None) -> list[Path]:
+    """The road drawn from the network's lane shapes (:func:`darom.render.lane_shapes`)."""
+    from matplotlib.patches import Polygon
+
+    fig, ax = plt.subplots(figsize=(11, 2.8))
+    for shape, width in lanes:
+        d = np.diff(shape, axis=0)
+        n = np.stack([-d[:, 1], d[:, 0]], 1) / np.linalg.norm(d, axis=1, keepdims=True) * width / 2
+        n = np.vstack([n, n[-1:]])
+        ax.add_patch(Polygon(np.vstack([shape + n, (shape - n)[::-1]]), closed=True, fc="0.35", ec="white", lw=0.6))
+    for text, (x, y) in (annotations or {}).items():
+        ax.annotate(text, (x, y), fontsize=8, ha="center", color="black",
+                    bbox=dict(boxstyle="round", fc="white", alpha=0.8))
+    ax.autoscale_view()
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title("On-ramp merging scenario (SUMO network)")
+    fig.tight_layout()
+    return save_figure(fig, paths)
+
+
+def fig_reward_components(steps: pd.DataFrame, weights: Mapping[str, float], paths: Iterable[str | os.PathLike]) -> list[Path]:
+    """Weighted reward components w_k·r_k of one episode against simulated time."""
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for key, w in weights.items():
+        col = f"r_{key}"
+        if col in steps:
+            axes[0].plot(steps["time"], w * steps[col], label=key, lw=1.2)
+    axes[0].set_ylabel("weighted reward per step")
+    axes[0].legend(ncol=len(weights), fontsize=8)
+    axes[1].plot(steps["time"], steps["darom_reward"].cumsum(), color="black")
+    axes[1].set_ylabel("return so far")
+    axes[1].set_xlabel("simulated time (s)")
     fig.tight_layout()
     return save_figure(fig, paths)

@@ -28,7 +28,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "train_seeds": [0],           # independent training seeds per (method, difficulty)
         "table_episodes": 2,          # evaluation episodes per seed for the tables
         "table_repeats": 1,           # evaluation repeats of one model (paper: 3) when one seed
-        "env": {"max_time": 40.0},    # s, shorter episodes keep smoke runs fast
+        "env": {"episode_limit_s": 40.0},  # s, shorter episodes keep smoke runs fast
     },
     "quick": {
         "timesteps": 12_000,
