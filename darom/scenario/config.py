@@ -1,0 +1,82 @@
+"""The configuration dict of :class:`darom.env.OnRampMergeEnv` (highway-env style).
+
+:func:`default_config` lists every key with its unit; :func:`merge_config`
+overlays user overrides, recursing into nested dicts (``reward``,
+``reward.events``, ``reward_weights``) and replacing ``profile_lanes`` as a
+whole. Unknown keys raise ``ValueError`` naming the allowed ones.
+"""
+from __future__ import annotations
+
+import copy
+from typing import Any, Mapping
+
+from darom.scenario.reward import DEFAULT_REWARD_PARAMS, DEFAULT_WEIGHTS
+
+COLLISION_ACTIONS: tuple[str, ...] = ("remove", "warn")
+_REPLACED_WHOLE = frozenset({"profile_lanes", "demand_vph", "sumo_options"})
+
+
+def default_config() -> dict[str, Any]:
+    """A fresh copy of the default configuration (units in the comments)."""
+    return {
+        "warmup_s": 10.0,              # s, simulated time before the ego departs (release: 10 s)
+        "episode_limit_s": 200.0,      # s, simulated time incl. warm-up; reaching it truncates ("no_merge")
+        "obs_radius": 50.0,            # m, observation radius around the ego's front bumper
+        "ego_depart_speed": 10.0,      # m/s, ego speed when it enters the ramp
+        "ego_max_speed": 32.0,         # m/s, cap on the ego's commanded speed
+        "ego_max_accel": 5.0,          # m/s², |a_lk| clip (and ego accel/decel)
+        "lane_change_duration": 0.1,   # s, duration passed to vehicle.changeLane
+        "emergency_stop_tolerance": 0.01,  # m/s, speed drop beyond ego_max_accel·Δt that counts as an emergency stop
+        "demand_vph": None,            # None: the difficulty's flows; else 5 values, vph per mainline lane 0..4
+        "depart_speed": 8.83,          # m/s, mainline departSpeed (release)
+        "profile_lanes": {"aggressive": [1], "cooperative": [2]},  # profile -> mainline lane indices
+        "collision_action": "remove",  # SUMO --collision.action: "remove" or "warn"
+        "data_file": None,             # None: data/ngsim_us101_demand.json; else a JSON file with its keys
+        "sumo_options": [],            # extra SUMO command-line options (list of str)
+        "reward": copy.deepcopy(DEFAULT_REWARD_PARAMS),   # constants of darom.scenario.reward
+        "reward_weights": dict(DEFAULT_WEIGHTS),          # w_k per component (0.1 = the release's scale)
+        "render_px_per_m": 2.0,        # px/m along x in render() frames
+        "render_lane_px": 10,          # px per lane width (3.2 m) across
+    }
+
+
+def _merge(base: dict[str, Any], override: Mapping[str, Any], where: str) -> dict[str, Any]:
+    for key, value in override.items():
+        if key not in base:
+            raise ValueError(f"unknown config key {where}{key!r}; allowed: {', '.join(sorted(base))}")
+        if isinstance(base[key], dict) and key not in _REPLACED_WHOLE:
+            if not isinstance(value, Mapping):
+                raise ValueError(f"config key {where}{key!r} must be a dict, got {type(value).__name__}")
+            base[key] = _merge(base[key], value, f"{where}{key}.")
+        else:
+            base[key] = copy.deepcopy(value)
+    return base
+
+
+def merge_config(override: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """:func:`default_config` with ``override`` merged in and checked.
+
+    :param override: keys to change (nested dicts are merged key by key)
+    :raises ValueError: unknown key or a bad value
+    """
+    cfg = default_config()
+    if override:
+        if not isinstance(override, Mapping):
+            raise ValueError(f"config must be a dict, got {type(override).__name__}")
+        cfg = _merge(cfg, override, "")
+    _check(cfg)
+    return cfg
+
+
+def _check(cfg: dict[str, Any]) -> None:
+    if cfg["collision_action"] not in COLLISION_ACTIONS:
+        raise ValueError(f"collision_action {cfg['collision_action']!r}; allowed: {', '.join(COLLISION_ACTIONS)}")
+    for key in ("warmup_s", "episode_limit_s", "obs_radius", "ego_max_speed", "ego_max_accel", "lane_change_duration"):
+        if not float(cfg[key]) > 0:
+            raise ValueError(f"config {key!r} must be > 0, got {cfg[key]!r}")
+    if not cfg["episode_limit_s"] > cfg["warmup_s"]:
+        raise ValueError(f"episode_limit_s ({cfg['episode_limit_s']}) must exceed warmup_s ({cfg['warmup_s']})")
+    if cfg["demand_vph"] is not None and len(cfg["demand_vph"]) != 5:
+        raise ValueError(f"demand_vph needs 5 values (vph per mainline lane), got {cfg['demand_vph']!r}")
+    if not isinstance(cfg["sumo_options"], (list, tuple)) or not all(isinstance(o, str) for o in cfg["sumo_options"]):
+        raise ValueError(f"sumo_options must be a list of str, got {cfg['sumo_options']!r}")

@@ -1,0 +1,337 @@
+"""``darom/OnRampMerge-v0`` against real SUMO (libsumo): API, physics, rewards, seeding, policies."""
+from __future__ import annotations
+
+import functools
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import darom
+from darom import spec
+from darom._sumo import require_libsumo
+from darom.env import OnRampMergeEnv
+from darom.policies import CutInPolicy, GapMergePolicy, KeepLanePolicy
+from darom.scenario.observation import build_observation, same_lane_gaps
+from darom.scenario.reward import gap_penalty
+
+pytestmark = pytest.mark.sumo
+ls = require_libsumo()
+INFO_KEYS = {"rewards", "speed", "acceleration", "lane", "merged", "time", "x"}
+
+
+@pytest.fixture()
+def make_env():
+    """Factory of envs made with gym.make; every env is closed at teardown."""
+    made = []
+
+    def _make(difficulty: str = "easy", **kwargs):
+        env = gym.make(darom.ENV_ID, difficulty=difficulty, **kwargs)
+        made.append(env)
+        return env
+
+    yield _make
+    for env in made:
+        env.close()
+
+
+def run_episode(env, policy, seed: int, max_steps: int = 5000):
+    obs, _ = env.reset(seed=seed)
+    infos, rewards = [], []
+    for _ in range(max_steps):
+        action, _ = policy.predict(obs)
+        obs, r, terminated, truncated, info = env.step(action)
+        infos.append(info)
+        rewards.append(r)
+        if terminated or truncated:
+            return infos, rewards, terminated, truncated
+    raise AssertionError("episode did not end")
+
+
+# ----------------------------------------------------------------------------- API
+def test_config_and_bad_arguments(make_env) -> None:
+    cfg = OnRampMergeEnv.default_config()
+    assert cfg["warmup_s"] == 10.0 and cfg["episode_limit_s"] == 200.0 and cfg["ego_max_speed"] == 32.0
+    assert cfg["reward"]["events"]["collision"] == -1000.0 and cfg["reward_weights"]["event"] == 0.1
+    with pytest.raises(ValueError, match="allowed: easy, medium, hard"):
+        make_env("extreme")
+    with pytest.raises(ValueError, match="unknown config key 'warmup'"):
+        make_env("easy", config={"warmup": 5})
+    with pytest.raises(ValueError, match=r"unknown config key reward\.'gain'"):
+        make_env("easy", config={"reward": {"gain": 1.0}})
+    env = make_env("hard", config={"warmup_s": 20.0, "reward": {"events": {"merge": 100.0}}})
+    base = env.unwrapped
+    assert base.config["warmup_s"] == 20.0 and base.config["reward"]["events"]["merge"] == 100.0
+    assert base.config["reward"]["events"]["goal"] == 500.0  # nested merge keeps the other keys
+    assert base.lane_vph == [1394.0, 1460.0, 1390.0, 1374.0, 1490.0]
+    assert env.observation_space.shape == (31, 3) and env.observation_space.dtype == np.float32
+    np.testing.assert_array_equal(env.action_space.low, [-5, -5])
+    assert base.undelayed_rows == (0,)
+
+
+def test_checkers_pass() -> None:
+    from gymnasium.utils.env_checker import check_env as gym_check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    # constructed directly (no spec): gymnasium's checker would otherwise build a second env from the
+    # spec while this one is live, which one-libsumo-per-process forbids; render is tested below
+    env = OnRampMergeEnv(difficulty="easy", config={"episode_limit_s": 20.0}, render_mode="rgb_array")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            gym_check_env(env)
+            sb3_check_env(env, warn=True)
+    finally:
+        env.close()
+    env.close()  # idempotent
+
+
+def test_second_live_env_raises_until_closed(make_env) -> None:
+    env = make_env("easy")
+    env.reset(seed=0)
+    with pytest.raises(RuntimeError, match="SubprocVecEnv"):
+        make_env("easy")
+    env.close()
+    other = make_env("easy")
+    obs, _ = other.reset(seed=0)
+    assert obs.shape == (31, 3)
+
+
+def test_reset_step_info_and_observation_is_exact(make_env) -> None:
+    env = make_env("hard")
+    obs, info = env.reset(seed=3)
+    assert obs.dtype == np.float32 and env.observation_space.contains(obs)
+    assert info["time"] == pytest.approx(10.1) and info["lane"] == -1 and not info["merged"]
+    assert obs[0, 2] == pytest.approx(10.0) and obs[0, 1] < 0  # ego on the ramp at 10 m/s
+    policy = GapMergePolicy()
+
+    def brute_force() -> np.ndarray:
+        """s_t from every vehicle in SUMO, one query each: the env's observation must equal it."""
+        ids = [v for v in ls.vehicle.getIDList() if v != "ego"]
+        pos = np.array([ls.vehicle.getPosition(v) for v in ids]).reshape(-1, 2)
+        vel = np.array([ls.vehicle.getSpeed(v) for v in ids])
+        ego = np.array([*ls.vehicle.getPosition("ego"), ls.vehicle.getSpeed("ego")])
+        return build_observation(ego, pos, vel)[0]
+
+    np.testing.assert_allclose(obs, brute_force(), atol=1e-4)
+    checked = gaps_seen = 0
+    for _ in range(200):
+        obs, reward, terminated, truncated, info = env.step(policy.predict(obs)[0])
+        assert INFO_KEYS <= info.keys() and set(info["rewards"]) == {"step", "progress", "comfort", "gap", "event"}
+        assert reward == pytest.approx(0.1 * sum(info["rewards"].values()))
+        if terminated or truncated:
+            break
+        np.testing.assert_allclose(obs, brute_force(), atol=1e-4)
+        checked += int(np.any(obs[1:] != 0))
+        rows = obs[1:][np.any(obs[1:] != 0, axis=1)].astype(np.float64)
+        ahead, behind = same_lane_gaps(rows)
+        assert info["rewards"]["gap"] == pytest.approx(gap_penalty(ahead) + gap_penalty(behind), abs=1e-3)
+        gaps_seen += int(info["rewards"]["gap"] < 0)
+    assert checked > 50 and gaps_seen > 0  # neighbours were really observed, some closer than 20 m
+    # after a reset (simulation.load) the context subscription is renewed
+    obs, _ = env.reset(seed=4)
+    for _ in range(80):
+        obs, *_ = env.step(np.array([1.0, 0.0]))
+    np.testing.assert_allclose(obs, brute_force(), atol=1e-4)
+    assert np.any(obs[1:] != 0)
+
+
+def test_lane_centres_from_libsumo(make_env) -> None:
+    env = make_env("easy")
+    env.reset(seed=0)
+    for k in range(6):
+        shape = np.array(ls.lane.getShape(f"merge_{k}"))
+        np.testing.assert_allclose(shape, [[107.0, 3.2 * k], [383.0, 3.2 * k]], atol=1e-6)
+    for j in range(5):
+        np.testing.assert_allclose(np.array(ls.lane.getShape(f"upstream_{j}"))[:, 1], 3.2 * (j + 1), atol=1e-6)
+        np.testing.assert_allclose(np.array(ls.lane.getShape(f"downstream_{j}"))[:, 1], 3.2 * (j + 1), atol=1e-6)
+    assert [link[0] for link in ls.lane.getLinks("merge_0")] == []  # dead end
+    assert ls.lane.getMaxSpeed("merge_3") == 30.0
+
+
+# ----------------------------------------------------------------------------- seeding
+def _rollout(env, seed: int | None, actions: np.ndarray) -> tuple[list[np.ndarray], list[float]]:
+    obs, _ = env.reset(seed=seed)
+    out, rewards = [obs], []
+    for a in actions:
+        obs, r, te, tr, _ = env.step(a)
+        out.append(obs)
+        rewards.append(r)
+        if te or tr:
+            break
+    return out, rewards
+
+
+def test_same_seed_same_episode_different_seed_different_traffic(make_env) -> None:
+    env = make_env("hard")
+    actions = np.random.default_rng(1).uniform([-1, -1.5], [3, 1.5], size=(150, 2)).astype(np.float32)
+    a_obs, a_rew = _rollout(env, 11, actions)
+    b_obs, b_rew = _rollout(env, 11, actions)
+    assert len(a_obs) == len(b_obs) and a_rew == b_rew
+    for x, y in zip(a_obs, b_obs):
+        np.testing.assert_array_equal(x, y)
+    c_obs, _ = _rollout(env, 12, actions)
+    assert not np.array_equal(a_obs[0], c_obs[0])
+    # reset without a seed continues the stream: reproducible from the first seed, yet a new episode
+    first, _ = env.reset(seed=11)
+    nxt, _ = env.reset()
+    env.reset(seed=11)
+    again, _ = env.reset()
+    np.testing.assert_array_equal(nxt, again)
+    assert not np.array_equal(first, nxt)
+
+
+def test_driver_profiles_applied_at_departure(make_env) -> None:
+    env = make_env("hard")
+    env.reset(seed=5)
+    for _ in range(100):
+        env.step(np.zeros(2, dtype=np.float32))
+    seen = {"f_0": 0, "f_1": 0, "f_2": 0}
+    for vid in ls.vehicle.getIDList():
+        flow = vid.split(".")[0]
+        tau, vmax, mode = ls.vehicle.getTau(vid), ls.vehicle.getMaxSpeed(vid), ls.vehicle.getSpeedMode(vid)
+        if flow == "f_1":
+            assert 0.1 <= tau <= 0.7 and 10.0 <= vmax <= 13.0 and mode == 32
+        elif flow == "f_2":
+            assert 0.6 <= tau <= 0.8 and 8.0 <= vmax <= 11.0 and mode == 31
+        elif flow == "f_0":
+            assert tau == 1.0 and vmax == 60.0 and mode == 31
+        seen[flow] = seen.get(flow, 0) + 1
+    assert min(seen["f_0"], seen["f_1"], seen["f_2"]) >= 2
+
+
+# ----------------------------------------------------------------------------- ego physics, lane changes, events
+def test_speed_update_is_exact_and_capped(make_env) -> None:
+    env = make_env("easy")
+    obs, _ = env.reset(seed=0)
+    speeds = [float(obs[0, 2])]
+    for _ in range(60):
+        obs, _, te, tr, info = env.step(np.array([100.0, 0.0]))  # out of range: clipped to +5
+        speeds.append(info["speed"])
+    steps = np.diff(speeds)
+    assert np.allclose(steps[:44], 0.5) and max(speeds) == pytest.approx(32.0)  # 10 -> 32 m/s, then capped
+    assert info["acceleration"] == pytest.approx(0.0)
+    for _ in range(10):
+        _, _, _, _, info = env.step(np.array([-5.0, 0.0]))
+    assert info["speed"] == pytest.approx(27.0) and info["acceleration"] == pytest.approx(-5.0)
+
+
+def test_bad_actions_raise(make_env) -> None:
+    env = make_env("easy")
+    env.reset(seed=0)
+    for bad in ([np.nan, 0.0], [0.0, np.inf], [1.0, 2.0, 3.0], [[1.0, 2.0]], 1.0):
+        with pytest.raises(ValueError, match="action"):
+            env.step(np.array(bad))
+
+
+def test_lane_change_mapping(make_env) -> None:
+    env = make_env("easy", config={"episode_limit_s": 40.0, "demand_vph": [0, 0, 0, 0, 0]})  # empty road
+    env.reset(seed=4)
+    _, _, _, _, info = env.step(np.array([0.0, 5.0]))  # LEFT on the ramp: ignored, still penalised
+    assert info["lane"] == -1 and info["event"] == "lane_change" and info["rewards"]["event"] == -5.0
+    while info["x"] < 120.0:
+        _, _, _, _, info = env.step(np.array([5.0, 0.0]))
+    assert info["lane"] == 0 and not info["merged"]
+    _, _, _, _, info = env.step(np.array([0.0, 1.6]))  # inside the keep third
+    assert info["lane"] == 0 and info["event"] is None
+    _, _, _, _, info = env.step(np.array([0.0, 1.7]))  # LEFT (> 5/3): acceleration lane -> lane 1
+    assert info["lane"] == 1 and info["merged"] and info["event"] == "merge" and info["rewards"]["event"] == 500.0
+    _, _, _, _, info = env.step(np.array([0.0, -5.0]))  # RIGHT back into the acceleration lane: refused
+    assert info["lane"] == 1 and info["event"] == "lane_change"
+    for lane in (2, 3, 4, 5, 5):  # up to the leftmost lane, then refused
+        _, _, _, _, info = env.step(np.array([0.0, 5.0]))
+        assert info["lane"] == lane and info["event"] == "lane_change"  # merge reward only once
+    while info["x"] < spec.MERGE_END_X + 5:
+        _, _, _, _, info = env.step(np.array([0.0, 0.0]))
+    assert info["lane"] == 5  # downstream lane 4 = merge-section numbering 5
+    _, _, _, _, info = env.step(np.array([0.0, -5.0]))
+    assert info["lane"] == 4
+
+
+def test_keep_lane_hits_dead_end_and_times_out(make_env) -> None:
+    env = make_env("easy", config={"episode_limit_s": 40.0})
+    infos, rewards, terminated, truncated = run_episode(env, KeepLanePolicy(target_speed=20.0), seed=2)
+    assert truncated and not terminated and infos[-1]["outcome"] == "no_merge"
+    assert infos[-1]["time"] == pytest.approx(40.0) and infos[-1]["event"] == "timeout"
+    events = [i["event"] for i in infos]
+    stop = events.index("emergency_stop")  # 20 m/s -> 0 at the dead end, without terminating
+    assert infos[stop]["x"] == pytest.approx(spec.MERGE_END_X) and infos[stop]["speed"] == 0.0
+    assert infos[stop]["rewards"]["event"] == -1000.0 and events.count("emergency_stop") == 1
+    assert not any(i["merged"] for i in infos)
+
+
+def test_timeout_not_masked_by_last_step_lane_change(make_env) -> None:
+    env = make_env("easy", config={"episode_limit_s": 12.0})
+    env.reset(seed=0)
+    while True:
+        _, r, te, tr, info = env.step(np.array([0.0, -5.0]))  # a lane-change command every step
+        if te or tr:
+            break
+    assert tr and info["event"] == "timeout" and info["rewards"]["event"] == -1000.0
+
+
+def test_gap_merge_succeeds_in_easy(make_env) -> None:
+    env = make_env("easy")
+    outcomes, returns = [], []
+    for seed in range(10):
+        infos, rewards, terminated, _ = run_episode(env, GapMergePolicy(target_speed=20.0), seed=100 + seed)
+        outcomes.append(infos[-1]["outcome"])
+        returns.append(sum(rewards))
+        if infos[-1]["outcome"] == "success":
+            assert terminated and infos[-1]["event"] == "goal" and infos[-1]["x"] >= spec.ROAD_END_X - 1.0
+            assert [i["event"] for i in infos].count("merge") == 1
+    assert outcomes.count("success") >= 8, outcomes
+    assert max(returns) == pytest.approx(180, abs=15)  # the paper's clean-success return
+
+
+def test_cut_in_collides_in_hard(make_env) -> None:
+    env = make_env("hard", config={"episode_limit_s": 30.0})
+    outcomes = []
+    for seed in range(6):
+        infos, rewards, terminated, _ = run_episode(env, CutInPolicy(), seed=200 + seed)
+        outcomes.append(infos[-1]["outcome"])
+        if infos[-1]["outcome"] == "collision":
+            assert terminated and infos[-1]["event"] == "collision" and rewards[-1] < -99.0
+    assert outcomes.count("collision") >= 2, outcomes
+
+
+# ----------------------------------------------------------------------------- delay-layer hooks, render, vec env
+def test_linear_predictor_hook(make_env) -> None:
+    env = make_env("hard")
+    obs, _ = env.reset(seed=1)
+    pred = env.unwrapped.linear_predictor(obs, 4)
+    real = np.any(obs[1:] != 0, axis=1)
+    np.testing.assert_allclose(pred[1:][real, 0], obs[1:][real, 0] + 4 * 0.1 * obs[1:][real, 2], atol=1e-5)
+    np.testing.assert_array_equal(pred[0], obs[0])
+
+
+def test_rgb_frame(make_env) -> None:
+    env = make_env("hard", render_mode="rgb_array")
+    env.reset(seed=0)
+    for _ in range(70):
+        env.step(np.array([2.0, 0.0]))
+    frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
+    assert frame.shape[0] >= 50 and frame.shape[1] >= 600
+    red = np.all(frame == (230, 30, 30), axis=2)
+    assert 10 < red.sum() < 500  # the ego, and only the ego, in red
+    assert len(np.unique(frame.reshape(-1, 3), axis=0)) >= 5  # road, borders and vehicle colours
+
+
+@pytest.mark.slow
+def test_subproc_vec_env_two_workers() -> None:
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    make = functools.partial(gym.make, f"darom:{darom.ENV_ID}", difficulty="easy", config={"episode_limit_s": 15.0})
+    vec = SubprocVecEnv([make, make], start_method="spawn")
+    try:
+        vec.seed(3)
+        obs = vec.reset()
+        assert obs.shape == (2, 31, 3)
+        for _ in range(60):
+            obs, rewards, dones, infos = vec.step(np.tile([1.0, 0.0], (2, 1)).astype(np.float32))
+        assert obs.shape == (2, 31, 3) and rewards.shape == (2,)
+        assert not np.array_equal(obs[0, 1:], obs[1, 1:])  # different seeds, different traffic
+    finally:
+        vec.close()
