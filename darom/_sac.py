@@ -114,8 +114,13 @@ def _build_model(config: dict[str, Any], env: Any, run_dir: Path, device: str) -
                policy_kwargs=policy_kwargs_for(config["method"]["encoder"], layout), **config["sac"])
 
 
-def run_training(config: dict[str, Any], run_dir: Path, progress_bar: bool = True, device: str = "auto") -> None:
-    """Train (resuming from ``checkpoint/`` when there is one) and write the run's files."""
+def run_training(config: dict[str, Any], run_dir: Path, progress_bar: bool = True,
+                 device: str = "auto") -> dict[str, Any]:
+    """Train (resuming from ``checkpoint/`` when there is one) and write the run's files.
+
+    :return: ``{"resumed_from": env steps of the checkpoint resumed (0 for a fresh run),
+        "num_timesteps": env steps at the end}``
+    """
     import torch
     from stable_baselines3.common.monitor import Monitor
 
@@ -124,11 +129,12 @@ def run_training(config: dict[str, Any], run_dir: Path, progress_bar: bool = Tru
                            config["max_delay"], config["env"], train_reward=True))
     ckpt = run_dir / "checkpoint"
     rows: list[dict[str, Any]] = []
+    resumed_from = 0
     if (ckpt / "checkpoint.json").exists():
         model = SAC.load(ckpt / "model.zip", env=env, device=device)
         model.load_replay_buffer(ckpt / "replay_buffer.pkl")
         rows = pd.read_csv(ckpt / "curves.csv").to_dict("records")
-        resumed = True
+        resumed, resumed_from = True, int(model.num_timesteps)
     else:
         model = _build_model(config, env, run_dir, device)
         resumed = False
@@ -143,3 +149,4 @@ def run_training(config: dict[str, Any], run_dir: Path, progress_bar: bool = Tru
         env.close()
     atomic_write(run_dir / "curves.csv", lambda tmp: curves.frame().to_csv(tmp, index=False))
     _save_model(model, run_dir / "model.zip")
+    return {"resumed_from": resumed_from, "num_timesteps": int(model.num_timesteps)}

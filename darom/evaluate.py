@@ -236,13 +236,17 @@ def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--max-delay", type=int, default=20, help="Ω_max in steps")
     p.add_argument("--out", default=None, help="folder for episodes.csv and summary.json")
+    p.add_argument("--env", action="append", metavar="KEY=VALUE",
+                   help="merge-env config override, e.g. episode_limit_s=60 (repeatable)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line (last line)")
 
 
 def evaluate_from_cli(args: argparse.Namespace) -> dict[str, Any]:
     """``python -m darom evaluate``."""
+    from darom.presets import parse_set
+
     run = args.run[0] if args.run and len(args.run) == 1 else (args.run or None)
     summary = evaluate(args.method, args.difficulty, args.delay_profile, args.episodes, args.seeds, run,
-                       args.workers, args.max_delay, out=args.out)
+                       args.workers, args.max_delay, env_config=parse_set(args.env), out=args.out)
     summary.pop("key", None)
     return summary

@@ -96,8 +96,8 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
     atomic_write_json(run_dir / "config.json", config)
     from darom._sac import run_training
 
-    run_training(config, run_dir, progress_bar=progress_bar, device=device)
-    atomic_write_json(run_dir / "done.json", {"finished": time.strftime("%Y-%m-%dT%H:%M:%S")})
+    info = run_training(config, run_dir, progress_bar=progress_bar, device=device)
+    atomic_write_json(run_dir / "done.json", {"finished": time.strftime("%Y-%m-%dT%H:%M:%S"), **info})
     return run_dir
 
 

@@ -1,0 +1,67 @@
+#!/usr/bin/env bash
+# DAROM main job: executes the notebooks with papermill and produces every
+# figure and table of the paper's experiments.
+#
+#   ./run_all.sh [--preset smoke|quick|paper] [--jobs N]
+#
+# quick (default) finishes in about 2 hours on 2 cores; smoke in minutes;
+# paper is the paper's budget (7M steps per agent: GPUs and clusters).
+# Resumable: training runs and evaluations are cached under runs/ by config
+# hash, so a second run skips the work already done (an interrupted training
+# resumes from its last checkpoint). Executed notebooks go to outputs/<preset>/.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+preset=quick
+jobs=2
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --preset) preset="${2:?--preset needs a value}"; shift 2 ;;
+    --preset=*) preset="${1#*=}"; shift ;;
+    --jobs) jobs="${2:?--jobs needs a value}"; shift 2 ;;
+    --jobs=*) jobs="${1#*=}"; shift ;;
+    -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
+    *) echo "run_all.sh: unknown option '$1' (allowed: --preset smoke|quick|paper, --jobs N)" >&2; exit 2 ;;
+  esac
+done
+case "$preset" in smoke|quick|paper) ;; *)
+  echo "run_all.sh: unknown preset '$preset' (allowed: smoke, quick, paper)" >&2; exit 2 ;;
+esac
+if ! [[ "$jobs" =~ ^[1-9][0-9]*$ ]]; then
+  echo "run_all.sh: --jobs must be a positive integer, got '$jobs'" >&2; exit 2
+fi
+
+bash "$root/scripts/bootstrap.sh"
+export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}" MPLBACKEND=Agg PYTHONHASHSEED=0
+py="$root/.venv/bin/python"
+out="$root/outputs/$preset"
+runs="${DAROM_RUNS:-$root/runs}"
+# The committed figures/ hold the quick (or paper) preset's results; smoke
+# runs write theirs under outputs/smoke/figures so they never overwrite them.
+if [ "$preset" = smoke ]; then figures="$out/figures"; else figures="$root/figures"; fi
+mkdir -p "$out" "$figures"
+log="$out/run_all.log"
+echo "[run_all] preset=$preset jobs=$jobs runs=$runs figures=$figures (log: $log)"
+
+run_nb() {  # run_nb NOTEBOOK [papermill -p args...]
+  local nb="$1"; shift
+  echo "[run_all] $(date +%H:%M:%S) $nb"
+  "$py" -m papermill "$root/notebooks/$nb.ipynb" "$out/$nb.ipynb" --cwd "$root/notebooks" \
+    -p FIGURES_DIR "$figures" -p OUTPUT_DIR "$out" --log-output "$@" 2> >(tee -a "$log" >&2)
+}
+
+run_nb 00_formulation -p PRESET "$preset"
+run_nb 01_environment
+# one showcase run in detail (the grid below reuses it)
+run_nb 02_training -p METHOD darom-gru -p DIFFICULTY hard -p PRESET "$preset" -p RUNS_DIR "$runs"
+run_nb 03_main_results -p PRESET "$preset" -p JOBS "$jobs" -p RUNS_DIR "$runs"
+run_nb 04_ablations -p PRESET "$preset" -p JOBS "$jobs" -p RUNS_DIR "$runs"
+run_nb 05_delay_profiles -p PRESET "$preset" -p JOBS "$jobs" -p RUNS_DIR "$runs"
+
+echo "[run_all] $(date +%H:%M:%S) done. Executed notebooks: $out/"
+echo "[run_all] figures and tables:"
+for f in fig_scenario.png fig_delay_profiles.png fig_main_performance.png fig_main_performance.pdf \
+         fig_ablation_hard.png fig_ablation_hard.pdf table_augmented_state_example.md \
+         table_main_results.md table_ablation.md table_delay_profiles.md episode_scripted.gif episode_mpc.gif; do
+  if [ -f "$figures/$f" ]; then echo "  $figures/$f"; else echo "  MISSING $figures/$f"; fi
+done
+echo "[run_all] (each table also as .csv and .tex beside its .md)"

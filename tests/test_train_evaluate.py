@@ -1,0 +1,135 @@
+"""Training and evaluation against real SUMO and real SB3 at the smoke preset."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+from stable_baselines3 import SAC
+
+import darom
+from darom import _sac
+from darom.evaluate import OUTCOMES, evaluate
+from darom.train import resolve_config, run_dir_for, train
+
+pytestmark = [pytest.mark.sumo, pytest.mark.slow]
+SMOKE_ENV = {"episode_limit_s": 40.0}
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    return tmp_path_factory.mktemp("runs")
+
+
+@pytest.mark.parametrize("method", ["darom-gru", "darom-mlp", "darom-transformer", "no-encoder"])
+def test_smoke_training_saves_a_reloadable_model_and_curves(method, runs):
+    run_dir = train(method, "easy", seed=0, preset="smoke", out=runs, progress_bar=False)
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["method"]["name"] == method and config["timesteps"] == 300
+    assert config["sac"]["learning_rate"] == 3e-4
+    model = SAC.load(run_dir / "model.zip")
+    assert model.num_timesteps == 300
+    obs = np.zeros(model.observation_space.shape, dtype=np.float32)
+    assert model.action_space.contains(model.predict(obs, deterministic=True)[0])
+    curves = pd.read_csv(run_dir / "curves.csv")
+    assert list(curves.columns) == _sac.CURVE_COLUMNS
+    assert len(curves) >= 1 and curves["env_steps"].is_monotonic_increasing
+    assert (run_dir / "checkpoint" / "replay_buffer.pkl").exists()
+    assert (run_dir / "logs" / "log.txt").exists()
+
+
+def test_asking_again_reuses_the_run(runs):
+    first = train("darom-gru", "easy", seed=0, preset="smoke", out=runs, progress_bar=False)
+    stamp = (first / "model.zip").stat().st_mtime_ns
+    again = train("darom-gru", "easy", seed=0, preset="smoke", out=runs, progress_bar=False)
+    assert again == first and (again / "model.zip").stat().st_mtime_ns == stamp
+    other = run_dir_for(resolve_config("darom-gru", "easy", 1, "smoke"), runs)
+    assert other != first  # the seed is part of the run's name
+
+
+def test_an_interrupted_run_resumes_from_its_checkpoint(runs, monkeypatch):
+    original = _sac.save_checkpoint
+
+    def save_then_crash(model, run_dir, curves):
+        original(model, run_dir, curves)
+        raise KeyboardInterrupt("simulated crash after the first checkpoint")
+
+    monkeypatch.setattr(_sac, "save_checkpoint", save_then_crash)
+    kwargs = dict(method="no-encoder", difficulty="easy", seed=3, preset="smoke", out=runs, progress_bar=False)
+    with pytest.raises(KeyboardInterrupt):
+        train(**kwargs)
+    run_dir = run_dir_for(resolve_config("no-encoder", "easy", 3, "smoke"), runs)
+    assert not (run_dir / "done.json").exists() and not (run_dir / "model.zip").exists()
+    assert json.loads((run_dir / "checkpoint" / "checkpoint.json").read_text())["num_timesteps"] == 200
+    monkeypatch.setattr(_sac, "save_checkpoint", original)
+    train(**kwargs)
+    done = json.loads((run_dir / "done.json").read_text())
+    assert done["resumed_from"] == 200 and done["num_timesteps"] == 300
+
+
+def test_evaluation_rates_add_up_and_are_deterministic(runs, tmp_path):
+    run_dir = train("darom-gru", "easy", seed=0, preset="smoke", out=runs, progress_bar=False)
+    kwargs = dict(method="darom-gru", difficulty="easy", episodes=2, seeds=[0, 1], run=run_dir, env_config=SMOKE_ENV)
+    first = evaluate(**kwargs, out=tmp_path / "eval")
+    rates = sum(first[f"{o}_rate"]["mean"] for o in OUTCOMES)
+    assert rates == pytest.approx(100.0)
+    episodes = pd.read_csv(tmp_path / "eval" / "episodes.csv")
+    assert len(episodes) == 4 and set(episodes["outcome"]) <= set(OUTCOMES)
+    assert {"return", "velocity", "jerk", "abs_jerk", "merge_time", "safety_overrides"} <= set(episodes.columns)
+    second = evaluate(**kwargs)
+    for key in ("success_rate", "avg_return", "avg_velocity", "avg_jerk"):
+        assert second[key]["mean"] == pytest.approx(first[key]["mean"])
+    assert first["protocol"] == "re-runs of one model"
+
+
+def test_two_workers_play_the_same_episodes_as_one(runs):
+    run_dir = train("darom-mlp", "easy", seed=0, preset="smoke", out=runs, progress_bar=False)
+    kwargs = dict(method="darom-mlp", difficulty="easy", episodes=2, seeds=[0], run=run_dir, env_config=SMOKE_ENV)
+    one, two = evaluate(**kwargs, workers=1), evaluate(**kwargs, workers=2)
+    assert one["avg_return"]["mean"] == pytest.approx(two["avg_return"]["mean"])
+
+
+def test_mpc_evaluates_without_a_run():
+    summary = evaluate("mpc", "easy", episodes=1, seeds=[0], env_config=SMOKE_ENV)
+    assert sum(summary[f"{o}_rate"]["mean"] for o in OUTCOMES) == pytest.approx(100.0)
+    assert summary["protocol"].startswith("deterministic controller")
+
+
+def test_bad_input_gets_clear_errors(runs):
+    with pytest.raises(ValueError, match="unknown method 'darom-lstm'"):
+        evaluate("darom-lstm", "easy")
+    with pytest.raises(ValueError, match="unknown delay profile 'gaussian'"):
+        evaluate("mpc", "easy", "gaussian")
+    with pytest.raises(ValueError, match="unknown difficulty 'extreme'"):
+        train("darom-gru", "extreme", preset="smoke", out=runs)
+    with pytest.raises(ValueError, match="pass a training run directory"):
+        evaluate("darom-gru", "easy")
+    with pytest.raises(ValueError, match="controller, not a learned agent"):
+        train("mpc", "easy", preset="smoke", out=runs)
+    run_dir = train("darom-gru", "easy", seed=0, preset="smoke", out=runs, progress_bar=False)
+    with pytest.raises(ValueError, match="trained method 'darom-gru', not 'darom-mlp'"):
+        evaluate("darom-mlp", "easy", run=run_dir)
+
+
+@pytest.mark.parametrize("args,message", [
+    (["evaluate", "--method", "darom-lstm"], "unknown method 'darom-lstm'"),
+    (["evaluate", "--method", "darom-gru", "--run", "/nonexistent/run"], "not a training run"),
+    (["train", "--method", "darom-gru", "--difficulty", "extreme"], "unknown difficulty 'extreme'"),
+    (["bench", "gpu"], "unknown bench target 'gpu'"),
+])
+def test_cli_bad_input_exits_non_zero_without_a_traceback(args, message):
+    proc = subprocess.run([sys.executable, "-m", "darom", *args], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_cli_evaluate_prints_json_last(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "darom", "evaluate", "--method", "mpc", "--difficulty", "easy",
+                           "--episodes", "1", "--seeds", "0", "--env", "episode_limit_s=40", "--json",
+                           "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert {"success_rate", "collision_rate", "no_merge_rate", "avg_return", "avg_velocity", "avg_jerk"} <= set(summary)
+    assert (tmp_path / "summary.json").exists() and darom.ENV_ID
