@@ -40,6 +40,35 @@ def episode_seed(seed: int, index: int) -> int:
     return 1_000_003 * (int(seed) + 1) + int(index)
 
 
+class DeterministicActor:
+    """SB3 SAC's deterministic ``predict`` without its per-call overhead (mode
+    switch, checks): the actor's mean action, squashed and rescaled to the
+    action space exactly as ``SAC.predict(obs, deterministic=True)``.
+
+    :param model: a loaded SB3 ``SAC`` model
+    """
+
+    def __init__(self, model: Any) -> None:
+        import torch
+
+        self.model, self._torch = model, torch
+        self.actor = model.policy.actor
+        model.policy.set_training_mode(False)
+        self.low = model.action_space.low.astype(np.float32)
+        self.high = model.action_space.high.astype(np.float32)
+        self.obs_shape = model.observation_space.shape
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, None]:
+        obs = np.asarray(observation, dtype=np.float32)
+        single = obs.shape == self.obs_shape
+        with self._torch.no_grad():
+            squashed = self.actor(self._torch.as_tensor(obs.reshape(-1, *self.obs_shape)),
+                                  deterministic=True).numpy()
+        action = np.clip(self.low + 0.5 * (squashed + 1.0) * (self.high - self.low), self.low, self.high)
+        return (action[0] if single else action), None
+
+
 def load_policy(method: str, run: str | os.PathLike | None, max_delay: int = 20, best: bool = True) -> Any:
     """The policy of a method: the MPC controller, or the SAC model of a run
     (``best_model.zip`` when there is one and ``best``, else ``model.zip``)."""
@@ -64,7 +93,7 @@ def load_policy(method: str, run: str | os.PathLike | None, max_delay: int = 20,
         raise FileNotFoundError(f"no model in {run}: train it first (missing {path.name})")
     from stable_baselines3 import SAC
 
-    return SAC.load(path, device="cpu")
+    return DeterministicActor(SAC.load(path, device="cpu"))
 
 
 def play_episode(env: Any, policy: Any, seed: int) -> dict[str, Any]:

@@ -31,14 +31,14 @@ PRESETS: dict[str, dict[str, Any]] = {
         "env": {"episode_limit_s": 40.0},  # s, shorter episodes keep smoke runs fast
     },
     "quick": {
-        "timesteps": 12_000,
+        "timesteps": 10_000,
         "sac": {"learning_rate": 3e-4, "batch_size": 128, "buffer_size": 100_000,
                 "learning_starts": 1_000, "train_freq": 1, "gradient_steps": 1},
         "checkpoint_freq": 5_000,
         "eval_freq": 0,
         "eval_episodes": 0,
         "train_seeds": [0],
-        "table_episodes": 20,
+        "table_episodes": 10,
         "table_repeats": 3,
         "env": {},
     },

@@ -133,3 +133,17 @@ def test_cli_evaluate_prints_json_last(tmp_path):
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert {"success_rate", "collision_rate", "no_merge_rate", "avg_return", "avg_velocity", "avg_jerk"} <= set(summary)
     assert (tmp_path / "summary.json").exists() and darom.ENV_ID
+
+
+def test_fast_deterministic_actor_matches_sb3_predict(runs):
+    from darom.evaluate import load_policy
+
+    run_dir = train("darom-gru", "easy", seed=0, preset="smoke", out=runs, progress_bar=False)
+    fast = load_policy("darom-gru", run_dir)
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(5, *fast.obs_shape)).astype(np.float32)
+    obs[:, 93 + 10:93 + 40] = 0.0  # a masked action buffer, as the wrapper gives
+    reference, _ = fast.model.predict(obs, deterministic=True)
+    batch, _ = fast.predict(obs)
+    np.testing.assert_allclose(batch, reference, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(fast.predict(obs[0])[0], reference[0], rtol=1e-5, atol=1e-5)
