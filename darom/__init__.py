@@ -21,7 +21,7 @@ ENV_ID = "darom/OnRampMerge-v0"
 if ENV_ID not in _gym.registry:
     _gym.register(id=ENV_ID, entry_point="darom.env:OnRampMergeEnv")
 
-_LAZY = {"train": ("darom.train", "train"), "evaluate": ("darom.evaluate", "evaluate")}
+_LAZY = {"train": ("darom.training", "train"), "evaluate": ("darom.evaluation", "evaluate")}
 
 
 def __getattr__(name: str) -> Any:

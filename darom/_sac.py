@@ -1,6 +1,6 @@
 """The SB3 side of training: model construction, learning curves, checkpoints
 (model + replay buffer) and resumption, in-training evaluation keeping the
-best model. :func:`darom.train.train` is the public entry point.
+best model. :func:`darom.training.train` is the public entry point.
 """
 from __future__ import annotations
 
@@ -80,7 +80,7 @@ class CheckpointAndEval(BaseCallback):
         return True
 
     def _evaluate(self) -> None:
-        from darom.evaluate import run_episodes
+        from darom.evaluation import run_episodes
 
         cfg = self.config
         rows = run_episodes(self.model, cfg["method"]["name"], cfg["difficulty"], cfg["delay_profile"],

@@ -59,13 +59,13 @@ def _cmd_bench(args: argparse.Namespace) -> Any:
 
 
 def _cmd_train(args: argparse.Namespace) -> Any:
-    from darom.train import train_from_cli
+    from darom.training import train_from_cli
 
     return train_from_cli(args)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> Any:
-    from darom.evaluate import evaluate_from_cli
+    from darom.evaluation import evaluate_from_cli
 
     return evaluate_from_cli(args)
 
@@ -95,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     _COMMANDS["bench"] = _cmd_bench
 
     try:
-        from darom.train import add_train_arguments
+        from darom.training import add_train_arguments
     except ImportError:  # train module not built yet
         add_train_arguments = None
     if add_train_arguments is not None:
@@ -103,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
         add_train_arguments(s)
         _COMMANDS["train"] = _cmd_train
     try:
-        from darom.evaluate import add_evaluate_arguments
+        from darom.evaluation import add_evaluate_arguments
     except ImportError:
         add_evaluate_arguments = None
     if add_evaluate_arguments is not None:

@@ -5,7 +5,7 @@
 - delay profiles: DAROM-GRU trained on uniform delays, evaluated on all five.
 
 Training runs and evaluations are pure functions of their configs and reused
-when they exist (see :mod:`darom.train`, :func:`darom.evaluate.evaluate`), so
+when they exist (see :mod:`darom.training`, :func:`darom.evaluation.evaluate`), so
 rerunning a grid only does the missing work. Each job runs in its own process
 (one libsumo each); ``jobs`` of them at a time.
 """
@@ -52,7 +52,7 @@ def training_jobs(kinds: Iterable[str], preset: str) -> list[dict[str, Any]]:
 
 
 def _train_job(job: dict[str, Any]) -> str:
-    from darom.train import train
+    from darom.training import train
 
     return str(train(job["method"], job["difficulty"], job["seed"], preset=job["preset"], out=job["out"],
                      overrides=job.get("overrides"), progress_bar=False))
@@ -78,7 +78,7 @@ def train_grid(kinds: Iterable[str], preset: str, out: str | os.PathLike = "runs
 
 
 def _eval_job(job: dict[str, Any]) -> dict[str, Any]:
-    from darom.evaluate import evaluate
+    from darom.evaluation import evaluate
 
     return evaluate(job["method"], job["difficulty"], job["profile"], job["episodes"], job["seeds"], job["run"],
                     workers=1, env_config=job["env_config"], out=job["out"])
@@ -111,7 +111,7 @@ def evaluate_grid(kind: str, preset: str, out: str | os.PathLike = "runs", jobs:
 def load_grid_curves(kind: str, preset: str, out: str | os.PathLike = "runs",
                      overrides: dict[str, Any] | None = None) -> dict[tuple[str, str], Any]:
     """Learning curves (``curves.csv``) of a table's runs, first training seed."""
-    from darom.train import load_curves, resolve_config, run_dir_for
+    from darom.training import load_curves, resolve_config, run_dir_for
 
     seed = get_preset(preset)["train_seeds"][0]
     curves = {}

@@ -142,6 +142,8 @@ def fig_scenario(lanes: Sequence[tuple[np.ndarray, float]], paths: Iterable[str 
         ax.annotate(text, (x, y), fontsize=8, ha="center", color="black",
                     bbox=dict(boxstyle="round", fc="white", alpha=0.8))
     ax.autoscale_view()
+    ys = [y for _, (_, y) in (annotations or {}).items()]
+    ax.set_ylim(min([-14.0] + [y - 3 for y in ys]), max([20.0] + [y + 4 for y in ys]))
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")

@@ -1,6 +1,6 @@
 """Play one episode for a notebook: per-step records (reward components,
 speed, lane, delay, safety overrides) and, optionally, rendered frames saved
-as a GIF. Evaluation uses :mod:`darom.evaluate`; this is for looking."""
+as a GIF. Evaluation uses :mod:`darom.evaluation`; this is for looking."""
 from __future__ import annotations
 
 import os

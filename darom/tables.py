@@ -31,7 +31,7 @@ KINDS: dict[str, dict[str, Any]] = {
 
 
 def summaries_frame(summaries: Iterable[dict[str, Any]]) -> pd.DataFrame:
-    """One numeric row per evaluation summary (see :func:`darom.evaluate.evaluate`)."""
+    """One numeric row per evaluation summary (see :func:`darom.evaluation.evaluate`)."""
     rows = []
     for s in summaries:
         row = {k: s.get(k) for k in ("method", "label", "difficulty", "delay_profile", "n_episodes",
@@ -67,7 +67,7 @@ def write_table(df: pd.DataFrame, name: str, kind: str = "main", folder: str | o
     folder = Path(folder)
     pretty = format_table(df, kind)
     paths = {"csv": atomic_write(folder / f"{name}.csv", lambda tmp: df.to_csv(tmp, index=False))}
-    paths["md"] = atomic_write_text(folder / f"{name}.md", pretty.to_markdown(index=False) + "\n")
+    paths["md"] = atomic_write_text(folder / f"{name}.md", pretty.to_markdown(index=False, disable_numparse=True) + "\n")
     n_keys = len(KINDS[kind]["keys"])
     tex = pretty.style.hide(axis="index").to_latex(
         hrules=True, column_format="l" * n_keys + "c" * (pretty.shape[1] - n_keys), caption=caption)

@@ -10,8 +10,8 @@ from stable_baselines3 import SAC
 
 import darom
 from darom import _sac
-from darom.evaluate import OUTCOMES, evaluate
-from darom.train import resolve_config, run_dir_for, train
+from darom.evaluation import OUTCOMES, evaluate
+from darom.training import resolve_config, run_dir_for, train
 
 pytestmark = [pytest.mark.sumo, pytest.mark.slow]
 SMOKE_ENV = {"episode_limit_s": 40.0}
@@ -136,7 +136,7 @@ def test_cli_evaluate_prints_json_last(tmp_path):
 
 
 def test_fast_deterministic_actor_matches_sb3_predict(runs):
-    from darom.evaluate import load_policy
+    from darom.evaluation import load_policy
 
     run_dir = train("darom-gru", "easy", seed=0, preset="smoke", out=runs, progress_bar=False)
     fast = load_policy("darom-gru", run_dir)

@@ -1,0 +1,440 @@
+"""The paper's MPC baseline: a three-phase receding-horizon merging controller.
+
+Phases, from the ego's longitudinal position x and the merge flag (ego lane
+``spec.merge_lane_of(y) >= 1``):
+
+1. **pre-merge** — not merged and ``x < merge_zone_start_x`` (150 m, where the
+   safety controller starts allowing lane changes): keep the lane;
+2. **merge zone** — not merged and ``x >= merge_zone_start_x``: candidate lane
+   sequences are "never change" and "one LEFT change (+1 lane, into the
+   mainline) at planning step m" for m in ``merge_steps``;
+3. **post-merge** — merged: keep the lane.
+
+Prediction. The ego follows the discrete kinematic model over N planning
+steps of length τ = ``plan_dt``::
+
+    v_{k+1} = clip(v_k + a_k τ, 0, v_max),   x_{k+1} = x_k + (v_k + v_{k+1}) τ / 2
+
+which is x_k + v_k τ + ½ a_k τ² whenever the speed does not saturate (where it
+does, the acceleration saturates with it, so braking never moves the ego
+backwards). Neighbours move at constant velocity after the delay correction
+x̂ = dx + dv · ω_t · Δt of their relative position (the ego row is current);
+a neighbour's speed is taken as v_ego + dv.
+
+Cost of one lane sequence, summed over the predicted states k = 1..N::
+
+    w_speed (v_k - v_ref)² + w_accel a_k² + w_jerk (a_k - a_{k-1})²
+    + w_gap max(0, d_safe - g)²       for the leader gaps g in the ego's lane and,
+                                      from the merge step on, the follower gaps
+                                      in the target lane (d_safe = safe_gap +
+                                      time_headway · speed of the rear vehicle)
+    + w_dead_end max(0, x_k - (dead_end_x - stop_margin))²   while in lane 0
+    + merge_bonus (1 + urgency_gain u²)  per state in lane 0 (merge zone only),
+                                      u = how far the ego is through the merge zone
+
+so staying in the acceleration lane costs more the nearer the dead end, and
+each state spent in the mainline earns that amount back. For a merge at step 0
+the target-lane gaps at the current (corrected) state enter the cost too.
+Target-lane vehicles are split into leaders and followers by where they will be
+at the merge step relative to the ego at constant speed (gap selection).
+
+Each sequence's bounded problem (|a_k| <= a_bound) is solved by
+``scipy.optimize.minimize(method="L-BFGS-B")`` with an analytic gradient,
+warm-started from the shifted previous solution; the cheapest sequence's first
+acceleration and lane-change command are applied as ``[a_lk, a_lc]``.
+
+Deviation: the paper says "a single merge-right"; in SUMO's frame the mainline
+lies to the LEFT of the acceleration lane (+1 lane), so the MPC emits LEFT.
+The planner runs at τ = 0.5 s over 5 s (N = 10) for speed, not at Δt.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+from scipy.optimize import minimize
+
+from darom import spec
+from darom.delay.layout import AugmentedLayout
+
+PHASES: tuple[str, ...] = ("pre-merge", "merge-zone", "post-merge")
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Every parameter of the MPC (units in brackets).
+
+    :param horizon: N, planning steps (>= 1)
+    :param plan_dt: τ, planning step [s]; a positive multiple of Δt = 0.1 s
+    :param v_ref: reference speed [m/s], in (0, v_max]
+    :param v_max: ego speed cap [m/s] (the env's 32 m/s)
+    :param a_bound: acceleration bound [m/s²], in (0, 5]
+    :param w_speed: weight of (v_k - v_ref)² (>= 0)
+    :param w_accel: weight of a_k² (>= 0)
+    :param w_jerk: weight of (a_k - a_{k-1})² (>= 0)
+    :param w_gap: weight of the squared safe-gap violation (>= 0)
+    :param w_saturation: weight of the squared requested speed v_k + a_k τ outside [0, v_max],
+        which keeps the gradient alive where the speed clips (>= 0)
+    :param safe_gap: static part of the minimum safe bumper gap [m] (>= 0)
+    :param time_headway: speed-proportional part of the safe gap [s] (>= 0)
+    :param merge_steps: planning steps m at which a merge may start (distinct, in [0, N-1])
+    :param merge_zone_start_x: pre-merge / merge-zone boundary [m]
+    :param dead_end_x: end of the acceleration lane [m] (> merge_zone_start_x)
+    :param stop_margin: how far before the dead end the ego must stop [m] (>= 0)
+    :param w_dead_end: weight of the squared overshoot past the stop point (>= 0)
+    :param merge_bonus: cost of one state in lane 0 in the merge zone (>= 0)
+    :param urgency_gain: growth of that cost toward the dead end (>= 0)
+    :param max_iter: L-BFGS-B iterations per sequence (>= 1)
+    :param pgtol: L-BFGS-B projected-gradient tolerance (> 0)
+    """
+
+    horizon: int = 10
+    plan_dt: float = 0.5
+    v_ref: float = 30.0
+    v_max: float = 32.0
+    a_bound: float = spec.MAX_ACCEL
+    w_speed: float = 1.0
+    w_accel: float = 0.2
+    w_jerk: float = 0.2
+    w_gap: float = 100.0
+    w_saturation: float = 10.0
+    safe_gap: float = 4.0
+    time_headway: float = 0.6
+    merge_steps: tuple[int, ...] = (0, 1, 2, 4, 6)
+    merge_zone_start_x: float = 150.0
+    dead_end_x: float = spec.MERGE_END_X
+    stop_margin: float = 3.0
+    w_dead_end: float = 100.0
+    merge_bonus: float = 150.0
+    urgency_gain: float = 2.0
+    max_iter: int = 40
+    pgtol: float = 1e-3
+
+    def __post_init__(self) -> None:
+        inf = math.inf
+        # field: (low, high, low inclusive)
+        ranges = {"horizon": (1, 200, True), "plan_dt": (0.0, 5.0, False),
+                  "v_ref": (0.0, self.v_max, False), "v_max": (0.0, 100.0, False),
+                  "a_bound": (0.0, spec.MAX_ACCEL, False), "max_iter": (1, 10_000, True),
+                  "pgtol": (0.0, inf, False)}
+        for name in ("w_speed", "w_accel", "w_jerk", "w_gap", "w_saturation", "safe_gap", "time_headway",
+                     "stop_margin", "w_dead_end", "merge_bonus", "urgency_gain"):
+            ranges[name] = (0.0, inf, True)
+        for name, (lo, hi, lo_incl) in ranges.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"MPCConfig.{name} = {value!r} must be a finite number")
+            if name in ("horizon", "max_iter") and int(value) != value:
+                raise ValueError(f"MPCConfig.{name} = {value!r} must be an integer")
+            if not ((value >= lo if lo_incl else value > lo) and value <= hi):
+                bracket = "[" if lo_incl else "("
+                raise ValueError(f"MPCConfig.{name} = {value!r} out of range; allowed {bracket}{lo}, {hi}]")
+        steps = round(self.plan_dt / spec.DT)
+        if steps < 1 or abs(steps * spec.DT - self.plan_dt) > 1e-9:
+            raise ValueError(f"MPCConfig.plan_dt = {self.plan_dt!r} must be a positive multiple of Δt = {spec.DT} s")
+        m = tuple(self.merge_steps)
+        if (not m or len(set(m)) != len(m)
+                or any(isinstance(k, bool) or int(k) != k or not 0 <= k < self.horizon for k in m)):
+            raise ValueError(f"MPCConfig.merge_steps = {self.merge_steps!r}: need distinct integers in "
+                             f"[0, horizon - 1 = {self.horizon - 1}], at least one")
+        object.__setattr__(self, "merge_steps", tuple(sorted(int(k) for k in m)))
+        if not self.dead_end_x > self.merge_zone_start_x:
+            raise ValueError(f"MPCConfig.dead_end_x = {self.dead_end_x!r} must exceed "
+                             f"merge_zone_start_x = {self.merge_zone_start_x!r}")
+
+    @classmethod
+    def from_any(cls, config: "MPCConfig | dict[str, Any] | None") -> "MPCConfig":
+        """An MPCConfig from None (defaults), a dict of overrides, or an MPCConfig.
+
+        :param config: the configuration; unknown dict keys raise ``ValueError``
+        """
+        if config is None:
+            return cls()
+        if isinstance(config, cls):
+            return config
+        if isinstance(config, dict):
+            allowed = [f.name for f in fields(cls)]
+            unknown = sorted(set(config) - set(allowed))
+            if unknown:
+                raise ValueError(f"unknown MPCConfig field(s) {unknown}; allowed: {', '.join(allowed)}")
+            return cls(**config)
+        raise ValueError(f"config must be an MPCConfig, a dict or None, got {type(config).__name__}")
+
+
+@dataclass
+class Scene:
+    """The MPC's reading of one observation o_t (delay-corrected).
+
+    :param x0: ego x [m]; :param v0: ego speed [m/s]; :param lane: ego merge-section lane
+    :param rel_x: x̂ = dx + dv ω Δt of each real neighbour [m] (front bumper to front bumper)
+    :param v: each neighbour's speed v0 + dv [m/s]; :param rel_lane: lane_offset(dy)
+    :param phase: one of :data:`PHASES`; :param omega: ω_t [steps]
+    """
+
+    x0: float
+    v0: float
+    lane: int
+    rel_x: np.ndarray
+    v: np.ndarray
+    rel_lane: np.ndarray
+    phase: str
+    omega: float
+
+
+def perceive(o: np.ndarray, omega: float, config: MPCConfig) -> Scene:
+    """Read o_t of shape (31, 3) with delay ω_t into a :class:`Scene`.
+
+    :param o: the (possibly delayed) observation; row 0 the current ego [x, y, v]
+    :param omega: ω_t in steps (0 for an undelayed observation)
+    :param config: supplies the phase boundary
+    """
+    o = np.asarray(o, dtype=np.float64)
+    x0, y0, v0 = (float(c) for c in o[spec.EGO_ROW])
+    rows = o[spec.EGO_ROW + 1:]
+    rows = rows[np.any(rows != 0.0, axis=1)]
+    omega = float(omega) if np.isfinite(omega) else 0.0
+    rel_x = rows[:, 0] + rows[:, 2] * max(omega, 0.0) * spec.DT
+    lane = spec.merge_lane_of(y0)
+    phase = "post-merge" if lane >= 1 else ("pre-merge" if x0 < config.merge_zone_start_x else "merge-zone")
+    return Scene(x0, max(v0, 0.0), lane, rel_x, np.maximum(v0 + rows[:, 2], 0.0),
+                 spec.lane_offset(rows[:, 1]).reshape(-1), phase, omega)
+
+
+class _SequenceCost:
+    """Cost J(a) and gradient of one lane sequence (merge step m or None)."""
+
+    def __init__(self, scene: Scene, cfg: MPCConfig, merge_step: int | None, a_prev: float) -> None:
+        n, tau = cfg.horizon, cfg.plan_dt
+        self.cfg, self.v0, self.a_prev, self.tau = cfg, scene.v0, a_prev, tau
+        t = tau * np.arange(n + 1)
+        pos = scene.rel_x[:, None] + scene.v[:, None] * t  # m, neighbour x(t_k) - ego x0
+        steps = np.arange(n + 1)
+        in_target = np.zeros(n + 1, dtype=bool) if merge_step is None else steps >= merge_step
+        same = (scene.rel_lane == 0)[:, None] & ~in_target[None] & (steps >= 1)[None]
+        target = (scene.rel_lane == 1)[:, None] & in_target[None]  # m = 0 includes the current state
+        if merge_step is None:
+            ahead_target = np.zeros(len(scene.rel_x), dtype=bool)
+        else:  # gap selection: where each target-lane car is at the merge step vs the ego at v0
+            ahead_target = pos[:, merge_step] - scene.v0 * t[merge_step] >= 0.0
+        ahead_now = scene.rel_x >= 0.0
+        lead = (same & ahead_now[:, None]) | (target & ahead_target[:, None])
+        follow = target & ~ahead_target[:, None]
+        is_lead = lead.any(1)
+        keep = is_lead | follow.any(1)  # only the vehicles that enter the cost
+        # safe-gap violation of row i at state k: max(c_ik + s_i X_k + h_i V_k, 0) [m]
+        c_lead = cfg.safe_gap + spec.VEHICLE_LENGTH - pos
+        c_follow = cfg.safe_gap + spec.VEHICLE_LENGTH + pos + cfg.time_headway * scene.v[:, None]
+        c = np.where(lead, c_lead, np.where(follow, c_follow, -np.inf))
+        self.c = c[keep]
+        self.sign = np.where(is_lead, 1.0, -1.0)[keep]
+        self.headway = np.where(is_lead, cfg.time_headway, 0.0)[keep]
+        # in lane 0 at x_k for 1 <= k <= m: the ego reaches state m before it changes lane
+        in_lane0 = (scene.lane == 0) & ((steps <= merge_step) if merge_step is not None else True)
+        end_mask = in_lane0 & (steps >= 1)
+        self.x_stop = np.where(end_mask, cfg.dead_end_x - cfg.stop_margin - scene.x0, np.inf)
+        self.constant = 0.0
+        if scene.phase == "merge-zone":
+            span = cfg.dead_end_x - cfg.merge_zone_start_x
+            u = min(max((scene.x0 - cfg.merge_zone_start_x) / span, 0.0), 1.0)
+            lane0_steps = n if merge_step is None else merge_step  # intervals [t_k, t_k+1) in lane 0
+            self.constant = cfg.merge_bonus * (1.0 + cfg.urgency_gain * u * u) * lane0_steps
+        self.lower = np.tri(n, n, dtype=bool)  # [k, j]: j <= k
+        self.jac_free = np.vstack(self._jacobians(np.ones(n, dtype=bool)))  # d[V; X]/da
+        self.sign_col, self.headway_col = self.sign[:, None], self.headway[:, None]
+
+    def _jacobians(self, free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """dV/da and dX/da, (N+1, N): dv_{k+1}/da_j = τ when no step j..k saturates."""
+        n, tau = len(free), self.tau
+        zeros = np.concatenate(([0], np.cumsum(~free)))
+        jv = np.zeros((n + 1, n))
+        jv[1:] = tau * (self.lower & (zeros[1:, None] == zeros[None, :n]))
+        jx = np.zeros((n + 1, n))
+        jx[1:] = np.cumsum(0.5 * tau * (jv[:-1] + jv[1:]), axis=0)
+        return jv, jx
+
+    def rollout(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+        """Ego speeds V (N+1) [m/s], displacements X (N+1) from x0 [m], the unsaturated mask
+        (None: no step saturates) and the requested speeds v_k + a_k τ (N) [m/s]."""
+        cfg, tau, n = self.cfg, self.tau, len(a)
+        v = np.empty(n + 1)
+        v[0] = self.v0
+        np.cumsum(a, out=v[1:])
+        v[1:] = self.v0 + tau * v[1:]
+        free = None
+        if v[1:].min() < 0.0 or v[1:].max() > cfg.v_max:  # saturation: the sequential model
+            free = np.ones(n, dtype=bool)
+            for k, ak in enumerate(a.tolist()):
+                nv = v[k] + ak * tau
+                if nv < 0.0 or nv > cfg.v_max:  # at exactly 0 / v_max: one-sided (free) derivative
+                    nv, free[k] = min(max(nv, 0.0), cfg.v_max), False
+                v[k + 1] = nv
+        x = np.zeros(n + 1)
+        np.cumsum(v[:-1] + v[1:], out=x[1:])
+        x[1:] *= 0.5 * tau
+        return v, x, free, v[:-1] + tau * a
+
+    def __call__(self, a: np.ndarray) -> tuple[float, np.ndarray]:
+        """J(a) and dJ/da for accelerations a of shape (N,)."""
+        cfg, n = self.cfg, len(a)
+        v, x, free, requested = self.rollout(a)
+        jac = self.jac_free if free is None else np.vstack(self._jacobians(free))
+        gs = np.zeros(2 * n + 2)  # dJ/d[V; X]
+        gv, gx = gs[:n + 1], gs[n + 1:]
+        dv = v[1:] - cfg.v_ref
+        da = np.empty(n)
+        da[0] = a[0] - self.a_prev
+        da[1:] = a[1:] - a[:-1]
+        cost = self.constant + cfg.w_speed * dv @ dv + cfg.w_accel * a @ a + cfg.w_jerk * da @ da
+        gv[1:] = 2.0 * cfg.w_speed * dv
+        ga = 2.0 * cfg.w_jerk * da
+        ga[:-1] -= ga[1:].copy()
+        ga += 2.0 * cfg.w_accel * a
+        if free is not None:  # requested speed outside [0, v_max]: w_saturation (excess)²
+            excess = requested - np.clip(requested, 0.0, cfg.v_max)
+            cost += cfg.w_saturation * excess @ excess
+            ge = 2.0 * cfg.w_saturation * excess  # d/d requested_k; requested_k = v_k + τ a_k
+            ga += self.tau * ge
+            gv[:-1] += ge
+        over = np.maximum(x - self.x_stop, 0.0)
+        cost += cfg.w_dead_end * over @ over
+        gx += 2.0 * cfg.w_dead_end * over
+        if self.c.size:
+            viol = np.maximum(self.c + self.sign_col * x + self.headway_col * v, 0.0)
+            cost += cfg.w_gap * float(np.vdot(viol, viol))
+            gx += 2.0 * cfg.w_gap * (self.sign @ viol)
+            gv += 2.0 * cfg.w_gap * (self.headway @ viol)
+        return float(cost), ga + jac.T @ gs
+
+
+@dataclass
+class MPCPlan:
+    """One decision: the chosen sequence, its plan, and every candidate's optimal cost.
+
+    :param action: [a_lk, a_lc] as emitted; :param merge_step: chosen m, or None (no change)
+    :param accelerations: the chosen a_0..a_{N-1} [m/s²]
+    :param ego_v: predicted speeds [m/s]; :param ego_x: predicted absolute x [m]
+    :param costs: optimal cost per candidate (key None = no change)
+    :param scene: the delay-corrected reading of o_t
+    """
+
+    action: np.ndarray
+    merge_step: int | None
+    accelerations: np.ndarray
+    ego_v: np.ndarray
+    ego_x: np.ndarray
+    costs: dict[int | None, float]
+    scene: Scene
+
+
+@dataclass
+class _WarmStart:
+    """Per-vehicle memory: shifted previous solutions per sequence, last a_lk, last ego x."""
+
+    solutions: dict[int | None, np.ndarray] = field(default_factory=dict)
+    a_prev: float = 0.0
+    last_x: float | None = None
+
+
+class MPCController:
+    """SB3-style ``predict`` around the three-phase MPC.
+
+    :param config: an :class:`MPCConfig`, a dict of overrides, or None for the defaults
+    :param max_delay: Ω_max of the delay layer whose ``"delay"`` view x_t = (o_t, ω_t) it reads
+    """
+
+    def __init__(self, config: MPCConfig | dict[str, Any] | None = None, max_delay: int = 20) -> None:
+        self.config = MPCConfig.from_any(config)
+        self.layout = AugmentedLayout(obs_shape=spec.OBS_SHAPE, action_dim=2,
+                                      max_delay=int(max_delay), view="delay")
+        self._memory: list[_WarmStart] = []
+        self.last_plans: list[MPCPlan] = []
+
+    def reset(self) -> None:
+        """Forget every warm start (as at an episode start)."""
+        self._memory = []
+
+    def _split(self, obs: Any) -> tuple[np.ndarray, np.ndarray, bool]:
+        x = np.asarray(obs, dtype=np.float64)
+        if x.shape[-2:] == spec.OBS_SHAPE:  # raw o_t, ω = 0
+            batched = x.ndim == 3
+            o = x.reshape(-1, *spec.OBS_SHAPE)
+            return o, np.zeros(len(o)), batched
+        if x.ndim in (1, 2) and x.shape[-1] == self.layout.size:
+            o, _, omega = self.layout.split(x.reshape(-1, self.layout.size))
+            return o, np.asarray(omega, dtype=np.float64), x.ndim == 2
+        raise ValueError(f"obs of shape {x.shape}: expected ({self.layout.size},), (n, {self.layout.size}) "
+                         f"(the 'delay' view x_t) or {spec.OBS_SHAPE} / (n, *{spec.OBS_SHAPE}) (raw o_t)")
+
+    def predict(self, obs: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """Actions [a_lk, a_lc] for x_t (one, or a batch: one planner memory per row).
+
+        :param obs: x_t of the "delay" view, a batch of them, or a raw (31, 3) o_t (ω = 0)
+        :param state: passed through (the MPC keeps its warm start itself)
+        :param episode_start: bool or one bool per row; True resets that row's warm start
+        :param deterministic: ignored (the MPC is deterministic)
+        :return: (action of shape (2,) or (n, 2), float32; state)
+        """
+        o, omega, batched = self._split(obs)
+        starts = np.broadcast_to(np.asarray(False if episode_start is None else episode_start,
+                                            dtype=bool).reshape(-1), (len(o),))
+        while len(self._memory) < len(o):
+            self._memory.append(_WarmStart())
+        self.last_plans = []
+        actions = np.empty((len(o), 2), dtype=np.float32)
+        for i in range(len(o)):
+            x_ego = float(o[i, spec.EGO_ROW, spec.COL_X])
+            mem = self._memory[i]
+            if starts[i] or (mem.last_x is not None and x_ego < mem.last_x - 1e-6):
+                mem = self._memory[i] = _WarmStart()
+            plan = self.plan(o[i], float(omega[i]), mem)
+            mem.last_x = x_ego
+            self.last_plans.append(plan)
+            actions[i] = plan.action
+        return (actions if batched else actions[0]), state
+
+    def plan(self, o: np.ndarray, omega: float = 0.0, memory: _WarmStart | None = None) -> MPCPlan:
+        """Solve every candidate lane sequence for o_t and pick the cheapest.
+
+        :param o: observation of shape (31, 3)
+        :param omega: ω_t [steps]
+        :param memory: warm-start memory updated in place (a fresh one if None)
+        """
+        cfg = self.config
+        mem = memory if memory is not None else _WarmStart()
+        scene = perceive(o, omega, cfg)
+        # merges first, earliest first: their lane-0 costs (lower bounds) increase along the list
+        keys: list[int | None] = (list(cfg.merge_steps) if scene.phase == "merge-zone" else []) + [None]
+        bounds = [(-cfg.a_bound, cfg.a_bound)] * cfg.horizon
+        best: tuple[float, int | None, np.ndarray, _SequenceCost] | None = None
+        costs: dict[int | None, float] = {}
+        solutions: dict[int | None, np.ndarray] = {}
+        for key in keys:
+            problem = _SequenceCost(scene, cfg, key, mem.a_prev)
+            if best is not None and problem.constant >= best[0]:
+                continue  # its lane-0 cost alone is a lower bound above the best cost: cannot win
+            a0 = mem.solutions.get(key)
+            if a0 is None:
+                a0 = mem.solutions.get(None, np.zeros(cfg.horizon))
+            res = minimize(problem, np.clip(a0, -cfg.a_bound, cfg.a_bound), jac=True, method="L-BFGS-B",
+                           bounds=bounds, options={"maxiter": cfg.max_iter, "gtol": cfg.pgtol})
+            a = np.clip(np.asarray(res.x, dtype=np.float64), -cfg.a_bound, cfg.a_bound)
+            cost = float(problem(a)[0])
+            costs[key], solutions[key] = cost, a
+            if best is None or cost < best[0] - 1e-9:
+                best = (cost, key, a, problem)
+        assert best is not None
+        _, key, a, problem = best
+        v, x, _, _ = problem.rollout(a)
+        command = spec.LEFT if key == 0 else spec.KEEP
+        a_lk = float(np.clip(a[0], -cfg.a_bound, cfg.a_bound))
+        if not math.isfinite(a_lk):
+            a_lk = -cfg.a_bound
+        action = np.array([a_lk, spec.encode_lane_change(command)], dtype=np.float32)
+        # shift each solution by Δt: new block k = (1 - f) old[k] + f old[k + 1], f = Δt / τ
+        f = spec.DT / cfg.plan_dt
+        mem.solutions = {k: (1.0 - f) * s + f * np.append(s[1:], s[-1]) for k, s in solutions.items()}
+        mem.a_prev = a_lk
+        return MPCPlan(action, key, a, v, scene.x0 + x, costs, scene)
