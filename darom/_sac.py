@@ -83,9 +83,14 @@ class CheckpointAndEval(BaseCallback):
         from darom.evaluation import run_episodes
 
         cfg = self.config
-        rows = run_episodes(self.model, cfg["method"]["name"], cfg["difficulty"], cfg["delay_profile"],
+        snapshot = self.run_dir / "checkpoint" / "eval_model.zip"
+        snapshot.parent.mkdir(exist_ok=True)
+        _save_model(self.model, snapshot)
+        # the training env holds this process's libsumo: evaluate in a worker process
+        rows = run_episodes(None, cfg["method"]["name"], cfg["difficulty"], cfg["delay_profile"],
                             seeds=[10_000_000 + cfg["seed"] * 1000 + i for i in range(cfg["eval_episodes"])],
-                            max_delay=cfg["max_delay"], env_config=cfg["env"], in_subprocess=True)
+                            max_delay=cfg["max_delay"], env_config=cfg["env"], run=str(snapshot),
+                            in_subprocess=True)
         success = float(np.mean([r["outcome"] == "success" for r in rows]))
         self.evals.append({"env_steps": self.num_timesteps, "success_rate": 100 * success,
                            "avg_return": float(np.mean([r["return"] for r in rows]))})

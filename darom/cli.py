@@ -85,8 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print the result as one JSON line")
     _COMMANDS["ngsim"] = _cmd_ngsim
 
-    s = sub.add_parser("bench", help="speed benchmarks (env, mpc, train, evaluate)")
-    s.add_argument("target", help="what to benchmark: env, mpc, train, evaluate")
+    s = sub.add_parser("bench", help="benchmarks: env, mpc, train, evaluate, memory")
+    s.add_argument("target", help="what to benchmark: env, mpc, train, evaluate, memory")
     s.add_argument("--difficulty", default="hard")
     s.add_argument("--steps", type=int, default=3000)
     s.add_argument("--episodes", type=int, default=3)

@@ -124,8 +124,13 @@ def _worker(job: dict[str, Any]) -> list[dict[str, Any]]:
     from darom.agents import make_env
 
     torch.set_num_threads(1)
-    policy = job["policy"] if job.get("policy") is not None else load_policy(
-        job["method"], job["run"], job["max_delay"])
+    policy = job["policy"]
+    if policy is None and str(job["run"]).endswith(".zip"):  # a bare model file (in-training evaluation)
+        from stable_baselines3 import SAC
+
+        policy = DeterministicActor(SAC.load(job["run"], device="cpu"))
+    elif policy is None:
+        policy = load_policy(job["method"], job["run"], job["max_delay"])
     env = make_env(job["method"], job["difficulty"], job["delay_profile"], job["max_delay"],
                    job["env_config"], train_reward=False)
     try:
@@ -140,6 +145,7 @@ def run_episodes(policy: Any, method: str, difficulty: str, delay_profile: Any, 
     """Play the episodes with the given environment seeds; one row each.
 
     :param policy: an object with SB3's ``predict``, or ``None`` to load it from ``run``
+        (a training run directory, or a bare SB3 ``.zip`` model file)
     :param workers: worker processes (each builds its own env); 1 runs in this process
         unless ``in_subprocess``
     """

@@ -11,41 +11,45 @@ Phases, from the ego's longitudinal position x and the merge flag (ego lane
 3. **post-merge** — merged: keep the lane.
 
 Prediction. The ego follows the discrete kinematic model over N planning
-steps of length τ = ``plan_dt``::
+steps of length τ = ``plan_dt``: v_{k+1} = clip(v_k + a_k τ, 0, v_max) and
+x_{k+1} = x_k + (v_k + v_{k+1}) τ / 2, i.e. x_k + v_k τ + ½ a_k τ² while the
+speed does not saturate (where it does, the acceleration saturates with it, so
+braking never moves the ego backwards). Neighbours move at constant velocity
+after the paper's delay correction x̂ = dx + dv · ω_t · Δt (the ego row is
+current); a neighbour's speed is taken as v_ego + dv (the paper's constant
+relative-velocity assumption: dv was measured against the ego's speed ω_t ago).
 
-    v_{k+1} = clip(v_k + a_k τ, 0, v_max),   x_{k+1} = x_k + (v_k + v_{k+1}) τ / 2
-
-which is x_k + v_k τ + ½ a_k τ² whenever the speed does not saturate (where it
-does, the acceleration saturates with it, so braking never moves the ego
-backwards). Neighbours move at constant velocity after the delay correction
-x̂ = dx + dv · ω_t · Δt of their relative position (the ego row is current);
-a neighbour's speed is taken as v_ego + dv.
-
-Cost of one lane sequence, summed over the predicted states k = 1..N::
+Cost of one lane sequence (merge at step m, or none), over states k = 1..N::
 
     w_speed (v_k - v_ref)² + w_accel a_k² + w_jerk (a_k - a_{k-1})²
-    + w_gap max(0, d_safe - g)²       for the leader gaps g in the ego's lane and,
-                                      from the merge step on, the follower gaps
-                                      in the target lane (d_safe = safe_gap +
-                                      time_headway · speed of the rear vehicle)
-    + w_dead_end max(0, x_k - (dead_end_x - stop_margin))²   while in lane 0
-    + merge_bonus (1 + urgency_gain u²)  per state in lane 0 (merge zone only),
-                                      u = how far the ego is through the merge zone
+    + w_gap max(0, d_safe - g)²   leader gaps g in the ego's lane before step m and
+                                  in the target lane from m on, follower gaps in
+                                  the target lane from m on (m = 0: from the current
+                                  state); d_safe = safe_gap + time_headway · speed
+                                  of the rear vehicle of the pair
+    + w_dead_end max(0, x_k - (dead_end_x - stop_margin))²   in lane 0, k <= m
+    + w_saturation (requested speed v_k + a_k τ outside [0, v_max])²
+    + merge_bonus (1 + urgency_gain u²) per planning interval in lane 0 (merge
+      zone only; u in [0, 1] = how far the ego is through the merge zone)
 
-so staying in the acceleration lane costs more the nearer the dead end, and
-each state spent in the mainline earns that amount back. For a merge at step 0
-the target-lane gaps at the current (corrected) state enter the cost too.
-Target-lane vehicles are split into leaders and followers by where they will be
-at the merge step relative to the ego at constant speed (gap selection).
+so each interval spent in the mainline earns merge_bonus back, and staying in
+the acceleration lane costs more the nearer the dead end. Target-lane vehicles
+are split into leaders and followers by where they will be at step m relative
+to the ego at constant speed (gap selection).
 
 Each sequence's bounded problem (|a_k| <= a_bound) is solved by
 ``scipy.optimize.minimize(method="L-BFGS-B")`` with an analytic gradient,
-warm-started from the shifted previous solution; the cheapest sequence's first
+warm-started from the previous solution shifted by Δt. Sequences are solved
+earliest merge first; one whose lane-0 cost alone (a lower bound of its cost)
+exceeds the best cost so far is skipped. The cheapest sequence's first
 acceleration and lane-change command are applied as ``[a_lk, a_lc]``.
 
-Deviation: the paper says "a single merge-right"; in SUMO's frame the mainline
-lies to the LEFT of the acceleration lane (+1 lane), so the MPC emits LEFT.
-The planner runs at τ = 0.5 s over 5 s (N = 10) for speed, not at Δt.
+Choices and deviations: the paper says "a single merge-right"; in SUMO's frame
+the mainline lies to the LEFT of the acceleration lane (+1 lane), so the MPC
+emits LEFT. It plans at τ = 0.5 s over 5 s (N = 10), not at Δt, for speed.
+v_ref = 30 m/s is the network's speed limit. Gap, merge and dead-end weights
+were set on hand-built states and checked on episodes whose seeds differ from
+the evaluation seeds.
 """
 from __future__ import annotations
 
@@ -84,7 +88,7 @@ class MPCConfig:
     :param dead_end_x: end of the acceleration lane [m] (> merge_zone_start_x)
     :param stop_margin: how far before the dead end the ego must stop [m] (>= 0)
     :param w_dead_end: weight of the squared overshoot past the stop point (>= 0)
-    :param merge_bonus: cost of one state in lane 0 in the merge zone (>= 0)
+    :param merge_bonus: cost of one planning interval in lane 0 in the merge zone (>= 0)
     :param urgency_gain: growth of that cost toward the dead end (>= 0)
     :param max_iter: L-BFGS-B iterations per sequence (>= 1)
     :param pgtol: L-BFGS-B projected-gradient tolerance (> 0)
@@ -134,9 +138,10 @@ class MPCConfig:
         steps = round(self.plan_dt / spec.DT)
         if steps < 1 or abs(steps * spec.DT - self.plan_dt) > 1e-9:
             raise ValueError(f"MPCConfig.plan_dt = {self.plan_dt!r} must be a positive multiple of Δt = {spec.DT} s")
-        m = tuple(self.merge_steps)
+        m = tuple(self.merge_steps) if isinstance(self.merge_steps, (tuple, list)) else None
         if (not m or len(set(m)) != len(m)
-                or any(isinstance(k, bool) or int(k) != k or not 0 <= k < self.horizon for k in m)):
+                or any(isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < self.horizon
+                       for k in m)):
             raise ValueError(f"MPCConfig.merge_steps = {self.merge_steps!r}: need distinct integers in "
                              f"[0, horizon - 1 = {self.horizon - 1}], at least one")
         object.__setattr__(self, "merge_steps", tuple(sorted(int(k) for k in m)))

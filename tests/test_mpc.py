@@ -127,7 +127,8 @@ def test_analytic_gradient_matches_finite_differences() -> None:
 @pytest.mark.parametrize("config, field", [
     ({"horizon": 0}, "horizon"), ({"w_speed": -1.0}, "w_speed"), ({"w_gap": float("nan")}, "w_gap"),
     ({"plan_dt": 0.15}, "plan_dt"), ({"merge_steps": (0, 12)}, "merge_steps"),
-    ({"merge_steps": ()}, "merge_steps"), ({"v_ref": 40.0}, "v_ref"), ({"a_bound": 6.0}, "a_bound"),
+    ({"merge_steps": ()}, "merge_steps"), ({"merge_steps": (1.5,)}, "merge_steps"),
+    ({"merge_steps": 3}, "merge_steps"), ({"v_ref": 40.0}, "v_ref"), ({"a_bound": 6.0}, "a_bound"),
     ({"dead_end_x": 100.0}, "dead_end_x"), ({"horizont": 10}, "horizont"),
 ])
 def test_bad_config_names_the_field(config: dict, field: str) -> None:

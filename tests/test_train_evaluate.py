@@ -147,3 +147,12 @@ def test_fast_deterministic_actor_matches_sb3_predict(runs):
     batch, _ = fast.predict(obs)
     np.testing.assert_allclose(batch, reference, rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(fast.predict(obs[0])[0], reference[0], rtol=1e-5, atol=1e-5)
+
+
+def test_in_training_evaluation_keeps_the_best_model(runs):
+    run_dir = train("darom-mlp", "easy", seed=5, preset="smoke", out=runs, progress_bar=False,
+                    overrides={"eval_freq": 150, "eval_episodes": 1})
+    evals = pd.read_csv(run_dir / "evals.csv")
+    assert evals["env_steps"].tolist() == [150, 300]
+    assert (run_dir / "best_model.zip").exists()
+    assert 0.0 <= evals["success_rate"].max() <= 100.0

@@ -11,7 +11,7 @@ import argparse
 import importlib
 from typing import Any
 
-TARGETS = ("env", "mpc", "train", "evaluate")
+TARGETS = ("env", "mpc", "train", "evaluate", "memory")
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:

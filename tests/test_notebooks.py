@@ -1,0 +1,116 @@
+"""Tier 1 of the notebook tests ("it runs"): every notebook executes under real
+papermill at the smoke preset, saves sane key numbers, and writes its figures
+and tables; a bad parameter stops a notebook with its validation message."""
+import json
+from pathlib import Path
+
+import matplotlib.image as mpimg
+import papermill as pm
+import pytest
+
+from darom.methods import DIFFICULTIES, MAIN_METHODS
+from darom.evaluation import OUTCOMES
+
+pytestmark = [pytest.mark.sumo, pytest.mark.slow]
+NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
+ORDER = ["00_formulation", "01_environment", "02_training", "03_main_results", "04_ablations", "05_delay_profiles"]
+EXTRA = {"00_formulation": {"PRESET": "smoke", "N_DELAY_SAMPLES": 2000},
+         "01_environment": {"MAX_STEPS": 60, "GIF_EVERY": 10},
+         "02_training": {"PRESET": "smoke", "DIFFICULTY": "easy"}}
+
+
+@pytest.fixture(scope="module")
+def executed(tmp_path_factory):
+    base = tmp_path_factory.mktemp("notebooks")
+    dirs = {name: base / name for name in ("runs", "figures", "outputs", "executed")}
+    for d in dirs.values():
+        d.mkdir()
+    for name in ORDER:
+        params = {"FIGURES_DIR": str(dirs["figures"]), "OUTPUT_DIR": str(dirs["outputs"]),
+                  **EXTRA.get(name, {"PRESET": "smoke", "JOBS": 2})}
+        if name not in ("00_formulation", "01_environment"):
+            params["RUNS_DIR"] = str(dirs["runs"])
+        pm.execute_notebook(str(NOTEBOOKS / f"{name}.ipynb"), str(dirs["executed"] / f"{name}.ipynb"),
+                            parameters=params, cwd=str(NOTEBOOKS), progress_bar=False, kernel_name="python3")
+    return dirs
+
+
+def _numbers(executed, name):
+    return json.loads((executed["outputs"] / f"{name}.json").read_text())
+
+
+def _check_rates(rows):
+    for row in rows:
+        rates = [row[f"{o}_rate_mean"] for o in OUTCOMES]
+        assert all(0.0 <= r <= 100.0 for r in rates)
+        assert sum(rates) == pytest.approx(100.0)
+
+
+def test_formulation_numbers(executed):
+    n = _numbers(executed, "00_formulation")
+    assert n["omega_example"] == [0, 1, 0, 1, 2, 3, 4, 0]
+    assert set(n["profile_means"]) == {"uniform", "bimodal", "bursty", "triangular", "exponential"}
+    assert n["profile_means"]["uniform"] == pytest.approx(10.0, abs=1.0)
+    assert set(n["toy_eval_return"]) == {"delayed_only", "full"}
+
+
+def test_environment_numbers(executed):
+    n = _numbers(executed, "01_environment")
+    assert n["demand_vph"] == [720, 684, 684, 684, 684]  # the paper's Medium flows
+    assert n["scripted_steps"] == 60
+
+
+def test_main_results_cover_every_method_and_difficulty(executed):
+    rows = _numbers(executed, "03_main_results")["rows"]
+    assert {(r["method"], r["difficulty"]) for r in rows} == {(m, d) for m in MAIN_METHODS for d in DIFFICULTIES}
+    _check_rates(rows)
+
+
+def test_ablation_and_delay_profile_tables(executed):
+    rows = _numbers(executed, "04_ablations")["rows"]
+    assert {r["method"] for r in rows} == {"delayed-only", "delayed-delay", "delayed-actions", "linear-predictor",
+                                           "darom-gru"}
+    _check_rates(rows)
+    rows = _numbers(executed, "05_delay_profiles")["rows"]
+    assert [r["delay_profile"] for r in rows] == ["uniform", "bimodal", "bursty", "triangular", "exponential"]
+    _check_rates(rows)
+
+
+@pytest.mark.parametrize("name", ["fig_scenario.png", "fig_delay_profiles.png", "fig_main_performance.png",
+                                  "fig_ablation_hard.png", "fig_toy_pendulum.png", "fig_reward_components.png"])
+def test_figures_are_real_images(executed, name):
+    image = mpimg.imread(executed["figures"] / name)
+    assert image.shape[0] > 100 and image.shape[1] > 100
+    assert image.std() > 0.01  # not a blank canvas
+
+
+@pytest.mark.parametrize("stem", ["table_augmented_state_example", "table_main_results", "table_ablation",
+                                  "table_delay_profiles"])
+def test_tables_exist_in_three_formats(executed, stem):
+    for ext in ("csv", "md", "tex"):
+        assert (executed["figures"] / f"{stem}.{ext}").stat().st_size > 50
+    for pdf in ("fig_main_performance.pdf", "fig_ablation_hard.pdf", "episode_scripted.gif", "episode_mpc.gif"):
+        assert (executed["figures"] / pdf).stat().st_size > 1000
+
+
+@pytest.mark.parametrize("name,params,message", [
+    ("03_main_results", {"JOBS": "two"}, "parameter JOBS must be int, got str 'two'"),
+    ("02_training", {"METHOD": "mpc"}, "parameter METHOD='mpc' is not allowed"),
+    ("01_environment", {"DIFFICULTY": "extreme"}, "parameter DIFFICULTY='extreme' is not allowed"),
+])
+def test_bad_parameter_stops_with_its_validation_message(tmp_path, name, params, message):
+    with pytest.raises(pm.PapermillExecutionError) as err:
+        pm.execute_notebook(str(NOTEBOOKS / f"{name}.ipynb"), str(tmp_path / "out.ipynb"),
+                            parameters={**params, "FIGURES_DIR": str(tmp_path), "OUTPUT_DIR": str(tmp_path)},
+                            cwd=str(NOTEBOOKS), progress_bar=False, kernel_name="python3")
+    assert "ParameterError" in str(err.value) and message in str(err.value)
+
+
+def test_notebooks_are_committed_clean():
+    import nbformat
+
+    for path in NOTEBOOKS.glob("*.ipynb"):
+        nb = nbformat.read(path, as_version=4)
+        assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code"), path.name
+        tagged = [c for c in nb.cells if "parameters" in c.metadata.get("tags", [])]
+        assert len(tagged) == 1, f"{path.name} needs exactly one parameters cell"
