@@ -15,12 +15,20 @@ if [ ! -x "$venv/bin/python" ]; then
   "$python" -m venv "$venv"
 fi
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
-  echo "[bootstrap] installing environment.txt into $venv (first run takes a few minutes)"
-  "$venv/bin/python" -m pip install --quiet --upgrade pip "setuptools>=77"
-  "$venv/bin/python" -m pip install --quiet -r "$root/environment.txt"
-  "$venv/bin/python" -m pip install --quiet --no-deps --no-build-isolation -e "$root"
-  "$venv/bin/python" -m ipykernel install --sys-prefix --name python3 >/dev/null
+  log="$venv/bootstrap.log"
+  echo "[bootstrap] installing environment.txt into $venv (first run takes a few minutes; log: $log)"
+  if ! {
+    "$venv/bin/python" -m pip install --upgrade pip "setuptools>=77" &&
+    "$venv/bin/python" -m pip install -r "$root/environment.txt" &&
+    "$venv/bin/python" -m pip install --no-deps --no-build-isolation -e "$root" &&
+    "$venv/bin/python" -m ipykernel install --sys-prefix --name python3
+  } >"$log" 2>&1; then
+    echo "[bootstrap] installation failed; the end of $log:" >&2
+    tail -n 40 "$log" >&2
+    exit 1
+  fi
   echo "$want" > "$stamp"
+  echo "[bootstrap] done"
 else
   echo "[bootstrap] reusing $venv"
 fi
