@@ -84,28 +84,37 @@ def _eval_job(job: dict[str, Any]) -> dict[str, Any]:
                     workers=1, env_config=job["env_config"], out=job["out"])
 
 
-def evaluate_grid(kind: str, preset: str, out: str | os.PathLike = "runs", jobs: int = 1,
-                  profiles: Sequence[str] = ("uniform",), overrides: dict[str, Any] | None = None) -> list[dict[str, Any]]:
-    """Evaluate a table's grid with its preset's protocol; returns the summaries in grid order.
+def evaluation_jobs(kind: str, preset: str, out: str | os.PathLike = "runs", profiles: Sequence[str] = ("uniform",),
+                    overrides: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """The evaluations of a table's grid with its preset's protocol, in grid order.
 
     With one training seed the preset's ``table_repeats`` evaluation seeds re-run
     that model (the paper's protocol); with several, each seed has its own run.
     """
+    from darom.training import resolve_config, run_dir_for
+
     cfg = get_preset(preset)
-    runs = train_grid([kind], preset, out, jobs, overrides)
     seeds = cfg["train_seeds"]
     eval_seeds = list(range(cfg["table_repeats"])) if len(seeds) == 1 else list(seeds)
     todo = []
     for method, difficulty in grid(kind):
-        learned = get_method(method).learned
-        run = ([str(runs[(method, difficulty, s)]) for s in seeds] if len(seeds) > 1 else
-               str(runs[(method, difficulty, seeds[0])])) if learned else None
+        runs = [str(run_dir_for(resolve_config(method, difficulty, s, preset, overrides=overrides), out))
+                for s in seeds] if get_method(method).learned else [None]
         for profile in profiles:
             todo.append({"method": method, "difficulty": difficulty, "profile": profile,
-                         "episodes": cfg["table_episodes"], "seeds": eval_seeds, "run": run,
-                         "env_config": cfg["env"],
+                         "episodes": cfg["table_episodes"], "seeds": eval_seeds,
+                         "run": runs if len(runs) > 1 else runs[0], "env_config": cfg["env"],
                          "out": str(Path(out) / "eval" / preset / method / difficulty / profile)})
-    return _run_pool(_eval_job, todo, jobs, f"evaluating {kind} ({preset})")
+    return todo
+
+
+def evaluate_grid(kind: str, preset: str, out: str | os.PathLike = "runs", jobs: int = 1,
+                  profiles: Sequence[str] = ("uniform",), overrides: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """Train what is missing, then evaluate a table's grid (see :func:`evaluation_jobs`);
+    returns the summaries in grid order. Finished evaluations are reused."""
+    train_grid([kind], preset, out, jobs, overrides)
+    return _run_pool(_eval_job, evaluation_jobs(kind, preset, out, profiles, overrides), jobs,
+                     f"evaluating {kind} ({preset})")
 
 
 def load_grid_curves(kind: str, preset: str, out: str | os.PathLike = "runs",
