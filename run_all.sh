@@ -51,9 +51,9 @@ run_nb() {  # run_nb NOTEBOOK [papermill -p args...]
 
 run_nb 00_formulation -p PRESET "$preset"
 run_nb 01_environment
-# one showcase run in detail (the grid below reuses it)
-run_nb 02_training -p METHOD darom-gru -p DIFFICULTY hard -p PRESET "$preset" -p RUNS_DIR "$runs"
+# the main grid first, trained $jobs at a time; notebook 02 then shows one of its runs in detail (reused)
 run_nb 03_main_results -p PRESET "$preset" -p JOBS "$jobs" -p RUNS_DIR "$runs"
+run_nb 02_training -p METHOD darom-gru -p DIFFICULTY hard -p PRESET "$preset" -p RUNS_DIR "$runs"
 run_nb 04_ablations -p PRESET "$preset" -p JOBS "$jobs" -p RUNS_DIR "$runs"
 run_nb 05_delay_profiles -p PRESET "$preset" -p JOBS "$jobs" -p RUNS_DIR "$runs"
 
