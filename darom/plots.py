@@ -50,6 +50,8 @@ def fig_learning_curves(curves: Mapping[tuple[str, str], pd.DataFrame], labels: 
     fig, axes = plt.subplots(len(rows), len(columns), figsize=(4.2 * len(columns), 2.8 * len(rows)),
                              squeeze=False, sharex="col")
     palette = dict(zip(labels, sns.color_palette("tab10", len(labels))))
+    longest = max([float(df["env_steps"].max()) for df in curves.values() if not df.empty] or [0.0])
+    scale, unit = (1e6, "millions") if longest >= 2e5 else (1e3, "thousands")  # the paper plots millions
     for j, col in enumerate(columns):
         for i, (key, ylabel) in enumerate(rows):
             ax = axes[i][j]
@@ -57,23 +59,24 @@ def fig_learning_curves(curves: Mapping[tuple[str, str], pd.DataFrame], labels: 
                 df = curves.get((method, col))
                 if df is None or df.empty or df[key].isna().all():
                     continue
-                ax.plot(df["env_steps"] / 1e6, smooth(df[key], window), label=label, color=palette[method], lw=1.3)
+                ax.plot(df["env_steps"] / scale, smooth(df[key], window), label=label, color=palette[method], lw=1.3)
             if i == 0:
                 ax.set_title(str(col).title())
             if j == 0:
                 ax.set_ylabel(ylabel)
             if i == len(rows) - 1:
-                ax.set_xlabel("environment steps (millions)")
+                ax.set_xlabel(f"environment steps ({unit})")
     handles, names = [], []
     for ax in axes.flat:
         for h, n in zip(*ax.get_legend_handles_labels()):
             if n not in names:
                 handles.append(h), names.append(n)
     if handles:
-        fig.legend(handles, names, loc="lower center", ncol=min(len(names), 4), bbox_to_anchor=(0.5, -0.02 - 0.03 * (len(names) > 4)))
+        fig.legend(handles, names, loc="lower center", ncol=min(len(names), 4), bbox_to_anchor=(0.5, 0.0),
+                   frameon=False)
     if title:
         fig.suptitle(title)
-    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    fig.tight_layout(rect=(0, 0.03 + 0.03 * ((len(names) + 3) // 4), 1, 1))
     return save_figure(fig, paths)
 
 
