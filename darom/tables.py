@@ -61,13 +61,25 @@ def format_table(df: pd.DataFrame, kind: str = "main") -> pd.DataFrame:
     return out.reset_index(drop=True)
 
 
+def protocol_note(df: pd.DataFrame) -> str:
+    """One line under a Markdown table: what the ± intervals are over (from the summaries' ``protocol``)."""
+    if "protocol" not in df or df.empty:
+        return ""
+    protocols = "; ".join(sorted(set(df["protocol"].dropna().astype(str))))
+    seeds = sorted(set(df["n_seeds"].dropna().astype(int))) if "n_seeds" in df else []
+    episodes = sorted(set(df["n_episodes"].dropna().astype(int))) if "n_episodes" in df else []
+    return (f"\nMean ± 1.96·sd/√n over n = {'/'.join(map(str, seeds))} evaluation seeds of "
+            f"{'/'.join(map(str, episodes))} episodes each; seeds are: {protocols}.\n")
+
+
 def write_table(df: pd.DataFrame, name: str, kind: str = "main", folder: str | os.PathLike = "figures",
                 caption: str | None = None) -> dict[str, Path]:
     """Write ``<name>.csv`` (numbers), ``<name>.md`` and ``<name>.tex`` (booktabs) into ``folder``."""
     folder = Path(folder)
     pretty = format_table(df, kind)
     paths = {"csv": atomic_write(folder / f"{name}.csv", lambda tmp: df.to_csv(tmp, index=False))}
-    paths["md"] = atomic_write_text(folder / f"{name}.md", pretty.to_markdown(index=False, disable_numparse=True) + "\n")
+    paths["md"] = atomic_write_text(folder / f"{name}.md", pretty.to_markdown(index=False, disable_numparse=True)
+                                    + "\n" + protocol_note(df))
     n_keys = len(KINDS[kind]["keys"])
     tex = pretty.style.hide(axis="index").to_latex(
         hrules=True, column_format="l" * n_keys + "c" * (pretty.shape[1] - n_keys), caption=caption)

@@ -25,6 +25,7 @@ def test_main_table_layout_and_files(tmp_path):
     back = pd.read_csv(paths["csv"])
     assert back["success_rate_mean"].tolist() == [83.37, 99.8]
     assert "DAROM-GRU" in paths["md"].read_text()
+    assert "over n = 3 evaluation seeds of 10 episodes each; seeds are: re-runs of one model." in paths["md"].read_text()
     tex = paths["tex"].read_text()
     assert r"\toprule" in tex and r"\bottomrule" in tex and r"$\pm$" in tex
 
