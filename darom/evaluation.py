@@ -80,17 +80,8 @@ def load_policy(method: str, run: str | os.PathLike | None, max_delay: int = 20,
     if run is None:
         raise ValueError(f"method {method!r} is learned: pass a training run directory (--run DIR)")
     run = Path(run)
-    cfg_file = run / "config.json"
-    if not cfg_file.exists():
-        raise FileNotFoundError(f"{run} is not a training run (no config.json)")
-    import json
-
-    trained = json.loads(cfg_file.read_text())["method"]["name"]
-    if trained != method:
-        raise ValueError(f"run {run} trained method {trained!r}, not {method!r}")
+    _check_run(method, run)
     path = run / "best_model.zip" if best and (run / "best_model.zip").exists() else run / "model.zip"
-    if not path.exists():
-        raise FileNotFoundError(f"no model in {run}: train it first (missing {path.name})")
     from stable_baselines3 import SAC
 
     return DeterministicActor(SAC.load(path, device="cpu"))
