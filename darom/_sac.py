@@ -111,7 +111,7 @@ def save_checkpoint(model: SAC, run_dir: Path, curves: CurvesCallback) -> None:
     atomic_write_json(ckpt / "checkpoint.json", {"num_timesteps": int(model.num_timesteps)})
 
 
-def _build_model(config: dict[str, Any], env: Any, run_dir: Path, device: str) -> SAC:
+def _build_model(config: dict[str, Any], env: Any, device: str) -> SAC:
     from darom.encoders import policy_kwargs_for
 
     layout = merge_layout(config["method"]["view"], config["max_delay"])
@@ -141,7 +141,7 @@ def run_training(config: dict[str, Any], run_dir: Path, progress_bar: bool = Tru
         rows = pd.read_csv(ckpt / "curves.csv").to_dict("records")
         resumed, resumed_from = True, int(model.num_timesteps)
     else:
-        model = _build_model(config, env, run_dir, device)
+        model = _build_model(config, env, device)
         resumed = False
     model.set_logger(configure(str(run_dir / "logs"), ["log", "csv"]))
     curves = CurvesCallback(rows)

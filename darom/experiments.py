@@ -11,7 +11,6 @@ rerunning a grid only does the missing work. Each job runs in its own process
 """
 from __future__ import annotations
 
-import logging
 import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
@@ -23,7 +22,6 @@ from tqdm.auto import tqdm
 from darom.methods import ABLATION_METHODS, DIFFICULTIES, MAIN_METHODS, get_method
 from darom.presets import get_preset
 
-log = logging.getLogger("darom.experiments")
 DELAY_PROFILE_METHOD = "darom-gru"
 
 
