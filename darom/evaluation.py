@@ -156,17 +156,21 @@ def run_episodes(policy: Any, method: str, difficulty: str, delay_profile: Any, 
     return [by_seed[s] for s in seeds]
 
 
-def summarize(episodes: pd.DataFrame) -> dict[str, dict[str, float]]:
-    """Paper metrics per evaluation seed, then mean and 95% half-width across seeds."""
+def per_seed_metrics(episodes: pd.DataFrame) -> pd.DataFrame:
+    """The paper's metrics of each evaluation seed (one row per ``eval_seed`` of ``episodes.csv``)."""
     per_seed = []
-    for _, g in episodes.groupby("eval_seed"):
-        row = {f"{o}_rate" if o != "no_merge" else "no_merge_rate": 100.0 * float((g["outcome"] == o).mean())
-               for o in OUTCOMES}
+    for seed, g in episodes.groupby("eval_seed"):
+        row = {"eval_seed": int(seed), **{f"{o}_rate": 100.0 * float((g["outcome"] == o).mean()) for o in OUTCOMES}}
         row.update(avg_return=g["return"].mean(), avg_velocity=g["velocity"].mean(), avg_jerk=g["jerk"].mean(),
                    avg_abs_jerk=g["abs_jerk"].mean(), merge_time=g["merge_time"].mean(),
                    safety_overrides=g["safety_overrides"].mean())
         per_seed.append(row)
-    df = pd.DataFrame(per_seed)
+    return pd.DataFrame(per_seed)
+
+
+def summarize(episodes: pd.DataFrame) -> dict[str, dict[str, float]]:
+    """Paper metrics per evaluation seed, then mean and 95% half-width across seeds."""
+    df = per_seed_metrics(episodes)
     n = len(df)
     out = {}
     for key in METRICS + EXTRA_METRICS:

@@ -20,7 +20,7 @@ from typing import Any, Iterable, Sequence
 from tqdm.auto import tqdm
 
 from darom.methods import ABLATION_METHODS, DIFFICULTIES, MAIN_METHODS, get_method
-from darom.presets import get_preset
+from darom.presets import get_preset, table_seeds
 
 DELAY_PROFILE_METHOD = "darom-gru"
 
@@ -37,8 +37,8 @@ def grid(kind: str) -> list[tuple[str, str]]:
 
 
 def training_jobs(kinds: Iterable[str], preset: str) -> list[dict[str, Any]]:
-    """Distinct training runs the given tables need (learned methods x train seeds)."""
-    seeds = get_preset(preset)["train_seeds"]
+    """Distinct training runs the given tables need (learned methods x the protocol's train seeds)."""
+    seeds = table_seeds(get_preset(preset))[0]
     seen, jobs = set(), []
     for kind in kinds:
         for method, difficulty in grid(kind):
@@ -86,14 +86,14 @@ def evaluation_jobs(kind: str, preset: str, out: str | os.PathLike = "runs", pro
                     overrides: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     """The evaluations of a table's grid with its preset's protocol, in grid order.
 
-    With one training seed the preset's ``table_repeats`` evaluation seeds re-run
-    that model (the paper's protocol); with several, each seed has its own run.
+    The preset's ``table_protocol`` (:func:`darom.presets.table_seeds`): every
+    training seed evaluated once, or (the paper's protocol, and any single seed)
+    ``table_repeats`` evaluation seeds re-running the first seed's model.
     """
     from darom.training import resolve_config, run_dir_for
 
     cfg = get_preset(preset)
-    seeds = cfg["train_seeds"]
-    eval_seeds = list(range(cfg["table_repeats"])) if len(seeds) == 1 else list(seeds)
+    seeds, eval_seeds, _ = table_seeds(cfg)
     todo = []
     for method, difficulty in grid(kind):
         runs = [str(run_dir_for(resolve_config(method, difficulty, s, preset, overrides=overrides), out))

@@ -1,5 +1,6 @@
 """Budgets: ``smoke`` (seconds, for tests), ``quick`` (a laptop, the default of
-``run_all.sh``) and ``paper`` (7M steps per agent, for GPUs and clusters).
+``run_all.sh``), ``laptop`` (every table with 3 training seeds, one night on 2
+cores) and ``paper`` (7M steps per agent, for GPUs and clusters).
 
 A preset fixes the SAC hyper-parameters, the training budget, the in-training
 evaluation and the evaluation protocol of the tables. Any key can be
@@ -11,6 +12,24 @@ of reach (REFERENCE: ~64 env steps/s with the flat MLP, ~10 with a GRU), so
 ``quick`` scales the budget down and raises the learning rate to 3e-4, which
 the prototype of this road learned with in ~60k steps undelayed. Both are
 listed in the README's Deviations.
+
+Budget per row. ``timesteps`` is a number (every row) or a dict per
+difficulty (``{"easy": ..., "medium": ..., "hard": ...}``);
+``timesteps_by_method`` maps a method to a number or to a dict per difficulty
+and wins over ``timesteps`` where it says something (:func:`steps_for`). So a
+preset can spend its budget where the paper's claims are (Hard, the rows
+that carry a claim) and keep Easy and Medium cheaper. A run's config holds the
+resolved number only, so a row's run is reused as long as its own budget stays.
+
+Table protocol (``table_protocol``, :func:`table_seeds`): ``"training_seeds"``
+(default) evaluates every training seed once, so each row's interval is over
+training seeds; ``"paper"`` re-runs the first seed's model ``table_repeats``
+times (the paper's "repeated 3 times", which says nothing about training
+variance). With a single training seed both are the paper's protocol.
+
+``quick`` and ``laptop`` budgets are PROVISIONAL placeholders, chosen before
+the learning-curve study of issue 11 and not yet measured end to end: Hard
+gets more steps than Easy and Medium because the claims are checked on Hard.
 """
 from __future__ import annotations
 
@@ -19,7 +38,8 @@ from typing import Any
 
 PRESETS: dict[str, dict[str, Any]] = {
     "smoke": {
-        "timesteps": 300,             # env steps per agent
+        "timesteps": 300,             # env steps per agent: a number, or {difficulty: number}
+        "timesteps_by_method": {},    # method -> number or {difficulty: number}; wins over timesteps
         "sac": {"learning_rate": 3e-4, "batch_size": 32, "buffer_size": 5_000,
                 "learning_starts": 100, "train_freq": 1, "gradient_steps": 1},
         "checkpoint_freq": 200,       # env steps between checkpoints (model + replay buffer)
@@ -27,11 +47,15 @@ PRESETS: dict[str, dict[str, Any]] = {
         "eval_episodes": 0,           # episodes per in-training evaluation
         "train_seeds": [0],           # independent training seeds per (method, difficulty)
         "table_episodes": 2,          # evaluation episodes per seed for the tables
-        "table_repeats": 1,           # evaluation repeats of one model (paper: 3) when one seed
+        "table_repeats": 1,           # evaluation repeats of one model (paper: 3), paper protocol
+        "table_protocol": "training_seeds",  # or "paper": re-runs of the first seed's model
         "env": {"episode_limit_s": 40.0},  # s, shorter episodes keep smoke runs fast
     },
     "quick": {
-        "timesteps": 10_000,
+        # PROVISIONAL (issue 11): Hard carries the claims, so it trains longer; the lead
+        # replaces these numbers with ones read off the learning curves.
+        "timesteps": {"easy": 10_000, "medium": 10_000, "hard": 30_000},
+        "timesteps_by_method": {},
         "sac": {"learning_rate": 3e-4, "batch_size": 128, "buffer_size": 100_000,
                 "learning_starts": 1_000, "train_freq": 1, "gradient_steps": 1},
         "checkpoint_freq": 5_000,
@@ -40,10 +64,12 @@ PRESETS: dict[str, dict[str, Any]] = {
         "train_seeds": [0],
         "table_episodes": 10,
         "table_repeats": 3,
+        "table_protocol": "training_seeds",
         "env": {},
     },
     "paper": {
         "timesteps": 7_000_000,
+        "timesteps_by_method": {},
         "sac": {"learning_rate": 3e-5, "batch_size": 512, "buffer_size": 1_000_000,
                 "learning_starts": 100, "train_freq": 1, "gradient_steps": 1},
         "checkpoint_freq": 100_000,
@@ -52,9 +78,17 @@ PRESETS: dict[str, dict[str, Any]] = {
         "train_seeds": [0],
         "table_episodes": 500,
         "table_repeats": 3,
+        "table_protocol": "paper",
         "env": {},
     },
 }
+# Every table with 3 training seeds and >= 100 evaluation episodes per row (3 x 34), resumable (runs and
+# evaluations are cached, checkpoints every 5k steps), meant to finish in one night on 2 cores. Its SAC
+# settings are quick's. PROVISIONAL budget (issue 11): not yet measured end to end.
+PRESETS["laptop"] = {**copy.deepcopy(PRESETS["quick"]),
+                     "timesteps": {"easy": 10_000, "medium": 10_000, "hard": 40_000},
+                     "train_seeds": [0, 1, 2], "table_episodes": 34, "table_protocol": "training_seeds"}
+PROTOCOLS = ("training_seeds", "paper")
 
 
 def get_preset(name: str) -> dict[str, Any]:
@@ -62,6 +96,52 @@ def get_preset(name: str) -> dict[str, Any]:
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; allowed presets: {', '.join(PRESETS)}")
     return copy.deepcopy(PRESETS[name])
+
+
+def _steps(value: Any, difficulty: str, where: str) -> int | None:
+    if isinstance(value, dict):
+        unknown = set(value) - {"easy", "medium", "hard"}
+        if unknown:
+            raise ValueError(f"{where} has unknown difficulty {sorted(unknown)[0]!r}; allowed: easy, medium, hard")
+        value = value.get(difficulty)
+        if value is None:
+            return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or int(value) != value or value <= 0:
+        raise ValueError(f"{where} must be a positive integer or a dict of them per difficulty, got {value!r}")
+    return int(value)
+
+
+def steps_for(config: dict[str, Any], method: str, difficulty: str) -> int:
+    """Env steps of one row: ``timesteps_by_method[method]`` (a number, or its entry
+    for ``difficulty``) if given, else ``timesteps`` (a number, or its entry for
+    ``difficulty``, which must then exist). ``ValueError`` on a malformed budget."""
+    by_method = config.get("timesteps_by_method") or {}
+    if not isinstance(by_method, dict):
+        raise ValueError(f"timesteps_by_method must be a dict method -> steps, got {by_method!r}")
+    if method in by_method:
+        steps = _steps(by_method[method], difficulty, f"timesteps_by_method[{method!r}]")
+        if steps is not None:
+            return steps
+    steps = _steps(config["timesteps"], difficulty, "timesteps")
+    if steps is None:
+        raise ValueError(f"timesteps has no entry for difficulty {difficulty!r}; give easy, medium and hard")
+    return steps
+
+
+def table_seeds(config: dict[str, Any]) -> tuple[list[int], list[int], str]:
+    """(training seeds the tables need, evaluation seeds, protocol) of a preset config.
+
+    ``training_seeds`` with several seeds: every training seed is evaluated once
+    (evaluation seed = training seed). ``paper``, or a single training seed: the
+    first seed's model is re-run ``table_repeats`` times (evaluation seeds 0..n-1).
+    """
+    protocol = config.get("table_protocol", "training_seeds")
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"unknown table_protocol {protocol!r}; allowed: {', '.join(PROTOCOLS)}")
+    seeds = [int(s) for s in config["train_seeds"]]
+    if protocol == "paper" or len(seeds) == 1:
+        return seeds[:1], list(range(int(config["table_repeats"]))), "paper"
+    return seeds, seeds, "training_seeds"
 
 
 def apply_overrides(config: dict[str, Any], overrides: dict[str, Any] | None) -> dict[str, Any]:

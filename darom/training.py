@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 
 from darom.methods import check_difficulty, get_method
-from darom.presets import apply_overrides, get_preset, parse_set
+from darom.presets import apply_overrides, get_preset, parse_set, steps_for
 from darom.utils import atomic_write, atomic_write_json, config_hash
 
 DEFAULT_OUT = Path(os.environ.get("DAROM_RUNS", "runs"))
@@ -43,8 +43,9 @@ def resolve_config(method: str, difficulty: str = "hard", seed: int = 0, preset:
     :param method: a name of :data:`darom.methods.METHODS` that is learned
     :param difficulty: ``"easy"``, ``"medium"`` or ``"hard"``
     :param seed: training seed (SAC, the environment's traffic and delays)
-    :param preset: ``"smoke"``, ``"quick"`` or ``"paper"``
-    :param timesteps: env steps; ``None`` takes the preset's
+    :param preset: a name of :data:`darom.presets.PRESETS`
+    :param timesteps: env steps; ``None`` takes the preset's for this method and
+        difficulty (:func:`darom.presets.steps_for`)
     :param delay_profile: training delay profile (the paper: uniform)
     :param max_delay: Ω_max in steps
     :param overrides: preset keys to change, e.g. ``{"sac.batch_size": 256}``
@@ -59,8 +60,9 @@ def resolve_config(method: str, difficulty: str = "hard", seed: int = 0, preset:
     if timesteps is not None:
         if int(timesteps) <= 0:
             raise ValueError(f"timesteps must be positive, got {timesteps!r}")
-        cfg["timesteps"] = int(timesteps)
-    cfg.pop("train_seeds", None), cfg.pop("table_episodes", None), cfg.pop("table_repeats", None)
+    cfg["timesteps"] = int(timesteps) if timesteps is not None else steps_for(cfg, method, difficulty)
+    for key in ("train_seeds", "table_episodes", "table_repeats", "table_protocol", "timesteps_by_method"):
+        cfg.pop(key, None)
     return {"method": m.to_dict(), "difficulty": difficulty, "seed": int(seed), "preset": preset,
             "delay_profile": delay_profile, "max_delay": int(max_delay), **cfg}
 
@@ -117,7 +119,7 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--difficulty", default="hard", help="easy, medium or hard")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--timesteps", type=int, default=None, help="env steps (default: the preset's)")
-    p.add_argument("--preset", default="quick", help="smoke, quick or paper")
+    p.add_argument("--preset", default="quick", help="smoke, quick, laptop or paper")
     p.add_argument("--delay-profile", default="uniform")
     p.add_argument("--max-delay", type=int, default=20, help="Ω_max in steps")
     p.add_argument("--out", default=None, help="root folder of runs (default ./runs)")

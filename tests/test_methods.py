@@ -40,14 +40,84 @@ def test_drl_ormoc_trains_on_its_own_reward_weights():
 
 
 def test_presets_scale_the_budget_and_paper_is_the_papers():
-    assert set(PRESETS) == {"smoke", "quick", "paper"}
+    from darom.presets import steps_for
+
+    assert set(PRESETS) == {"smoke", "quick", "laptop", "paper"}
     paper = get_preset("paper")
     assert paper["timesteps"] == 7_000_000
     assert paper["sac"]["learning_rate"] == 3e-5 and paper["sac"]["batch_size"] == 512
     assert paper["eval_freq"] == 100_000 and paper["eval_episodes"] == 51 and paper["table_episodes"] == 500
-    assert get_preset("smoke")["timesteps"] < get_preset("quick")["timesteps"] < paper["timesteps"]
-    with pytest.raises(ValueError, match="unknown preset 'laptop'"):
-        get_preset("laptop")
+    for d in ("easy", "medium", "hard"):
+        budgets = [steps_for(get_preset(p), "darom-gru", d) for p in ("smoke", "quick", "laptop", "paper")]
+        assert budgets == sorted(budgets) and len(set(budgets)) >= 3, (d, budgets)
+    with pytest.raises(ValueError, match="unknown preset 'huge'"):
+        get_preset("huge")
+
+
+def test_quick_and_laptop_spend_more_on_hard_and_laptop_has_three_seeds_and_100_episodes():
+    from darom.presets import steps_for, table_seeds
+
+    for name in ("quick", "laptop"):
+        cfg = get_preset(name)
+        assert steps_for(cfg, "darom-gru", "hard") > steps_for(cfg, "darom-gru", "easy")
+        assert steps_for(cfg, "no-encoder", "medium") == steps_for(cfg, "darom-gru", "medium")
+    laptop = get_preset("laptop")
+    train, evals, protocol = table_seeds(laptop)
+    assert train == evals == [0, 1, 2] and protocol == "training_seeds"
+    assert laptop["table_episodes"] * len(evals) >= 100
+    assert laptop["sac"] == get_preset("quick")["sac"]  # laptop only adds seeds, episodes and steps
+
+
+def test_steps_for_resolves_method_then_difficulty_and_rejects_bad_budgets():
+    from darom.presets import steps_for
+
+    cfg = {"timesteps": {"easy": 10, "medium": 20, "hard": 30},
+           "timesteps_by_method": {"darom-gru": {"hard": 99}, "no-encoder": 7}}
+    assert steps_for(cfg, "darom-gru", "hard") == 99
+    assert steps_for(cfg, "darom-gru", "easy") == 10  # no entry for easy: falls back to timesteps
+    assert steps_for(cfg, "no-encoder", "medium") == 7
+    assert steps_for(cfg, "darom-mlp", "medium") == 20
+    assert steps_for({"timesteps": 5}, "darom-mlp", "hard") == 5
+    for bad, match in [({"timesteps": {"easy": 1}}, "no entry for difficulty 'hard'"),
+                       ({"timesteps": {"hard": 1, "extreme": 2}}, "unknown difficulty 'extreme'"),
+                       ({"timesteps": -3}, "positive integer"), ({"timesteps": 2.5}, "positive integer"),
+                       ({"timesteps": 1, "timesteps_by_method": {"darom-mlp": "lots"}}, "positive integer")]:
+        with pytest.raises(ValueError, match=match):
+            steps_for(bad, "darom-mlp", "hard")
+
+
+def test_table_protocol_paper_reruns_one_model_and_rejects_unknown():
+    from darom.presets import table_seeds
+
+    cfg = {"train_seeds": [4, 5, 6], "table_repeats": 3, "table_protocol": "paper"}
+    assert table_seeds(cfg) == ([4], [0, 1, 2], "paper")
+    assert table_seeds({**cfg, "table_protocol": "training_seeds"}) == ([4, 5, 6], [4, 5, 6], "training_seeds")
+    assert table_seeds({**cfg, "train_seeds": [4], "table_protocol": "training_seeds"}) == ([4], [0, 1, 2], "paper")
+    with pytest.raises(ValueError, match="unknown table_protocol 'bootstrap'; allowed: training_seeds, paper"):
+        table_seeds({**cfg, "table_protocol": "bootstrap"})
+
+
+def test_resolved_runs_hold_one_number_and_the_grid_follows_the_protocol(tmp_path):
+    from darom.experiments import evaluation_jobs, training_jobs
+    from darom.training import resolve_config
+
+    cfg = resolve_config("darom-gru", "hard", 0, "laptop", overrides={"timesteps_by_method.darom-gru": 1234})
+    assert cfg["timesteps"] == 1234 and "timesteps_by_method" not in cfg and "table_protocol" not in cfg
+    assert resolve_config("darom-gru", "easy", 0, "laptop")["timesteps"] == get_preset("laptop")["timesteps"]["easy"]
+    jobs = training_jobs(["ablation"], "laptop")
+    assert sorted({j["seed"] for j in jobs}) == [0, 1, 2] and len(jobs) == 5 * 3
+    ev = evaluation_jobs("ablation", "laptop", tmp_path)
+    assert all(j["seeds"] == [0, 1, 2] and len(j["run"]) == 3 and j["episodes"] == 34 for j in ev)
+    # the paper's protocol, selectable: one model, table_repeats re-runs
+    import darom.presets as presets
+
+    presets.PRESETS["_paper_protocol"] = {**get_preset("laptop"), "table_protocol": "paper"}
+    try:
+        ev = evaluation_jobs("ablation", "_paper_protocol", tmp_path)
+        assert all(j["seeds"] == [0, 1, 2] and isinstance(j["run"], str) and "/s0-" in j["run"] for j in ev)
+        assert {j["seed"] for j in training_jobs(["ablation"], "_paper_protocol")} == {0}
+    finally:
+        del presets.PRESETS["_paper_protocol"]
 
 
 def test_overrides_merge_nested_and_reject_unknown_keys():
