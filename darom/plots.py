@@ -169,3 +169,40 @@ def fig_reward_components(steps: pd.DataFrame, weights: Mapping[str, float], pat
     axes[1].set_xlabel("simulated time (s)")
     fig.tight_layout()
     return save_figure(fig, paths)
+
+
+def fig_reliable(iqm: pd.DataFrame, poi: pd.DataFrame, paths: Iterable[str | os.PathLike],
+                 title: str | None = None) -> list[Path]:
+    """rliable's view of one difficulty: left, the IQM of the run scores (success rate, %)
+    per method with its stratified-bootstrap 95 % interval; right, P(DAROM-GRU > Y) per
+    method Y with its interval (drawn by ``rliable.plot_utils``), 0.5 marked.
+
+    :param iqm: :func:`darom.stats.iqm_estimates` output
+    :param poi: :func:`darom.stats.improvement_probabilities` output
+    """
+    from rliable import plot_utils
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 0.45 * max(len(iqm), len(poi)) + 1.8),
+                                      gridspec_kw={"width_ratios": [1, 1.2]})
+    colors = sns.color_palette("colorblind", len(iqm))
+    y = np.arange(len(iqm))
+    left.barh(y, iqm["iqm_high"] - iqm["iqm_low"], left=iqm["iqm_low"], height=0.6, color=colors, alpha=0.75)
+    left.vlines(iqm["iqm"], y - 0.3, y + 0.3, color="black", lw=1.5)
+    left.set_yticks(y, [f"{lab} (n={n})" for lab, n in zip(iqm["label"], iqm["n_runs"])])
+    left.set_xlim(-2, 102)
+    left.set_xlabel("IQM of success rate over runs (%)")
+    left.set_title("IQM, 95 % stratified-bootstrap CI")
+    left.invert_yaxis()
+    probs = {f"{a},{b}": p for a, b, p in zip(poi["label_x"], poi["label_y"], poi["probability"])}
+    intervals = {f"{a},{b}": np.array([lo, hi]) for a, b, lo, hi in
+                 zip(poi["label_x"], poi["label_y"], poi["probability_low"], poi["probability_high"])}
+    if probs:
+        plot_utils.plot_probability_of_improvement(probs, intervals, ax=right, xlabel="P(DAROM-GRU > Y)",
+                                                   left_ylabel="X", right_ylabel="Y", ticklabelsize="small",
+                                                   labelsize="small")
+        right.axvline(0.5, color="0.3", ls="--", lw=1)
+    right.set_title("probability of improvement (success rate)")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return save_figure(fig, paths)
