@@ -30,12 +30,25 @@ KINDS: dict[str, dict[str, Any]] = {
 }
 
 
-def summaries_frame(summaries: Iterable[dict[str, Any]]) -> pd.DataFrame:
-    """One numeric row per evaluation summary (see :func:`darom.evaluation.evaluate`)."""
+def summaries_frame(summaries: Iterable[dict[str, Any]], preset: str | None = None) -> pd.DataFrame:
+    """One numeric row per evaluation summary (see :func:`darom.evaluation.evaluate`).
+
+    :param preset: when given, each row also records it (``preset``) and its training
+        budget (``timesteps``, env steps per agent; empty for the MPC), so that a table
+        says which budget produced it (:mod:`darom.report` reads them)
+    """
+    from darom.methods import get_method
+    from darom.presets import get_preset, steps_for
+
+    cfg = get_preset(preset) if preset is not None else None
     rows = []
     for s in summaries:
         row = {k: s.get(k) for k in ("method", "label", "difficulty", "delay_profile", "n_episodes",
                                       "n_seeds", "protocol")}
+        if cfg is not None:
+            row["preset"] = preset
+            row["timesteps"] = steps_for(cfg, s["method"], s["difficulty"]) if get_method(s["method"]).learned \
+                else None
         for metric in HEADERS:
             row[f"{metric}_mean"] = s[metric]["mean"]
             row[f"{metric}_ci95"] = s[metric]["ci95"]

@@ -59,3 +59,14 @@ def test_write_frame_writes_three_formats(tmp_path):
 
     paths = write_frame(pd.DataFrame({"t": [1, 2], "omega_t": [0, 1]}), "example", tmp_path)
     assert set(paths) == {"csv", "md", "tex"} and r"\toprule" in paths["tex"].read_text()
+
+
+def test_summaries_frame_records_the_preset_and_each_rows_budget():
+    from darom.presets import get_preset
+
+    df = summaries_frame([_summary("mpc", "MPC", "hard", 80.0), _summary("darom-gru", "DAROM-GRU", "hard", 99.0),
+                          _summary("darom-gru", "DAROM-GRU", "easy", 99.0)], preset="quick")
+    steps = get_preset("quick")["timesteps"]
+    assert df["preset"].tolist() == ["quick"] * 3
+    assert math.isnan(df["timesteps"][0]) and df["timesteps"][1:].tolist() == [steps["hard"], steps["easy"]]
+    assert "preset" not in summaries_frame([_summary("mpc", "MPC", "hard", 80.0)]).columns
