@@ -110,6 +110,9 @@ def build_parser() -> argparse.ArgumentParser:
         s = sub.add_parser("evaluate", help="evaluate a method with the paper's protocol")
         add_evaluate_arguments(s)
         _COMMANDS["evaluate"] = _cmd_evaluate
+    from darom.report import register_commands
+
+    register_commands(sub, _COMMANDS)  # report, claims, publish-notebooks
     return p
 
 

@@ -1,0 +1,71 @@
+"""The README's results blocks are generated from the committed tables: regenerating
+changes nothing, a changed table changes the README, bad input is a clear error."""
+import shutil
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from darom import cli
+from darom.claims import claims_markdown, check_claims
+from darom.report import replace_block, update_readme
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def copy(tmp_path):
+    shutil.copy(ROOT / "README.md", tmp_path / "README.md")
+    shutil.copytree(ROOT / "figures", tmp_path / "figures")
+    if (ROOT / "docs" / "tutorials").exists():
+        shutil.copytree(ROOT / "docs" / "tutorials", tmp_path / "docs" / "tutorials")
+    return tmp_path
+
+
+def _update(d, **kw):
+    return update_readme(d / "README.md", d / "figures", "quick", d / "docs" / "tutorials", **kw)
+
+
+def test_committed_readme_is_what_the_committed_tables_generate(copy):
+    assert _update(copy) is False
+    assert (copy / "README.md").read_text() == (ROOT / "README.md").read_text()
+    assert (ROOT / "figures" / "table_claims.md").read_text() == claims_markdown(check_claims(ROOT / "figures"))
+
+
+def test_a_changed_table_changes_the_readme_and_only_between_markers(copy):
+    path = copy / "figures" / "table_main_results.csv"
+    df = pd.read_csv(path)
+    hard_gru = (df["method"] == "darom-gru") & (df["difficulty"] == "hard")
+    df.loc[hard_gru, "success_rate_mean"] = 42.125
+    df.to_csv(path, index=False)
+    before = (copy / "README.md").read_text()
+    assert _update(copy) is True
+    after = (copy / "README.md").read_text()
+    assert "42.12 ±" in after and "42.12 ±" not in before
+    assert "| main | DAROM-GRU, Hard | 42.1 / 99.8 |" in after  # the paper-gap block follows too
+    outside = lambda t: t.split("<!-- results:start -->")[0] + t.split("<!-- paper-gap:end -->")[1]  # noqa: E731
+    assert outside(after) == outside(before)
+    assert _update(copy) is False  # and a second run is a no-op
+
+
+def test_replace_block_needs_its_markers():
+    assert replace_block("a\n<!-- x:start -->\nold\n<!-- x:end -->\nb", "x", "new") == \
+        "a\n<!-- x:start -->\nnew\n<!-- x:end -->\nb"
+    with pytest.raises(ValueError, match="exactly one <!-- x:start -->"):
+        replace_block("no markers", "x", "new")
+
+
+def test_tables_of_another_preset_are_refused(copy):
+    path = copy / "figures" / "table_ablation.csv"
+    pd.read_csv(path).assign(preset="laptop", timesteps=40_000).to_csv(path, index=False)
+    with pytest.raises(ValueError, match="table_ablation.csv comes from preset laptop, not 'quick'"):
+        _update(copy)
+
+
+def test_cli_errors_are_one_line(copy, capsys):
+    assert cli.main(["report", "--preset", "huge", "--readme", str(copy / "README.md")]) == 2
+    assert "error: unknown preset 'huge'" in capsys.readouterr().err
+    assert cli.main(["claims", "--figures", str(copy / "nope")]) == 2
+    assert "error: figures folder" in capsys.readouterr().err
+    assert cli.main(["claims", "--figures", str(copy / "figures"), "--json"]) == 0
+    assert '"claim 1": "inconclusive"' in capsys.readouterr().out
