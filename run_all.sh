@@ -2,13 +2,16 @@
 # DAROM main job: executes the notebooks with papermill and produces every
 # figure and table of the paper's experiments.
 #
-#   ./run_all.sh [--preset smoke|quick|paper] [--jobs N]
+#   ./run_all.sh [--preset smoke|quick|laptop|paper] [--jobs N]
 #
-# quick (default) finishes in about 2 hours on 2 cores; smoke in minutes;
-# paper is the paper's budget (7M steps per agent: GPUs and clusters).
+# quick (default) is meant to finish within 2 hours on 2 cores; smoke in minutes;
+# laptop (3 training seeds, every table) in one night; paper is the paper's
+# budget (7M steps per agent: GPUs and clusters).
 # Resumable: training runs and evaluations are cached under runs/ by config
 # hash, so a second run skips the work already done (an interrupted training
-# resumes from its last checkpoint). Executed notebooks go to outputs/<preset>/.
+# resumes from its last checkpoint). Executed notebooks go to outputs/<preset>/;
+# at the end they are published (made small) to docs/tutorials/, the claims are
+# checked (figures/table_claims.md) and the README's results blocks regenerated.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 preset=quick
@@ -19,12 +22,12 @@ while [ $# -gt 0 ]; do
     --preset=*) preset="${1#*=}"; shift ;;
     --jobs) jobs="${2:?--jobs needs a value}"; shift 2 ;;
     --jobs=*) jobs="${1#*=}"; shift ;;
-    -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
-    *) echo "run_all.sh: unknown option '$1' (allowed: --preset smoke|quick|paper, --jobs N)" >&2; exit 2 ;;
+    -h|--help) sed -n '2,14p' "$0"; exit 0 ;;
+    *) echo "run_all.sh: unknown option '$1' (allowed: --preset smoke|quick|laptop|paper, --jobs N)" >&2; exit 2 ;;
   esac
 done
-case "$preset" in smoke|quick|paper) ;; *)
-  echo "run_all.sh: unknown preset '$preset' (allowed: smoke, quick, paper)" >&2; exit 2 ;;
+case "$preset" in smoke|quick|laptop|paper) ;; *)
+  echo "run_all.sh: unknown preset '$preset' (allowed: smoke, quick, laptop, paper)" >&2; exit 2 ;;
 esac
 if ! [[ "$jobs" =~ ^[1-9][0-9]*$ ]]; then
   echo "run_all.sh: --jobs must be a positive integer, got '$jobs'" >&2; exit 2
@@ -57,11 +60,18 @@ run_nb 02_training -p METHOD darom-gru -p DIFFICULTY hard -p PRESET "$preset" -p
 run_nb 04_ablations -p PRESET "$preset" -p JOBS "$jobs" -p RUNS_DIR "$runs"
 run_nb 05_delay_profiles -p PRESET "$preset" -p JOBS "$jobs" -p RUNS_DIR "$runs"
 
-echo "[run_all] $(date +%H:%M:%S) done. Executed notebooks: $out/"
+# publish the executed notebooks, check the claims, regenerate the README's results blocks (smoke: under $out)
+if [ "$preset" = smoke ]; then readme="$out/README.md"; tutorials="$out/tutorials"; cp "$root/README.md" "$readme"
+else readme="$root/README.md"; tutorials="$root/docs/tutorials"; fi
+"$py" -m darom publish-notebooks "$out" "$tutorials" >/dev/null
+"$py" -m darom report --preset "$preset" --figures "$figures" --readme "$readme" --tutorials "$tutorials"
+
+echo "[run_all] $(date +%H:%M:%S) done. Executed notebooks: $out/ (published: $tutorials/)"
 echo "[run_all] figures and tables:"
 for f in fig_scenario.png fig_delay_profiles.png fig_main_performance.png fig_main_performance.pdf \
          fig_ablation_hard.png fig_ablation_hard.pdf table_augmented_state_example.md \
-         table_main_results.md table_ablation.md table_delay_profiles.md episode_scripted.gif episode_mpc.gif; do
+         table_main_results.md table_ablation.md table_delay_profiles.md episode_scripted.gif episode_mpc.gif \
+         fig_reliable_hard.png table_probability_of_improvement.md table_claims.md; do
   if [ -f "$figures/$f" ]; then echo "  $figures/$f"; else echo "  MISSING $figures/$f"; fi
 done
 echo "[run_all] (each table also as .csv and .tex beside its .md)"

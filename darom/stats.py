@@ -162,6 +162,7 @@ def write_reliable(scores: pd.DataFrame, folder: str | os.PathLike, difficulty: 
     ``fig_reliable_<difficulty>.png`` from per-run scores (the main grid's)."""
     from darom.plots import fig_reliable
     from darom.tables import write_frame
+    from darom.utils import atomic_write
 
     folder = Path(folder)
     iqm = iqm_estimates(scores, difficulty, reps=reps, seed=seed)
@@ -169,9 +170,25 @@ def write_reliable(scores: pd.DataFrame, folder: str | os.PathLike, difficulty: 
     protocol = "; ".join(sorted(set(scores.loc[scores["difficulty"] == difficulty, "protocol"])))
     paths = {f"iqm_{k}": p for k, p in write_frame(iqm.round(3), f"table_iqm_{difficulty}", folder,
                                                    caption=f"IQM of success rate (%), {difficulty}").items()}
+    pretty = pd.DataFrame({"X": poi["label_x"], "Y": poi["label_y"],
+                           "runs X / Y": [f"{a} / {b}" for a, b in zip(poi["n_runs_x"], poi["n_runs_y"])],
+                           "P(X > Y)": poi["probability"].round(3),
+                           "95 % CI": [f"[{lo:.3f}, {hi:.3f}]" for lo, hi in
+                                       zip(poi["probability_low"], poi["probability_high"])]})
     paths.update({f"poi_{k}": p for k, p in write_frame(
-        poi.round(3), "table_probability_of_improvement", folder,
+        pretty, "table_probability_of_improvement", folder,
         caption=f"Probability of improvement of DAROM-GRU, success rate, {difficulty}").items()})
+    paths["poi_csv"] = atomic_write(folder / "table_probability_of_improvement.csv",
+                                    lambda tmp: poi.round(4).to_csv(tmp, index=False))
     paths["fig"] = fig_reliable(iqm, poi, [folder / f"fig_reliable_{difficulty}.png"],
                                 title=f"{difficulty.title()}, success rate per run; runs are: {protocol}")[0]
     return paths
+
+
+def write_scores(scores: pd.DataFrame, kind: str, folder: str | os.PathLike) -> Path:
+    """Write a grid's per-run scores as ``run_scores_<kind>.csv`` (small; the evidence behind
+    the rliable tables and figure)."""
+    from darom.utils import atomic_write
+
+    return atomic_write(Path(folder) / f"run_scores_{kind}.csv",
+                        lambda tmp: scores.round(4).to_csv(tmp, index=False))

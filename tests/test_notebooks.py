@@ -5,6 +5,7 @@ import json
 from pathlib import Path
 
 import matplotlib.image as mpimg
+import pandas as pd
 import papermill as pm
 import pytest
 
@@ -66,6 +67,46 @@ def test_main_results_cover_every_method_and_difficulty(executed):
     _check_rates(rows)
 
 
+def test_claims_verdicts_are_printed_and_written(executed):
+    from darom.claims import INCONCLUSIVE, NOT_REPRODUCED, REPRODUCED
+
+    verdicts = {**_numbers(executed, "03_main_results")["claims"], **_numbers(executed, "04_ablations")["claims"]}
+    last = _numbers(executed, "05_delay_profiles")["claims"]
+    assert set(last) == {"1", "2", "3", "4", "5"} and set(last.values()) <= {REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE}
+    assert all(last[k] == INCONCLUSIVE for k in last)  # smoke: one training seed, so no verdict either way
+    assert verdicts["2"] == last["2"]
+    md = (executed["figures"] / "table_claims.md").read_text()
+    assert md.count("| inconclusive ") == 5 and "precondition failed" in md
+    nb = (executed["executed"] / "03_main_results.ipynb").read_text()
+    assert "DAROM-GRU merges in nearly every episode" in nb and "table_probability_of_improvement" in nb
+    scores = pd.read_csv(executed["figures"] / "run_scores_main.csv")
+    assert len(scores) == len(MAIN_METHODS) * len(DIFFICULTIES) and scores["success_rate"].between(0, 100).all()
+    poi = pd.read_csv(executed["figures"] / "table_probability_of_improvement.csv")
+    assert set(poi["method_y"]) == set(MAIN_METHODS) - {"darom-gru"}
+    assert poi["probability_low"].le(poi["probability"]).all() and poi["probability"].le(poi["probability_high"]).all()
+
+
+def test_publish_and_report_on_the_executed_notebooks(executed, tmp_path):
+    import shutil
+
+    import nbformat
+
+    from darom.report import update_readme
+    from darom.tutorials import publish_notebooks
+
+    published = publish_notebooks(executed["executed"], tmp_path / "tutorials")
+    assert [p.name for p in published] == [f"{n}.ipynb" for n in ORDER]
+    for p in published:
+        nbformat.validate(nbformat.read(p, as_version=4))
+    fig = nbformat.read(tmp_path / "tutorials" / "03_main_results.ipynb", as_version=4)
+    assert any("image/png" in o.get("data", {}) for c in fig.cells if c.cell_type == "code" for o in c.outputs)
+    shutil.copy(NOTEBOOKS.parent / "README.md", tmp_path / "README.md")
+    assert update_readme(tmp_path / "README.md", executed["figures"], "smoke", tmp_path / "tutorials") is True
+    text = (tmp_path / "README.md").read_text()
+    assert "[03 · Main results](tutorials/03_main_results.ipynb)" in text
+    assert "`./run_all.sh --preset smoke`, notebook `04_ablations`" in text and "SAC steps per agent: Easy 300" in text
+
+
 def test_ablation_and_delay_profile_tables(executed):
     rows = _numbers(executed, "04_ablations")["rows"]
     assert {r["method"] for r in rows} == {"delayed-only", "delayed-delay", "delayed-actions", "linear-predictor",
@@ -77,7 +118,8 @@ def test_ablation_and_delay_profile_tables(executed):
 
 
 @pytest.mark.parametrize("name", ["fig_scenario.png", "fig_delay_profiles.png", "fig_main_performance.png",
-                                  "fig_ablation_hard.png", "fig_toy_pendulum.png", "fig_reward_components.png"])
+                                  "fig_ablation_hard.png", "fig_toy_pendulum.png", "fig_reward_components.png",
+                                  "fig_reliable_hard.png"])
 def test_figures_are_real_images(executed, name):
     image = mpimg.imread(executed["figures"] / name)
     assert image.shape[0] > 100 and image.shape[1] > 100
@@ -85,7 +127,7 @@ def test_figures_are_real_images(executed, name):
 
 
 @pytest.mark.parametrize("stem", ["table_augmented_state_example", "table_main_results", "table_ablation",
-                                  "table_delay_profiles"])
+                                  "table_delay_profiles", "table_probability_of_improvement", "table_iqm_hard"])
 def test_tables_exist_in_three_formats(executed, stem):
     for ext in ("csv", "md", "tex"):
         assert (executed["figures"] / f"{stem}.{ext}").stat().st_size > 50
