@@ -1,9 +1,17 @@
 """The SB3 side of training: model construction, learning curves, checkpoints
 (model + replay buffer) and resumption, in-training evaluation keeping the
 best model. :func:`darom.training.train` is the public entry point.
+
+The learner is SB3's ``SAC`` or :class:`darom.fast_sac.FastSAC` (config
+``sac.trainer``, "sb3" or "fast"). With ``n_envs`` > 1, experience comes from
+``n_envs`` env worker processes (SB3 ``SubprocVecEnv``, one libsumo each) and
+``gradient_steps`` is multiplied by ``n_envs`` (SB3 collects ``train_freq``
+steps in every env before each update), so the updates per env step stay
+what the config says.
 """
 from __future__ import annotations
 
+import functools
 import os
 from pathlib import Path
 from typing import Any
@@ -37,23 +45,27 @@ class CurvesCallback(BaseCallback):
         super().__init__()
         self.rows: list[dict[str, Any]] = list(rows or [])
         self._losses: dict[str, float] = {k: float("nan") for k in _LOSS_KEYS}
-        self._darom_return = 0.0
-        self._train_return = 0.0
+        self._darom_return: np.ndarray = np.zeros(1)  # per env worker
+        self._train_return: np.ndarray = np.zeros(1)
 
     def _on_step(self) -> bool:
         values = self.model.logger.name_to_value
         for key, logged in _LOSS_KEYS.items():
             if logged in values:
                 self._losses[key] = float(values[logged])
-        info = self.locals["infos"][0]
-        self._darom_return += darom_reward(info.get("rewards", {}))
-        self._train_return += float(self.locals["rewards"][0])
-        if self.locals["dones"][0]:
-            outcome = info.get("outcome", "no_merge")
-            self.rows.append({"env_steps": self.num_timesteps, "episode": len(self.rows) + 1,
-                              "episode_return": self._darom_return, "train_return": self._train_return,
-                              "success": float(outcome == "success"), "outcome": outcome, **self._losses})
-            self._darom_return = self._train_return = 0.0
+        infos, rewards, dones = self.locals["infos"], self.locals["rewards"], self.locals["dones"]
+        if len(self._darom_return) != len(infos):
+            self._darom_return, self._train_return = np.zeros(len(infos)), np.zeros(len(infos))
+        for i, info in enumerate(infos):
+            self._darom_return[i] += darom_reward(info.get("rewards", {}))
+            self._train_return[i] += float(rewards[i])
+            if dones[i]:
+                outcome = info.get("outcome", "no_merge")
+                self.rows.append({"env_steps": self.num_timesteps, "episode": len(self.rows) + 1,
+                                  "episode_return": float(self._darom_return[i]),
+                                  "train_return": float(self._train_return[i]),
+                                  "success": float(outcome == "success"), "outcome": outcome, **self._losses})
+                self._darom_return[i] = self._train_return[i] = 0.0
         return True
 
     def frame(self) -> pd.DataFrame:
@@ -72,10 +84,10 @@ class CheckpointAndEval(BaseCallback):
         self.evals: list[dict[str, float]] = []
 
     def _on_step(self) -> bool:
-        n = self.num_timesteps
-        if self.config["checkpoint_freq"] and n % self.config["checkpoint_freq"] == 0:
+        n, step = self.num_timesteps, self.training_env.num_envs  # env steps now and in this call
+        if _crossed(n, step, self.config["checkpoint_freq"]):
             save_checkpoint(self.model, self.run_dir, self.curves)
-        if self.config["eval_freq"] and self.config["eval_episodes"] and n % self.config["eval_freq"] == 0:
+        if self.config["eval_episodes"] and _crossed(n, step, self.config["eval_freq"]):
             self._evaluate()
         return True
 
@@ -100,6 +112,12 @@ class CheckpointAndEval(BaseCallback):
             _save_model(self.model, self.run_dir / "best_model.zip")
 
 
+def _crossed(n: int, step: int, freq: int) -> bool:
+    """Whether the env step count passed a multiple of ``freq`` in the last ``step`` steps
+    (once per multiple, also when ``n_envs`` workers add several steps at a time)."""
+    return bool(freq) and n // freq > (n - step) // freq
+
+
 def save_checkpoint(model: SAC, run_dir: Path, curves: CurvesCallback) -> None:
     """Write ``checkpoint/``: replay buffer and curves first, the model, then
     ``checkpoint.json`` last so a half-written checkpoint is never resumed."""
@@ -111,12 +129,45 @@ def save_checkpoint(model: SAC, run_dir: Path, curves: CurvesCallback) -> None:
     atomic_write_json(ckpt / "checkpoint.json", {"num_timesteps": int(model.num_timesteps)})
 
 
+def sac_kwargs(config: dict[str, Any]) -> tuple[str, dict[str, Any]]:
+    """(trainer, keyword arguments of SAC) of a run config: ``sac`` without ``trainer``, and
+    ``gradient_steps`` times ``n_envs`` so that the updates per env step stay the config's."""
+    kwargs = dict(config["sac"])
+    trainer = kwargs.pop("trainer", "sb3")
+    n_envs = int(config.get("n_envs", 1))
+    if n_envs > 1 and int(kwargs.get("gradient_steps", 1)) > 0:
+        kwargs["gradient_steps"] = int(kwargs.get("gradient_steps", 1)) * n_envs
+    return trainer, kwargs
+
+
 def _build_model(config: dict[str, Any], env: Any, device: str) -> SAC:
     from darom.encoders import policy_kwargs_for
+    from darom.fast_sac import sac_class
 
     layout = merge_layout(config["method"]["view"], config["max_delay"])
-    return SAC("MlpPolicy", env, seed=config["seed"], device=device, verbose=0,
-               policy_kwargs=policy_kwargs_for(config["method"]["encoder"], layout), **config["sac"])
+    trainer, kwargs = sac_kwargs(config)
+    return sac_class(trainer)("MlpPolicy", env, seed=config["seed"], device=device, verbose=0,
+                              policy_kwargs=policy_kwargs_for(config["method"]["encoder"], layout), **kwargs)
+
+
+def _monitored_env(method: str, difficulty: str, delay_profile: Any, max_delay: int,
+                   env_config: dict[str, Any]) -> Any:
+    """One training env (the method's stack with its training reward) in a Monitor."""
+    from stable_baselines3.common.monitor import Monitor
+
+    return Monitor(make_env(method, difficulty, delay_profile, max_delay, env_config, train_reward=True))
+
+
+def make_training_env(config: dict[str, Any]) -> Any:
+    """The training env of a config: one env in this process, or ``n_envs`` worker processes."""
+    make = functools.partial(_monitored_env, config["method"]["name"], config["difficulty"],
+                             config["delay_profile"], config["max_delay"], config["env"])
+    n_envs = int(config.get("n_envs", 1))
+    if n_envs == 1:
+        return make()
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    return SubprocVecEnv([make] * n_envs)
 
 
 def run_training(config: dict[str, Any], run_dir: Path, progress_bar: bool = True,
@@ -127,16 +178,16 @@ def run_training(config: dict[str, Any], run_dir: Path, progress_bar: bool = Tru
         "num_timesteps": env steps at the end}``
     """
     import torch
-    from stable_baselines3.common.monitor import Monitor
+
+    from darom.fast_sac import sac_class
 
     torch.set_num_threads(int(config.get("torch_threads", 1)))
-    env = Monitor(make_env(config["method"]["name"], config["difficulty"], config["delay_profile"],
-                           config["max_delay"], config["env"], train_reward=True))
+    env = make_training_env(config)
     ckpt = run_dir / "checkpoint"
     rows: list[dict[str, Any]] = []
     resumed_from = 0
     if (ckpt / "checkpoint.json").exists():
-        model = SAC.load(ckpt / "model.zip", env=env, device=device)
+        model = sac_class(sac_kwargs(config)[0]).load(ckpt / "model.zip", env=env, device=device)
         model.load_replay_buffer(ckpt / "replay_buffer.pkl")
         rows = pd.read_csv(ckpt / "curves.csv").to_dict("records")
         resumed, resumed_from = True, int(model.num_timesteps)

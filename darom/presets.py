@@ -21,7 +21,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     "smoke": {
         "timesteps": 300,             # env steps per agent
         "sac": {"learning_rate": 3e-4, "batch_size": 32, "buffer_size": 5_000,
-                "learning_starts": 100, "train_freq": 1, "gradient_steps": 1},
+                "learning_starts": 100, "train_freq": 1, "gradient_steps": 1,
+                "trainer": "fast"},   # "fast" (darom.fast_sac.FastSAC, same math) or "sb3"
+        "n_envs": 1,                  # env worker processes feeding the learner (1: in-process)
         "checkpoint_freq": 200,       # env steps between checkpoints (model + replay buffer)
         "eval_freq": 0,               # env steps between in-training evaluations (0: off)
         "eval_episodes": 0,           # episodes per in-training evaluation
@@ -33,7 +35,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     "quick": {
         "timesteps": 10_000,
         "sac": {"learning_rate": 3e-4, "batch_size": 128, "buffer_size": 100_000,
-                "learning_starts": 1_000, "train_freq": 1, "gradient_steps": 1},
+                "learning_starts": 1_000, "train_freq": 1, "gradient_steps": 1,
+                "trainer": "fast"},
+        "n_envs": 1,
         "checkpoint_freq": 5_000,
         "eval_freq": 0,
         "eval_episodes": 0,
@@ -45,7 +49,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": {
         "timesteps": 7_000_000,
         "sac": {"learning_rate": 3e-5, "batch_size": 512, "buffer_size": 1_000_000,
-                "learning_starts": 100, "train_freq": 1, "gradient_steps": 1},
+                "learning_starts": 100, "train_freq": 1, "gradient_steps": 1,
+                "trainer": "fast"},
+        "n_envs": 1,
         "checkpoint_freq": 100_000,
         "eval_freq": 100_000,
         "eval_episodes": 51,

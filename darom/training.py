@@ -10,8 +10,9 @@ A run is a pure function of its resolved config. Its directory
 - ``curves.csv``: per training episode: env steps, DAROM return, success,
   critic loss, actor loss, entropy coefficient (the learning-curve figures);
 - ``logs/``: SB3's human-readable ``log.txt`` and ``progress.csv``;
-- ``checkpoint/``: model + replay buffer every ``checkpoint_freq`` steps;
-  a rerun of an interrupted run resumes from there;
+- ``checkpoint/``: model + replay buffer every ``checkpoint_freq`` steps
+  (the buffer, 1.09 GB for the paper preset, is written once per checkpoint,
+  never more often); a rerun of an interrupted run resumes from there;
 - ``done.json``: written last; a run with it is reused, never retrained.
 
 Every file is written atomically (temp file, then rename).
@@ -61,6 +62,12 @@ def resolve_config(method: str, difficulty: str = "hard", seed: int = 0, preset:
             raise ValueError(f"timesteps must be positive, got {timesteps!r}")
         cfg["timesteps"] = int(timesteps)
     cfg.pop("train_seeds", None), cfg.pop("table_episodes", None), cfg.pop("table_repeats", None)
+    from darom.fast_sac import check_trainer
+
+    check_trainer(cfg["sac"].get("trainer", "sb3"))
+    n_envs = cfg.get("n_envs", 1)
+    if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
+        raise ValueError(f"n_envs must be an integer >= 1 (env worker processes), got {n_envs!r}")
     return {"method": m.to_dict(), "difficulty": difficulty, "seed": int(seed), "preset": preset,
             "delay_profile": delay_profile, "max_delay": int(max_delay), **cfg}
 
@@ -86,8 +93,17 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
 
     :param out: root folder of runs (default ``$DAROM_RUNS`` or ``./runs``)
     :param progress_bar: show SB3's progress bar
-    :param device: torch device for SB3 (``"auto"`` uses a GPU when there is one)
+    :param device: torch device for SB3 (``"auto"`` uses a GPU when there is one;
+        ``"cuda"`` without a GPU is a ``ValueError`` before anything is written)
+
+    The config's ``sac.trainer`` picks SB3's own ``SAC.train`` (``"sb3"``) or
+    :class:`darom.fast_sac.FastSAC` (``"fast"``, the presets' default: same
+    math, faster); ``n_envs`` > 1 collects experience in that many env worker
+    processes (see :func:`darom._sac.run_training`).
     """
+    from darom.fast_sac import check_device
+
+    check_device(device)
     config = resolve_config(method, difficulty, seed, preset, timesteps, delay_profile, max_delay, overrides)
     run_dir = run_dir_for(config, out)
     if is_done(run_dir):

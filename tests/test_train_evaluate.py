@@ -39,6 +39,46 @@ def test_smoke_training_saves_a_reloadable_model_and_curves(method, runs):
     assert (run_dir / "logs" / "log.txt").exists()
 
 
+def test_smoke_training_uses_the_fast_trainer_one_update_per_env_step(runs):
+    run_dir = train("darom-gru", "easy", seed=0, preset="smoke", out=runs, progress_bar=False)
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["sac"]["trainer"] == "fast" and config["n_envs"] == 1
+    model = SAC.load(run_dir / "model.zip")
+    assert model.gradient_steps == 1 and model.num_timesteps == 300
+    assert model._n_updates == 300 - config["sac"]["learning_starts"]
+    sb3 = resolve_config("darom-gru", "easy", 0, "smoke", overrides={"sac.trainer": "sb3"})
+    assert run_dir_for(sb3, runs) != run_dir  # the trainer is part of the run's hash
+
+
+def test_parallel_collection_keeps_updates_per_env_step(runs, monkeypatch):
+    saves = []
+    original = _sac.save_checkpoint
+    monkeypatch.setattr(_sac, "save_checkpoint", lambda m, d, c: (saves.append(m.num_timesteps), original(m, d, c)))
+    run_dir = train("darom-mlp", "easy", seed=1, preset="smoke", out=runs, progress_bar=False,
+                    overrides={"n_envs": 2, "env": {"episode_limit_s": 20.0}})
+    model = SAC.load(run_dir / "model.zip")
+    assert model.n_envs == 2 and model.gradient_steps == 2
+    learning_starts = json.loads((run_dir / "config.json").read_text())["sac"]["learning_starts"]
+    # SB3 adds 2 env steps per collection step; each update call does 2 gradient steps
+    assert abs(model._n_updates - (model.num_timesteps - learning_starts)) <= 2
+    assert saves == [200]  # one checkpoint (and one replay-buffer write) per checkpoint_freq
+    curves = pd.read_csv(run_dir / "curves.csv")
+    assert len(curves) >= 2 and curves["env_steps"].is_monotonic_increasing
+
+
+def test_cuda_without_a_gpu_fails_before_writing(runs):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    proc = subprocess.run([sys.executable, "-m", "darom", "train", "--method", "darom-gru", "--preset", "smoke",
+                           "--difficulty", "easy", "--seed", "7", "--device", "cuda", "--out", str(runs)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.startswith("error:") and "no CUDA GPU" in proc.stderr
+    assert not list((runs / "darom-gru" / "easy").glob("s7-*"))  # nothing written
+
+
 def test_asking_again_reuses_the_run(runs):
     first = train("darom-gru", "easy", seed=0, preset="smoke", out=runs, progress_bar=False)
     stamp = (first / "model.zip").stat().st_mtime_ns
@@ -117,6 +157,9 @@ def test_bad_input_gets_clear_errors(runs):
     (["evaluate", "--method", "darom-gru", "--run", "/nonexistent/run"], "not a training run"),
     (["train", "--method", "darom-gru", "--difficulty", "extreme"], "unknown difficulty 'extreme'"),
     (["bench", "gpu"], "unknown bench target 'gpu'"),
+    (["train", "--method", "darom-gru", "--set", "sac.trainer=jax"], "allowed: sb3, fast"),
+    (["train", "--method", "darom-gru", "--set", "n_envs=0"], "n_envs must be an integer >= 1"),
+    (["train", "--method", "darom-gru", "--device", "tpu"], "unknown device 'tpu'"),
 ])
 def test_cli_bad_input_exits_non_zero_without_a_traceback(args, message):
     proc = subprocess.run([sys.executable, "-m", "darom", *args], capture_output=True, text=True, timeout=120)

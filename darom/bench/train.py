@@ -1,19 +1,26 @@
-"""``python -m darom bench train``: SAC training speed per Delay-Aware Encoder.
+"""``python -m darom bench train``: stock SB3 SAC against the fast trainer, per encoder.
 
-Measures env steps per second of stock SB3 SAC (one gradient step per env
-step, batch 512, the paper's learning rate 3e-5, one torch thread, CPU) with
-each encoder in front of actor and critics, on a dummy environment whose
-observation is the 134-value full-view augmented state x_t = (o_t, u_t, ω_t)
-(Ω_max = 20). The dummy env costs next to nothing, so the figures are the
-learner's cost; the real merge env adds its own (see ``bench env``). Its
-states look like real ones where the encoders care: a random number of
-neighbour rows then all-zero padding rows, ω_t ~ U{0..Ω_max} and u_t zero for
-i >= ω_t (the GRU skips the zero part, the Transformer masks padding rows).
+For each Delay-Aware Encoder (none, mlp, gru, transformer) and each batch
+size (the paper's 512 and the quick preset's), one process trains, one after
+the other and from the same initial weights, stock SB3 SAC (SB3's own
+``SAC.train``; ``sac.trainer = "sb3"``) and :class:`darom.fast_sac.FastSAC`
+(``"fast"``), one gradient step per env step, learning rate 3e-5, one torch
+thread, and reports env steps per second of each and their ratio
+``speedup = fast / stock``. Both use the encoders of :mod:`darom.encoders`
+(the zero-skipping GRU cell loop was the fastest CPU kernel measured, so the
+fast side keeps it). ``max_param_diff`` is the largest absolute difference of
+any policy parameter after ``--equal-steps`` (default 5) gradient steps of
+both from the same weights, batch and random draws: float32 rounding, not a
+different algorithm.
 
-The baseline "none" (SB3's FlattenExtractor, the paper's No Encoder) runs in
-the same call; ``ratio_vs_none`` is each encoder's speed over that baseline.
-Use ``--steps 300`` for a quick figure (the CLI default, 3000, takes minutes
-per encoder for the GRU).
+The environment is a dummy whose flat state x_t = (o_t, u_t, ω_t)
+(134 values, Ω_max = 20) looks like a real one where the encoders care: a
+random number of neighbour rows then all-zero padding rows, and ω_t from the
+real delay process, i.e. the delay layer's own channel
+(:class:`darom.delay.channel.DelayChannel`) fed with d_t from the training
+profile (uniform U{0..20}): ω_t is the age of the freshest arrived state,
+mean about 4.4 steps, not U{0..20} (mean 10). u_t is zero for i >= ω_t. The
+env costs next to nothing, so the figures are the learner's cost.
 """
 from __future__ import annotations
 
@@ -25,9 +32,12 @@ import gymnasium as gym
 import numpy as np
 
 from darom import spec
+from darom.delay.channel import DelayChannel
 from darom.delay.layout import AugmentedLayout
+from darom.delay.profiles import delay_streams, draw_delay, make_profile
 
 BENCH_ENCODERS: tuple[str, ...] = ("none", "mlp", "gru", "transformer")
+BATCH_SIZES: tuple[int, ...] = (512, 128)  # paper, quick preset
 MAX_DELAY: int = 20  # Ω_max (steps)
 EPISODE_STEPS: int = 200
 
@@ -35,24 +45,34 @@ EPISODE_STEPS: int = 200
 class DummyAugmentedEnv(gym.Env):
     """Cheap env emitting plausible flat augmented states x_t of ``layout`` (reward 0).
 
+    ω_t comes from the delay layer's channel fed with d_t of ``profile``.
+
     :param layout: layout of x_t (view, Ω_max, o_t shape)
-    :param seed: seed of the state generator
+    :param seed: seed of the state generator and the delays
+    :param profile: delay profile of d_t (a name of ``darom.delay.PROFILES``)
     """
 
     metadata: dict[str, Any] = {"render_modes": []}
 
-    def __init__(self, layout: AugmentedLayout, seed: int = 0) -> None:
+    def __init__(self, layout: AugmentedLayout, seed: int = 0, profile: str = "uniform") -> None:
         self.layout = layout
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (layout.size,), dtype=np.float32)
         self.action_space = gym.spaces.Box(spec.ACTION_LOW, spec.ACTION_HIGH, dtype=np.float32)
+        self._profile = make_profile(profile, layout.max_delay)
+        self._seed(seed)
+
+    def _seed(self, seed: int) -> None:
         self._rng = np.random.default_rng(seed)
+        self._delay_rng = delay_streams(seed, 1)[0]
+        self._profile.reset(self._delay_rng)
+        self._channel = DelayChannel(self.layout.max_delay)
+        self._channel.reset(np.zeros(0))
         self._t = 0
 
-    def _state(self) -> np.ndarray:
+    def _state(self, omega: int) -> np.ndarray:
         lay, rng = self.layout, self._rng
         o = rng.normal(size=lay.obs_shape).astype(np.float32)
         o[1 + int(rng.integers(0, spec.N_NEIGHBOURS + 1)):] = 0.0  # padding rows
-        omega = int(rng.integers(0, lay.max_delay + 1))
         u = rng.uniform(-5, 5, (lay.buffer_len, lay.action_dim)).astype(np.float32)
         u[omega:] = 0.0
         return lay.join(o, u if lay.has_actions else None, float(omega) if lay.has_delay else None)
@@ -61,75 +81,136 @@ class DummyAugmentedEnv(gym.Env):
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         if seed is not None:
-            self._rng = np.random.default_rng(seed)
+            self._seed(seed)
+        self._channel.reset(np.zeros(0))
         self._t = 0
-        return self._state(), {}
+        return self._state(0), {}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         self._t += 1
-        return self._state(), 0.0, False, self._t >= EPISODE_STEPS, {}
+        packet = self._channel.step(np.zeros(0), draw_delay(self._profile, self._delay_rng, self.layout.max_delay))
+        omega = self._channel.t - packet.index
+        return self._state(omega), 0.0, False, self._t >= EPISODE_STEPS, {"omega": omega}
 
 
-def sac_steps_per_second(encoder: str, steps: int, batch_size: int = 512,
-                         learning_starts: int = 100, seed: int = 0) -> tuple[float, float]:
-    """Env steps/s of SAC training with ``encoder`` (timed after a warm-up of learning_starts + 10 steps).
+def _model(trainer: str, encoder: str, batch_size: int, buffer_size: int, learning_starts: int,
+           seed: int, device: str, fast_options: dict[str, bool] | None = None) -> Any:
+    from darom.encoders import policy_kwargs_for
+    from darom.fast_sac import sac_class
 
-    :return: (steps per wall-clock second, steps per CPU second of this process);
-        the second is less disturbed by other processes on a shared machine
+    layout = AugmentedLayout(spec.OBS_SHAPE, 2, MAX_DELAY, "full")
+    extra = {"fast_options": fast_options} if fast_options else {}
+    return sac_class(trainer)("MlpPolicy", DummyAugmentedEnv(layout, seed=seed), learning_rate=3e-5,
+                              batch_size=batch_size, learning_starts=learning_starts,
+                              buffer_size=buffer_size, seed=seed, device=device, verbose=0,
+                              policy_kwargs=policy_kwargs_for(encoder, layout), **extra)
 
-    :param encoder: a name in ``darom.encoders.ENCODERS``
-    :param steps: timed env steps N (one gradient step each)
-    :param batch_size: SAC batch size (paper: 512)
+
+def max_param_diff(encoder: str, batch_size: int, steps: int = 5, seed: int = 0, device: str = "cpu") -> float:
+    """Largest |θ_fast - θ_stock| over all policy parameters after ``steps`` gradient
+    steps of both trainers from the same weights, replay buffer and random draws."""
+    import torch
+    from stable_baselines3.common.logger import configure
+
+    stock = _model("sb3", encoder, batch_size, 1_000, max(batch_size, 100), seed, device)
+    stock.learn(max(batch_size, 100))  # fills the buffer; no update yet
+    fast = _model("fast", encoder, batch_size, 1_000, max(batch_size, 100), seed, device)
+    fast.set_parameters(stock.get_parameters(), exact_match=True)
+    fast.replay_buffer = stock.replay_buffer
+    fast.set_logger(configure(None, [""]))
+    for model in (stock, fast):
+        torch.manual_seed(seed + 1), np.random.seed(seed + 1)
+        model.train(steps, batch_size)
+    a, b = stock.policy.state_dict(), fast.policy.state_dict()
+    return max(float((a[k] - b[k]).abs().max()) for k in a)
+
+
+def steps_per_second(models: dict[str, Any], steps: int, learning_starts: int = 100,
+                     rounds: int = 3, device: str = "cpu") -> dict[str, tuple[float, float]]:
+    """Env steps/s of each SAC model, timed in alternating rounds so that a load change on
+    a shared machine hits all models alike (after a warm-up of learning_starts + 10 steps).
+
+    :param models: name -> SB3 model (one gradient step per env step)
+    :param steps: timed env steps per model N (split over the rounds)
     :param learning_starts: untimed steps before learning starts
-    :param seed: seed of env and learner
+    :param rounds: alternating rounds
+    :param device: torch device (synchronized around each timing)
+    :return: name -> (steps per wall-clock second, steps per CPU second of this process)
     """
-    from stable_baselines3 import SAC
-
-    from darom.encoders import check_encoder, policy_kwargs_for
-
-    check_encoder(encoder)
     if steps < 1:
         raise ValueError(f"steps must be >= 1, got {steps}")
-    layout = AugmentedLayout(spec.OBS_SHAPE, 2, MAX_DELAY, "full")
-    env = DummyAugmentedEnv(layout, seed=seed)
-    model = SAC("MlpPolicy", env, learning_rate=3e-5, batch_size=batch_size,
-                learning_starts=learning_starts, buffer_size=max(10_000, learning_starts + steps + 20),
-                seed=seed, device="cpu", verbose=0, policy_kwargs=policy_kwargs_for(encoder, layout))
-    model.learn(learning_starts + 10)  # fill the buffer, first updates
-    wall, cpu = time.perf_counter(), time.process_time()
-    model.learn(steps, reset_num_timesteps=False)
-    return steps / (time.perf_counter() - wall), steps / (time.process_time() - cpu)
+    for model in models.values():
+        model.learn(learning_starts + 10)  # fill the buffer, first updates
+    wall = dict.fromkeys(models, 0.0)
+    cpu = dict.fromkeys(models, 0.0)
+    chunks = [steps // rounds + (1 if r < steps % rounds else 0) for r in range(rounds)]
+    for chunk in (c for c in chunks if c):
+        for name, model in models.items():
+            _sync(device)
+            w, c = time.perf_counter(), time.process_time()
+            model.learn(chunk, reset_num_timesteps=False)
+            _sync(device)
+            wall[name] += time.perf_counter() - w
+            cpu[name] += time.process_time() - c
+    return {name: (steps / wall[name], steps / cpu[name]) for name in models}
+
+
+def _sync(device: str) -> None:
+    import torch
+
+    if str(device).startswith("cuda"):
+        torch.cuda.synchronize()
 
 
 def bench(args: argparse.Namespace) -> dict[str, Any]:
-    """SAC env steps/s per encoder and the ratio to "none", on one torch thread
-    (wall clock, and per CPU second of this process).
+    """Stock and fast SAC env steps/s per encoder and batch size, on one torch thread.
 
-    :param args: ``steps`` (timed env steps per encoder, default 300), ``seed``;
-        optional ``encoders`` (list), ``batch_size`` (512), ``learning_starts`` (100)
+    :param args: ``steps`` (timed env steps per measurement, default 300), ``seed``,
+        ``device`` (cpu or cuda); optional ``encoders`` (list), ``batch_sizes`` (512, 128),
+        ``learning_starts`` (100), ``equal_steps`` (5), ``ablate`` (also time the fast trainer
+        with each of :data:`darom.fast_sac.FAST_OPTIONS` switched off alone)
     """
     import torch
 
+    from darom.fast_sac import FAST_OPTIONS, check_device
+
     steps = int(getattr(args, "steps", None) or 300)
     seed = int(getattr(args, "seed", 0) or 0)
+    device = check_device(getattr(args, "device", None) or "cpu", allow_auto=False)
     encoders = list(getattr(args, "encoders", None) or BENCH_ENCODERS)
-    if "none" not in encoders:
-        encoders.insert(0, "none")  # the baseline always runs in the same call
-    batch_size = int(getattr(args, "batch_size", 512))
+    batch_sizes = [int(b) for b in (getattr(args, "batch_sizes", None) or BATCH_SIZES)]
     learning_starts = int(getattr(args, "learning_starts", 100))
+    equal_steps = int(getattr(args, "equal_steps", 5))
+    ablate = bool(getattr(args, "ablate", False))
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
+    out: dict[str, Any] = {"steps": steps, "device": device, "torch_threads": 1, "batch_sizes": batch_sizes,
+                           "obs_size": AugmentedLayout(spec.OBS_SHAPE, 2, MAX_DELAY, "full").size}
+    if device == "cuda":
+        out["gpu"] = torch.cuda.get_device_name(0)
     try:
-        speed = {e: sac_steps_per_second(e, steps, batch_size, learning_starts, seed) for e in encoders}
+        for batch in batch_sizes:
+            rows = {}
+            for enc in encoders:
+                models = {t: _model(t, enc, batch, max(10_000, learning_starts + steps + 20), learning_starts,
+                                    seed, device) for t in ("sb3", "fast")}
+                if ablate:
+                    for option in FAST_OPTIONS:
+                        models[f"fast_without_{option}"] = _model(
+                            "fast", enc, batch, max(10_000, learning_starts + steps + 20), learning_starts,
+                            seed, device, {option: False})
+                speed = steps_per_second(models, steps, learning_starts, device=device)
+                (stock, stock_cpu), (fast, fast_cpu) = speed["sb3"], speed["fast"]
+                rows[enc] = {"stock_steps_per_s": round(stock, 2), "fast_steps_per_s": round(fast, 2),
+                             "speedup": round(fast / stock, 3),
+                             "stock_steps_per_cpu_s": round(stock_cpu, 2), "fast_steps_per_cpu_s": round(fast_cpu, 2),
+                             "cpu_speedup": round(fast_cpu / stock_cpu, 3),
+                             "max_param_diff": max_param_diff(enc, batch, equal_steps, seed, device)}
+                for name, (w, c) in speed.items():
+                    if name.startswith("fast_without_"):
+                        rows[enc][f"{name}_speedup"] = round(w / stock, 3)
+                        rows[enc][f"{name}_cpu_speedup"] = round(c / stock_cpu, 3)
+            out[f"batch_{batch}"] = rows
     finally:
         torch.set_num_threads(threads)
-    wall = {e: v[0] for e, v in speed.items()}
-    cpu = {e: v[1] for e, v in speed.items()}
-    return {
-        "steps": steps, "batch_size": batch_size, "torch_threads": 1,
-        "obs_size": AugmentedLayout(spec.OBS_SHAPE, 2, MAX_DELAY, "full").size,
-        "steps_per_s": {e: round(v, 2) for e, v in wall.items()},
-        "ratio_vs_none": {e: round(v / wall["none"], 3) for e, v in wall.items()},
-        "steps_per_cpu_s": {e: round(v, 2) for e, v in cpu.items()},
-        "cpu_ratio_vs_none": {e: round(v / cpu["none"], 3) for e, v in cpu.items()},
-    }
+    return out

@@ -1,0 +1,132 @@
+"""The fast SAC trainer (darom.fast_sac) against stock SB3 SAC: same losses and same
+parameters after equal gradient steps from equal weights, batch and random draws,
+for every encoder; fast-trained models are plain SB3 models."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import SAC
+from stable_baselines3.common.logger import configure
+
+from darom import spec
+from darom.bench.train import DummyAugmentedEnv
+from darom.delay.layout import AugmentedLayout
+from darom.encoders import ENCODERS, policy_kwargs_for
+from darom.fast_sac import FAST_OPTIONS, FastSAC, check_trainer, sac_class, twin_q
+
+LAYOUT = AugmentedLayout(spec.OBS_SHAPE, 2, 20, "full")
+BATCH = 64
+LOSSES = ("train/critic_loss", "train/actor_loss", "train/ent_coef", "train/ent_coef_loss")
+
+
+def _pair(encoder: str, share: bool = False, fast_options: dict | None = None, **sac_kwargs):
+    """A stock SAC with a filled buffer and a FastSAC with the same weights and buffer."""
+    th.set_num_threads(1)
+    kwargs = dict(policy_kwargs={**policy_kwargs_for(encoder, LAYOUT), "share_features_extractor": share},
+                  batch_size=BATCH, learning_starts=150, buffer_size=500, seed=0, device="cpu",
+                  learning_rate=3e-4, **sac_kwargs)
+    stock = SAC("MlpPolicy", DummyAugmentedEnv(LAYOUT, seed=0), **kwargs)
+    stock.learn(150)  # fills the replay buffer (ω_t from the real delay process); no update yet
+    fast = FastSAC("MlpPolicy", DummyAugmentedEnv(LAYOUT, seed=0), fast_options=fast_options, **kwargs)
+    fast.set_parameters(stock.get_parameters(), exact_match=True)
+    fast.replay_buffer = stock.replay_buffer
+    fast.set_logger(configure(None, [""]))
+    return stock, fast
+
+
+def _step(model: SAC, gradient_steps: int) -> dict[str, float]:
+    th.manual_seed(123), np.random.seed(123)  # the same batch indices and the same actor draws
+    model.train(gradient_steps, BATCH)
+    return {k: model.logger.name_to_value[k] for k in LOSSES if k in model.logger.name_to_value}
+
+
+def _params(model: SAC) -> dict[str, th.Tensor]:
+    out = {k: v.detach().clone() for k, v in model.policy.state_dict().items()}
+    if model.log_ent_coef is not None:
+        out["log_ent_coef"] = model.log_ent_coef.detach().clone()
+    return out
+
+
+def _assert_same_step(stock: SAC, fast: SAC, gradient_steps: int = 1) -> None:
+    before = _params(stock)
+    assert all(th.equal(before[k], v) for k, v in _params(fast).items())
+    stock_losses, fast_losses = _step(stock, gradient_steps), _step(fast, gradient_steps)
+    assert set(stock_losses) == set(fast_losses) and "train/critic_loss" in stock_losses
+    for key in stock_losses:
+        assert fast_losses[key] == pytest.approx(stock_losses[key], rel=1e-5, abs=1e-7), key
+    after_stock, after_fast = _params(stock), _params(fast)
+    moved = [k for k in after_stock if not th.equal(after_stock[k], before[k])]
+    assert any("actor" in k for k in moved) and any(k.startswith("critic.") for k in moved)
+    assert any(k.startswith("critic_target.") for k in moved) and "log_ent_coef" in moved
+    for key in after_stock:
+        # the update Δθ agrees to 1e-5 relative of the parameter tensor's scale (Adam's first
+        # steps are ±lr wherever the gradient is non-zero, so elementwise tolerance on tiny
+        # gradients would test rounding, not math)
+        scale = float(after_stock[key].abs().max()) + 1e-8
+        diff = float((after_fast[key] - after_stock[key]).abs().max())
+        assert diff <= 1e-5 * scale, (key, diff, scale)
+
+
+@pytest.mark.parametrize("encoder", ENCODERS)
+def test_one_fast_step_equals_one_sb3_step(encoder):
+    _assert_same_step(*_pair(encoder))
+
+
+@pytest.mark.parametrize("encoder", ["none", "gru"])
+def test_equal_with_a_shared_features_extractor(encoder):
+    _assert_same_step(*_pair(encoder, share=True))
+
+
+def test_equal_over_several_steps_and_a_sparser_target_update():
+    stock, fast = _pair("mlp", target_update_interval=2)
+    _assert_same_step(stock, fast, gradient_steps=3)
+
+
+@pytest.mark.parametrize("option", FAST_OPTIONS)
+def test_each_option_alone_keeps_the_math(option):
+    _assert_same_step(*_pair("gru", fast_options={option: False}))
+
+
+def test_a_wrong_update_is_caught():
+    stock, fast = _pair("none")
+    fast.tau = stock.tau * 2  # a different target update must not pass as equal
+    _step(stock, 2), _step(fast, 2)
+    a, b = _params(stock), _params(fast)
+    assert any(float((a[k] - b[k]).abs().max()) > 1e-5 * float(a[k].abs().max()) for k in a
+               if k.startswith("critic_target."))
+
+
+def test_twin_q_matches_sb3_critic():
+    stock, _ = _pair("mlp")
+    critic = stock.critic
+    obs = th.as_tensor(stock.replay_buffer.observations[:32, 0])
+    actions = th.rand(32, 2) * 2 - 1
+    features = critic.extract_features(obs, critic.features_extractor)
+    expected = th.cat(critic(obs, actions), dim=1)
+    th.testing.assert_close(twin_q(critic, features, actions), expected, rtol=1e-5, atol=1e-6)
+    th.testing.assert_close(twin_q(critic, features, actions, constant_critic=True), expected,
+                            rtol=1e-5, atol=1e-6)
+
+
+def test_fast_model_saves_loads_and_keeps_training(tmp_path):
+    _, fast = _pair("gru")
+    fast.learn(20, reset_num_timesteps=False)  # real learn(): callbacks, logger, buffer
+    fast.save(tmp_path / "m.zip")
+    obs = fast.replay_buffer.observations[:5, 0]
+    loaded = SAC.load(tmp_path / "m.zip", device="cpu")
+    assert type(loaded) is SAC
+    assert np.array_equal(loaded.predict(obs, deterministic=True)[0], fast.predict(obs, deterministic=True)[0])
+    again = FastSAC.load(tmp_path / "m.zip", env=DummyAugmentedEnv(LAYOUT), device="cpu")
+    assert again.actor.optimizer.param_groups[0]["fused"] is True
+    assert again.actor.optimizer.state_dict()["state"].keys() == fast.actor.optimizer.state_dict()["state"].keys()
+    again.learn(5, reset_num_timesteps=False)
+    assert again.num_timesteps == fast.num_timesteps + 5
+
+
+def test_trainer_names():
+    assert sac_class("sb3") is SAC and sac_class("fast") is FastSAC and check_trainer("fast") == "fast"
+    with pytest.raises(ValueError, match="allowed: sb3, fast"):
+        check_trainer("jax")
+    with pytest.raises(ValueError, match="allowed: critic_ensemble"):
+        FastSAC("MlpPolicy", DummyAugmentedEnv(LAYOUT), fast_options={"warp": True})
