@@ -12,9 +12,10 @@ equal batch it gives the same losses and parameters up to float32 rounding
 (``tests/test_fast_sac.py``). What it does differently, each measured by
 ``python -m darom bench train``:
 
-- **twin critics as one ensemble**: both Q networks (and both target Q
-  networks) of SB3's ``ContinuousCritic`` run as one batched matmul per layer
-  (first layer: the two weight matrices side by side; deeper layers: ``bmm``);
+- **twin critics as one ensemble** (on a GPU; on the CPU it measured slower):
+  both Q networks (and both target Q networks) of SB3's ``ContinuousCritic``
+  run as one batched matmul per layer (first layer: the two weight matrices
+  side by side; deeper layers: ``bmm``);
 - **critic features for the actor loss without gradient**: SB3 runs the
   critic's features extractor on s with gradient for the actor loss and
   throws the critic's gradients away (``critic.optimizer.zero_grad()`` comes
@@ -155,8 +156,8 @@ def _fused_adam(optimizer: th.optim.Optimizer) -> th.optim.Optimizer:
     return optimizer
 
 
-FAST_OPTIONS: dict[str, bool] = {
-    "critic_ensemble": True,  # twin critics as one batched matmul per layer
+FAST_OPTIONS: dict[str, bool | None] = {
+    "critic_ensemble": None,  # twin critics as one batched matmul per layer; None: on a GPU only
     "constant_critic_in_actor_loss": True,  # critic features and weights without gradient in the actor loss
     "fused_adam": True,  # Adam(fused=True)
 }
@@ -167,10 +168,13 @@ class FastSAC(SAC):
 
     Constructor and ``load`` as :class:`stable_baselines3.SAC`, plus:
 
-    :param fast_options: switch single ideas off (keys of :data:`FAST_OPTIONS`),
-        e.g. ``{"critic_ensemble": False}``, to measure each one
+    :param fast_options: switch single ideas on or off (keys of :data:`FAST_OPTIONS`),
+        e.g. ``{"fused_adam": False}``, to measure each one
         (``python -m darom bench train --ablate``); the Polyak update and the
-        one host sync per ``train()`` call are always on
+        one host sync per ``train()`` call are always on. Measured on the 2-core
+        CPU the critic ensemble was slower (stacking the weights copies them
+        each call and ``bmm`` ran no faster than two ``addmm``), so by default
+        it is on only on a GPU, where it saves kernel launches
 
     A model saved by it is a plain SB3 SAC model.
     """
@@ -187,7 +191,9 @@ class FastSAC(SAC):
         self._fuse_optimizers()
 
     def _option(self, name: str) -> bool:
-        return bool(getattr(self, "fast_options", FAST_OPTIONS).get(name, FAST_OPTIONS[name]))
+        """Whether an idea of :data:`FAST_OPTIONS` is on (``None``: on a GPU only)."""
+        value = getattr(self, "fast_options", FAST_OPTIONS).get(name, FAST_OPTIONS[name])
+        return self.device.type == "cuda" if value is None else bool(value)
 
     def _q(self, critic: ContinuousCritic, features: th.Tensor, actions: th.Tensor,
            constant_critic: bool = False) -> th.Tensor:

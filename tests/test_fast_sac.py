@@ -20,10 +20,12 @@ BATCH = 64
 LOSSES = ("train/critic_loss", "train/actor_loss", "train/ent_coef", "train/ent_coef_loss")
 
 
-def _pair(encoder: str, share: bool = False, fast_options: dict | None = None, **sac_kwargs):
+def _pair(encoder: str, share: bool = False, fast_options: dict | None = None, policy_extra: dict | None = None,
+          **sac_kwargs):
     """A stock SAC with a filled buffer and a FastSAC with the same weights and buffer."""
     th.set_num_threads(1)
-    kwargs = dict(policy_kwargs={**policy_kwargs_for(encoder, LAYOUT), "share_features_extractor": share},
+    kwargs = dict(policy_kwargs={**policy_kwargs_for(encoder, LAYOUT), "share_features_extractor": share,
+                                 **(policy_extra or {})},
                   batch_size=BATCH, learning_starts=150, buffer_size=500, seed=0, device="cpu",
                   learning_rate=3e-4, **sac_kwargs)
     stock = SAC("MlpPolicy", DummyAugmentedEnv(LAYOUT, seed=0), **kwargs)
@@ -48,7 +50,7 @@ def _params(model: SAC) -> dict[str, th.Tensor]:
     return out
 
 
-def _assert_same_step(stock: SAC, fast: SAC, gradient_steps: int = 1) -> None:
+def _assert_same_step(stock: SAC, fast: SAC, gradient_steps: int = 1, lr_slack: float = 1e-3) -> None:
     before = _params(stock)
     assert all(th.equal(before[k], v) for k, v in _params(fast).items())
     stock_losses, fast_losses = _step(stock, gradient_steps), _step(fast, gradient_steps)
@@ -59,13 +61,14 @@ def _assert_same_step(stock: SAC, fast: SAC, gradient_steps: int = 1) -> None:
     moved = [k for k in after_stock if not th.equal(after_stock[k], before[k])]
     assert any("actor" in k for k in moved) and any(k.startswith("critic.") for k in moved)
     assert any(k.startswith("critic_target.") for k in moved) and "log_ent_coef" in moved
+    lr = stock.lr_schedule(1.0)
     for key in after_stock:
-        # the update Δθ agrees to 1e-5 relative of the parameter tensor's scale (Adam's first
-        # steps are ±lr wherever the gradient is non-zero, so elementwise tolerance on tiny
-        # gradients would test rounding, not math)
-        scale = float(after_stock[key].abs().max()) + 1e-8
+        # 1e-5 of the tensor's scale, plus 1e-3 lr: Adam's step lr * g / (|g| + eps) turns float32
+        # noise on a gradient that is zero in exact arithmetic (the attention's key bias: softmax
+        # is shift-invariant) into steps of up to lr, whatever the summation order
+        scale = float(after_stock[key].abs().max())
         diff = float((after_fast[key] - after_stock[key]).abs().max())
-        assert diff <= 1e-5 * scale, (key, diff, scale)
+        assert diff <= 1e-5 * scale + lr_slack * lr, (key, diff, scale)
 
 
 @pytest.mark.parametrize("encoder", ENCODERS)
@@ -83,9 +86,20 @@ def test_equal_over_several_steps_and_a_sparser_target_update():
     _assert_same_step(stock, fast, gradient_steps=3)
 
 
-@pytest.mark.parametrize("option", FAST_OPTIONS)
-def test_each_option_alone_keeps_the_math(option):
+@pytest.mark.parametrize("option", [o for o in FAST_OPTIONS if o != "critic_ensemble"])
+def test_each_option_off_keeps_the_math(option):
     _assert_same_step(*_pair("gru", fast_options={option: False}))
+
+
+@pytest.mark.parametrize("encoder", ["none", "gru"])
+def test_critic_ensemble_keeps_the_math(encoder):
+    # with SGD the update is lr * gradient, so this compares the gradients themselves; Adam's
+    # first step lr * g / (|g| + eps) turns the ensemble's different float32 summation order into
+    # visible differences wherever |g| is near eps (measured: 3e-5 of a weight's scale)
+    sgd = {"optimizer_class": th.optim.SGD}
+    stock, fast = _pair(encoder, fast_options={"critic_ensemble": True}, policy_extra=sgd)
+    assert fast._option("critic_ensemble") and not FastSAC._option(stock, "critic_ensemble")
+    _assert_same_step(stock, fast, lr_slack=0.0)
 
 
 def test_a_wrong_update_is_caught():

@@ -168,7 +168,8 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     :param args: ``steps`` (timed env steps per measurement, default 300), ``seed``,
         ``device`` (cpu or cuda); optional ``encoders`` (list), ``batch_sizes`` (512, 128),
         ``learning_starts`` (100), ``equal_steps`` (5), ``ablate`` (also time the fast trainer
-        with each of :data:`darom.fast_sac.FAST_OPTIONS` switched off alone)
+        with each of :data:`darom.fast_sac.FAST_OPTIONS` flipped alone from its default:
+        ``<option>_on_speedup`` / ``<option>_off_speedup`` against stock)
     """
     import torch
 
@@ -194,11 +195,12 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             for enc in encoders:
                 models = {t: _model(t, enc, batch, max(10_000, learning_starts + steps + 20), learning_starts,
                                     seed, device) for t in ("sb3", "fast")}
-                if ablate:
+                if ablate:  # each idea flipped alone from its default on this device
                     for option in FAST_OPTIONS:
-                        models[f"fast_without_{option}"] = _model(
+                        flipped = not models["fast"]._option(option)
+                        models[f"fast_{option}_{'on' if flipped else 'off'}"] = _model(
                             "fast", enc, batch, max(10_000, learning_starts + steps + 20), learning_starts,
-                            seed, device, {option: False})
+                            seed, device, {option: flipped})
                 speed = steps_per_second(models, steps, learning_starts, device=device)
                 (stock, stock_cpu), (fast, fast_cpu) = speed["sb3"], speed["fast"]
                 rows[enc] = {"stock_steps_per_s": round(stock, 2), "fast_steps_per_s": round(fast, 2),
@@ -207,7 +209,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
                              "cpu_speedup": round(fast_cpu / stock_cpu, 3),
                              "max_param_diff": max_param_diff(enc, batch, equal_steps, seed, device)}
                 for name, (w, c) in speed.items():
-                    if name.startswith("fast_without_"):
+                    if name.startswith("fast_") and name != "fast":
                         rows[enc][f"{name}_speedup"] = round(w / stock, 3)
                         rows[enc][f"{name}_cpu_speedup"] = round(c / stock_cpu, 3)
             out[f"batch_{batch}"] = rows
