@@ -3,6 +3,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from darom.bench.memory import buffer_bytes
@@ -26,6 +27,58 @@ def test_memory_bench_reports_the_paper_buffer():
     out = _bench("memory")
     assert out["transitions"] == 1_000_000
     assert out["replay_buffer_gb"] == pytest.approx(1.092, abs=0.01)
+
+
+def test_train_bench_reports_stock_and_fast_per_encoder_and_batch():
+    import argparse
+
+    import torch
+
+    from darom.bench.train import bench
+
+    threads = torch.get_num_threads()
+    out = bench(argparse.Namespace(steps=3, seed=0, encoders=["none", "gru"], batch_sizes=[16, 8],
+                                   learning_starts=20, equal_steps=2, device="cpu", ablate=True))
+    assert out["batch_sizes"] == [16, 8] and out["obs_size"] == 134 and out["device"] == "cpu"
+    for batch in (16, 8):
+        rows = out[f"batch_{batch}"]
+        assert set(rows) == {"none", "gru"}
+        for row in rows.values():
+            assert row["speedup"] == pytest.approx(row["fast_steps_per_s"] / row["stock_steps_per_s"], rel=0.02)
+            assert 0 <= row["max_param_diff"] < 1e-4  # same math: float32 rounding only
+            assert "fast_fused_adam_off_speedup" in row and "fast_critic_ensemble_on_speedup" in row
+    assert torch.get_num_threads() == threads  # restored after the one-thread measurement
+
+
+def test_dummy_env_draws_the_real_delay_process():
+    from darom import spec
+    from darom.bench.train import DummyAugmentedEnv
+    from darom.delay.layout import AugmentedLayout
+
+    lay = AugmentedLayout(spec.OBS_SHAPE, 2, 20, "full")
+    env = DummyAugmentedEnv(lay, seed=0)
+    env.reset(seed=0)
+    omegas, live = [], []
+    for _ in range(4000):
+        x, *_, info = env.step(env.action_space.sample())
+        _, u, omega = lay.split(x)
+        omegas.append(info["omega"]), live.append(int((u != 0).any(axis=-1).sum()))
+        assert omega == info["omega"]
+    omegas = np.array(omegas)
+    # ω_t = age of the freshest arrived state under d_t ~ U{0..20}: mean ~4.4, not U{0..20}'s 10
+    assert 3.9 < omegas.mean() < 4.9 and omegas.max() <= 20 and (omegas >= 10).mean() < 0.08
+    assert live == omegas.tolist()  # u_t is non-zero exactly for i < ω_t
+
+
+def test_bench_train_on_cuda_without_a_gpu_is_one_error_line():
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    proc = subprocess.run([sys.executable, "-m", "darom", "bench", "train", "--device", "cuda", "--steps", "2"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stderr.startswith("error:") and "no CUDA GPU" in proc.stderr
+    assert "Traceback" not in proc.stderr
 
 
 @pytest.mark.sumo

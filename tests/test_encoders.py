@@ -17,6 +17,7 @@ from darom.delay import RandomDelayWrapper
 from darom.delay.layout import VIEWS, AugmentedLayout
 from darom.encoders import (ENCODERS, GRUEncoder, MLPEncoder, TransformerEncoder,
                             policy_kwargs_for)
+from darom.fast_sac import TRAINERS, sac_class
 from fakes import FakeMergeEnv
 
 K = 20
@@ -175,12 +176,13 @@ def delayed_env(view: str = "full", seed: int = 0) -> gym.Env:
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("trainer", TRAINERS)
 @pytest.mark.parametrize("encoder", ENCODERS)
-def test_sac_trains_saves_and_loads(encoder: str, tmp_path) -> None:
+def test_sac_trains_saves_and_loads(encoder: str, trainer: str, tmp_path) -> None:
     th.set_num_threads(1)
     env = delayed_env()
     kwargs = policy_kwargs_for(encoder, layout())
-    model = SAC("MlpPolicy", env, batch_size=32, learning_starts=50, buffer_size=1000, seed=0,
+    model = sac_class(trainer)("MlpPolicy", env, batch_size=32, learning_starts=50, buffer_size=1000, seed=0,
                 device="cpu", policy_kwargs=kwargs)
     cls = FlattenExtractor if encoder == "none" else ENCODERS[encoder]
     assert type(model.actor.features_extractor) is cls and type(model.critic.features_extractor) is cls
@@ -242,15 +244,3 @@ def test_bad_input() -> None:
     enc = MLPEncoder(space(lay))
     with pytest.raises(ValueError, match="size 134"):
         enc(th.zeros(2, 133))
-
-
-def test_train_bench_reports_every_encoder_against_none() -> None:
-    import argparse
-
-    from darom.bench.train import bench
-
-    threads = th.get_num_threads()
-    out = bench(argparse.Namespace(steps=3, seed=0, encoders=["gru"], batch_size=16, learning_starts=5))
-    assert set(out["steps_per_s"]) == {"none", "gru"} and out["ratio_vs_none"]["none"] == 1.0
-    assert out["obs_size"] == 134 and all(v > 0 for v in out["steps_per_cpu_s"].values())
-    assert th.get_num_threads() == threads  # restored after the one-thread measurement
