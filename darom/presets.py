@@ -11,6 +11,12 @@ of reach (REFERENCE: ~64 env steps/s with the flat MLP, ~10 with a GRU), so
 ``quick`` scales the budget down and raises the learning rate to 3e-4, which
 the prototype of this road learned with in ~60k steps undelayed. Both are
 listed in the README's Deviations.
+
+Two keys concern speed, not results: ``sac.trainer`` ("fast", the default:
+:class:`darom.fast_sac.FastSAC`, SB3's math in a faster ``train()``; "sb3":
+SB3's own ``SAC.train``) and ``n_envs`` (env worker processes collecting
+experience, default 1; ``gradient_steps`` is multiplied by it so the updates
+per env step stay the same). Both are part of a run's config and hash.
 """
 from __future__ import annotations
 

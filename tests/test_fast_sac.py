@@ -144,3 +144,16 @@ def test_trainer_names():
         check_trainer("jax")
     with pytest.raises(ValueError, match="allowed: critic_ensemble"):
         FastSAC("MlpPolicy", DummyAugmentedEnv(LAYOUT), fast_options={"warp": True})
+
+
+def test_fast_trainer_keeps_sb3s_replay_buffer():
+    # the paper preset's buffer stays what `bench memory` reports for SB3 (1.09 GB at 1M transitions)
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    from darom.bench.memory import buffer_bytes
+
+    fast = FastSAC("MlpPolicy", DummyAugmentedEnv(LAYOUT), buffer_size=300, device="cpu")
+    buf = fast.replay_buffer
+    assert type(buf) is ReplayBuffer
+    arrays = [buf.observations, buf.next_observations, buf.actions, buf.rewards, buf.dones, buf.timeouts]
+    assert sum(a.nbytes for a in arrays) == buffer_bytes(300)
