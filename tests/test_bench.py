@@ -46,6 +46,7 @@ def test_train_bench_reports_stock_and_fast_per_encoder_and_batch():
         for row in rows.values():
             assert row["speedup"] == pytest.approx(row["fast_steps_per_s"] / row["stock_steps_per_s"], rel=0.02)
             assert 0 <= row["max_param_diff"] < 1e-4  # same math: float32 rounding only
+            assert 0 <= row["max_param_rel_diff"] < 1e-2
             assert "fast_fused_adam_off_speedup" in row and "fast_critic_ensemble_on_speedup" in row
     assert torch.get_num_threads() == threads  # restored after the one-thread measurement
 

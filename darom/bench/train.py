@@ -9,9 +9,16 @@ thread, and reports env steps per second of each and their ratio
 ``speedup = fast / stock``. Both use the encoders of :mod:`darom.encoders`
 (the zero-skipping GRU cell loop was the fastest CPU kernel measured, so the
 fast side keeps it). ``max_param_diff`` is the largest absolute difference of
-any policy parameter after ``--equal-steps`` (default 5) gradient steps of
-both from the same weights, batch and random draws: float32 rounding, not a
-different algorithm.
+any policy parameter after 5 gradient steps of both from the same weights,
+batches and random draws (``max_param_rel_diff``: over the tensor's largest
+|θ|): float32 rounding, not a different algorithm. Adam's step
+lr·m/(√v + ε) is ±lr wherever a gradient is far above ε = 1e-8, so a gradient
+that is zero in exact arithmetic but float32 noise in both trainers can give
+a difference of order lr (3e-5) in one element.
+
+``speedup`` is the ratio of wall-clock speeds, ``cpu_speedup`` that of speeds
+per CPU second of this process (less disturbed when other jobs share the
+machine); the trainers are timed in alternating rounds.
 
 The environment is a dummy whose flat state x_t = (o_t, u_t, ω_t)
 (134 values, Ω_max = 20) looks like a real one where the encoders care: a
@@ -106,9 +113,13 @@ def _model(trainer: str, encoder: str, batch_size: int, buffer_size: int, learni
                               policy_kwargs=policy_kwargs_for(encoder, layout), **extra)
 
 
-def max_param_diff(encoder: str, batch_size: int, steps: int = 5, seed: int = 0, device: str = "cpu") -> float:
+def max_param_diff(encoder: str, batch_size: int, steps: int = 5, seed: int = 0,
+                   device: str = "cpu") -> tuple[float, float]:
     """Largest |θ_fast - θ_stock| over all policy parameters after ``steps`` gradient
-    steps of both trainers from the same weights, replay buffer and random draws."""
+    steps of both trainers from the same weights, replay buffer and random draws.
+
+    :return: (largest absolute difference, largest difference over the tensor's max |θ|)
+    """
     import torch
     from stable_baselines3.common.logger import configure
 
@@ -122,7 +133,8 @@ def max_param_diff(encoder: str, batch_size: int, steps: int = 5, seed: int = 0,
         torch.manual_seed(seed + 1), np.random.seed(seed + 1)
         model.train(steps, batch_size)
     a, b = stock.policy.state_dict(), fast.policy.state_dict()
-    return max(float((a[k] - b[k]).abs().max()) for k in a)
+    diffs = {k: float((a[k] - b[k]).abs().max()) for k in a}
+    return max(diffs.values()), max(d / max(float(a[k].abs().max()), 1e-12) for k, d in diffs.items())
 
 
 def steps_per_second(models: dict[str, Any], steps: int, learning_starts: int = 100,
@@ -206,8 +218,9 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
                 rows[enc] = {"stock_steps_per_s": round(stock, 2), "fast_steps_per_s": round(fast, 2),
                              "speedup": round(fast / stock, 3),
                              "stock_steps_per_cpu_s": round(stock_cpu, 2), "fast_steps_per_cpu_s": round(fast_cpu, 2),
-                             "cpu_speedup": round(fast_cpu / stock_cpu, 3),
-                             "max_param_diff": max_param_diff(enc, batch, equal_steps, seed, device)}
+                             "cpu_speedup": round(fast_cpu / stock_cpu, 3)}
+                rows[enc]["max_param_diff"], rows[enc]["max_param_rel_diff"] = max_param_diff(
+                    enc, batch, equal_steps, seed, device)
                 for name, (w, c) in speed.items():
                     if name.startswith("fast_") and name != "fast":
                         rows[enc][f"{name}_speedup"] = round(w / stock, 3)
