@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# The GPU figures of issue 10, as one prepared script for a machine with a CUDA GPU:
+#   1. python -m darom bench train --device cuda (stock vs fast SAC per encoder, batch 512 and 128);
+#   2. a DAROM-GRU training of 50,000 env steps on Hard with the fast trainer on the GPU
+#      (batch 512, the paper preset's SAC settings), timed end to end.
+# Output: $OUT (default ./outputs/gpu_check) holds bench_train.json, train.json, nvidia-smi.txt.
+# Usage: bash scripts/gpu_check.sh [STEPS]   (STEPS: bench steps, default 300)
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+out="${OUT:-$root/outputs/gpu_check}"
+python="${PYTHON:-$root/.venv/bin/python}"
+steps="${1:-300}"
+mkdir -p "$out"
+cd "$root"
+export PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}" OMP_NUM_THREADS=1 MPLBACKEND=Agg
+nvidia-smi > "$out/nvidia-smi.txt" 2>&1 || true
+"$python" -m darom bench train --device cuda --steps "$steps" --json | tail -n 1 > "$out/bench_train.json"
+start=$(date +%s)
+"$python" -m darom train --method darom-gru --difficulty hard --seed 0 --preset paper --timesteps 50000 \
+  --set eval_freq=0 --set checkpoint_freq=25000 --device cuda --no-progress --out "$out/runs" --json \
+  | tail -n 1 > "$out/train_result.json"
+end=$(date +%s)
+"$python" - "$out" "$start" "$end" <<'PY'
+import json, sys, torch
+out, start, end = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+seconds = end - start
+json.dump({"gpu": torch.cuda.get_device_name(0), "env_steps": 50000, "seconds": seconds,
+           "env_steps_per_s": round(50000 / seconds, 1)}, open(f"{out}/train.json", "w"))
+print(open(f"{out}/train.json").read())
+PY
