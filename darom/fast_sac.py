@@ -27,13 +27,13 @@ equal batch it gives the same losses and parameters up to float32 rounding
   formed;
 - **one fused target update**: ``torch._foreach_mul_`` + ``torch._foreach_add_``
   (bit-identical to SB3's ``polyak_update`` loop of ``mul_`` + ``add``);
+- the next-state actor pass runs without gradient, as it already does in SB3;
 - **no host sync per gradient step**: losses and the entropy coefficient stay
   on the device and are read back once per ``train()`` call, as one tensor;
 - **fused Adam** (``fused=True`` where torch supports it for the device): one
   kernel per parameter instead of a Python loop of element-wise ops.
 
-The next-state actor pass runs without gradient, as in SB3. The encoders'
-own kernels (zero-skipping GRU, ego-query attention) live in
+The encoders' own kernels (zero-skipping GRU, ego-query attention) live in
 :mod:`darom.encoders`.
 """
 from __future__ import annotations
@@ -43,6 +43,7 @@ from typing import Any
 import torch as th
 from stable_baselines3 import SAC
 from stable_baselines3.common.policies import ContinuousCritic
+from stable_baselines3.common.utils import polyak_update
 from torch import nn
 from torch.nn import functional as F
 
@@ -160,6 +161,8 @@ FAST_OPTIONS: dict[str, bool | None] = {
     "critic_ensemble": None,  # twin critics as one batched matmul per layer; None: on a GPU only
     "constant_critic_in_actor_loss": True,  # critic features and weights without gradient in the actor loss
     "fused_adam": True,  # Adam(fused=True)
+    "foreach_polyak": True,  # one _foreach Polyak update (off: SB3's polyak_update loop)
+    "one_sync": True,  # losses read back once per train() call (off: .item() per gradient step, as SB3)
 }
 
 
@@ -170,8 +173,7 @@ class FastSAC(SAC):
 
     :param fast_options: switch single ideas on or off (keys of :data:`FAST_OPTIONS`),
         e.g. ``{"fused_adam": False}``, to measure each one
-        (``python -m darom bench train --ablate``); the Polyak update and the
-        one host sync per ``train()`` call are always on. Measured on the 2-core
+        (``python -m darom bench train --ablate``). Measured on the 2-core
         CPU the critic ensemble was slower (stacking the weights copies them
         each call and ``bmm`` ran no faster than two ``addmm``), so by default
         it is on only on a GPU, where it saves kernel launches
@@ -228,6 +230,10 @@ class FastSAC(SAC):
     def _polyak(self) -> None:
         """target <- (1 - τ) target + τ θ for all critic parameters, then BatchNorm stats copied."""
         params, targets = self._polyak_pairs
+        if not self._option("foreach_polyak"):
+            polyak_update(params, targets, self.tau)
+            polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+            return
         with th.no_grad():
             th._foreach_mul_(targets, 1.0 - self.tau)
             th._foreach_add_(targets, params, alpha=self.tau)
@@ -296,6 +302,8 @@ class FastSAC(SAC):
             if ent_coef_loss is not None:
                 step_logs.append(ent_coef_loss.detach())
             logs.append(th.stack(step_logs))
+            if not self._option("one_sync"):
+                logs[-1] = th.tensor(logs[-1].tolist())  # a host sync per gradient step, as SB3's .item()
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if not logs:
