@@ -280,7 +280,7 @@ class FastSAC(SAC):
             with th.set_grad_enabled(not critic.share_features_extractor):
                 features = critic.extract_features(data.observations, critic.features_extractor)
             current_q = self._q(critic, features, data.actions)
-            critic_loss = 0.5 * ((current_q - target_q) ** 2).mean(dim=0).sum()
+            critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q.split(1, dim=1))
             critic.optimizer.zero_grad()
             critic_loss.backward()
             critic.optimizer.step()
