@@ -12,7 +12,7 @@ equal batch it gives the same losses and parameters up to float32 rounding
 (``tests/test_fast_sac.py``). What it does differently, each measured by
 ``python -m darom bench train``:
 
-- **twin critics as one ensemble** (on a GPU; on the CPU it measured slower):
+- **twin critics as one ensemble** (on a GPU; on the CPU it measured no faster):
   both Q networks (and both target Q networks) of SB3's ``ContinuousCritic``
   run as one batched matmul per layer (first layer: the two weight matrices
   side by side; deeper layers: ``bmm``);
@@ -174,9 +174,10 @@ class FastSAC(SAC):
     :param fast_options: switch single ideas on or off (keys of :data:`FAST_OPTIONS`),
         e.g. ``{"fused_adam": False}``, to measure each one
         (``python -m darom bench train --ablate``). Measured on the 2-core
-        CPU the critic ensemble was slower (stacking the weights copies them
-        each call and ``bmm`` ran no faster than two ``addmm``), so by default
-        it is on only on a GPU, where it saves kernel launches
+        CPU the critic ensemble was no faster (slower with the Transformer:
+        stacking the weights copies them each call and ``bmm`` ran no faster
+        than two ``addmm``), so by default it is on only on a GPU, where it
+        saves kernel launches
 
     A model saved by it is a plain SB3 SAC model.
     """
