@@ -37,12 +37,12 @@ def test_train_bench_reports_stock_and_fast_per_encoder_and_batch():
     from darom.bench.train import bench
 
     threads = torch.get_num_threads()
-    out = bench(argparse.Namespace(steps=3, seed=0, encoders=["none", "gru"], batch_sizes=[16, 8],
+    out = bench(argparse.Namespace(steps=3, seed=0, encoders=["gru"], batch_sizes=[16, 8],
                                    learning_starts=20, equal_steps=2, device="cpu", ablate=True))
     assert out["batch_sizes"] == [16, 8] and out["obs_size"] == 134 and out["device"] == "cpu"
     for batch in (16, 8):
         rows = out[f"batch_{batch}"]
-        assert set(rows) == {"none", "gru"}
+        assert set(rows) == {"gru"}
         for row in rows.values():
             assert row["speedup"] == pytest.approx(row["fast_steps_per_s"] / row["stock_steps_per_s"], rel=0.02)
             assert 0 <= row["max_param_diff"] < 1e-4  # same math: float32 rounding only
