@@ -30,6 +30,12 @@ variance). With a single training seed both are the paper's protocol.
 ``quick`` and ``laptop`` budgets are PROVISIONAL placeholders, chosen before
 the learning-curve study of issue 11 and not yet measured end to end: Hard
 gets more steps than Easy and Medium because the claims are checked on Hard.
+
+Two keys concern speed, not results: ``sac.trainer`` ("fast", the default:
+:class:`darom.fast_sac.FastSAC`, SB3's math in a faster ``train()``; "sb3":
+SB3's own ``SAC.train``) and ``n_envs`` (env worker processes collecting
+experience, default 1; ``gradient_steps`` is multiplied by it so the updates
+per env step stay the same). Both are part of a run's config and hash.
 """
 from __future__ import annotations
 
@@ -41,7 +47,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         "timesteps": 300,             # env steps per agent: a number, or {difficulty: number}
         "timesteps_by_method": {},    # method -> number or {difficulty: number}; wins over timesteps
         "sac": {"learning_rate": 3e-4, "batch_size": 32, "buffer_size": 5_000,
-                "learning_starts": 100, "train_freq": 1, "gradient_steps": 1},
+                "learning_starts": 100, "train_freq": 1, "gradient_steps": 1,
+                "trainer": "fast"},   # "fast" (darom.fast_sac.FastSAC, same math) or "sb3"
+        "n_envs": 1,                  # env worker processes feeding the learner (1: in-process)
         "checkpoint_freq": 200,       # env steps between checkpoints (model + replay buffer)
         "eval_freq": 0,               # env steps between in-training evaluations (0: off)
         "eval_episodes": 0,           # episodes per in-training evaluation
@@ -57,7 +65,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         "timesteps": {"easy": 10_000, "medium": 10_000, "hard": 30_000},
         "timesteps_by_method": {},
         "sac": {"learning_rate": 3e-4, "batch_size": 128, "buffer_size": 100_000,
-                "learning_starts": 1_000, "train_freq": 1, "gradient_steps": 1},
+                "learning_starts": 1_000, "train_freq": 1, "gradient_steps": 1,
+                "trainer": "fast"},
+        "n_envs": 1,
         "checkpoint_freq": 5_000,
         "eval_freq": 0,
         "eval_episodes": 0,
@@ -71,7 +81,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         "timesteps": 7_000_000,
         "timesteps_by_method": {},
         "sac": {"learning_rate": 3e-5, "batch_size": 512, "buffer_size": 1_000_000,
-                "learning_starts": 100, "train_freq": 1, "gradient_steps": 1},
+                "learning_starts": 100, "train_freq": 1, "gradient_steps": 1,
+                "trainer": "fast"},
+        "n_envs": 1,
         "checkpoint_freq": 100_000,
         "eval_freq": 100_000,
         "eval_episodes": 51,
