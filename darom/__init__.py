@@ -1,19 +1,20 @@
 """DAROM: Delay-Aware RL for highway On-Ramp Merging under stochastic latency.
 
-Importing the package checks that SUMO (pip ``eclipse-sumo`` + ``libsumo``) is
-usable and fails fast with an install hint otherwise; it registers the Gymnasium
-environment ``darom/OnRampMerge-v0``. Heavy parts (torch, SB3) load lazily:
-``darom.train`` and ``darom.evaluate`` import them on first use.
+Importing the package registers the Gymnasium environment
+``darom/OnRampMerge-v0`` and needs no SUMO: the delay layer (:mod:`darom.delay`),
+the encoders, the MPC and the safety controller are pure numpy/torch. The
+environment (:mod:`darom.env`, ``gym.make``) checks that SUMO (pip
+``eclipse-sumo`` + ``libsumo``) is usable and fails fast with
+:class:`SumoNotFoundError` and an install hint otherwise. Heavy parts (torch,
+SB3) load lazily: ``darom.train`` and ``darom.evaluate`` import them on first use.
 """
 from __future__ import annotations
 
 from typing import Any
 
-from darom._sumo import SumoNotFoundError, require_libsumo
+from darom._sumo import SumoNotFoundError
 
 __version__ = "0.1.0"
-
-require_libsumo()
 
 import gymnasium as _gym  # noqa: E402
 

@@ -4,21 +4,49 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_import_without_libsumo_says_what_to_install():
-    code = "import sys; sys.modules['libsumo'] = None; import darom"
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+# A meta-path finder that makes every SUMO module unimportable, as on a machine without SUMO.
+HIDE_SUMO = """
+import sys
+class _NoSumo:
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("libsumo", "traci", "sumo", "sumolib"):
+            raise ImportError(f"No module named {name!r} (hidden by the test)")
+        return None
+sys.meta_path.insert(0, _NoSumo())
+"""
+
+
+def _run_without_sumo(code: str) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k != "SUMO_HOME"}
+    return subprocess.run([sys.executable, "-c", HIDE_SUMO + code], capture_output=True, text=True,
+                          timeout=120, env=env)
+
+
+def test_sumo_free_layers_import_and_work_without_sumo():
+    code = """
+import numpy as np
+import darom, darom.delay, darom.encoders, darom.mpc, darom.safety
+from darom.delay import sample_delays
+assert "libsumo" not in sys.modules and "traci" not in sys.modules
+d = sample_delays("bursty", 50, max_delay=20, seed=1)
+assert d.min() >= 0 and d.max() <= 20
+print("ok", darom.ENV_ID)
+"""
+    proc = _run_without_sumo(code)
+    assert proc.returncode == 0, proc.stderr
+    assert "ok darom/OnRampMerge-v0" in proc.stdout
+
+
+@pytest.mark.parametrize("code", ["import darom.env", "import gymnasium, darom; gymnasium.make(darom.ENV_ID)"])
+def test_the_env_without_sumo_fails_fast_with_the_install_hint(code):
+    proc = _run_without_sumo(code)
     assert proc.returncode != 0
     assert "SumoNotFoundError" in proc.stderr and "pip install eclipse-sumo==1.28.0" in proc.stderr
-
-
-def test_import_without_sumo_home_says_what_to_install():
-    code = "import sys; sys.modules['sumo'] = None; import darom"
-    env = {k: v for k, v in os.environ.items() if k != "SUMO_HOME"}
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
-    assert proc.returncode != 0 and "SUMO_HOME not found" in proc.stderr
 
 
 def test_bootstrap_reuses_an_up_to_date_venv():
