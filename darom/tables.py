@@ -98,7 +98,7 @@ def write_frame(df: pd.DataFrame, name: str, folder: str | os.PathLike = "figure
     return paths
 
 
-PAPER_RESULTS = Path(__file__).resolve().parents[1] / "data" / "paper_results.csv"
+PAPER_RESULTS = Path(__file__).resolve().parent / "data" / "paper_results.csv"  # package data
 
 
 def paper_results(table: str) -> pd.DataFrame:

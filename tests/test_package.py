@@ -65,3 +65,51 @@ def test_environment_pins_one_sumo_version_and_torch():
                 if "==" in line and not line.startswith("#"))
     assert pins["torch"] == "2.13.0"
     assert len({pins[p] for p in ("eclipse-sumo", "libsumo", "sumolib", "traci")}) == 1
+
+
+@pytest.mark.sumo
+def test_a_wheel_installs_without_the_repository_and_runs_an_episode(tmp_path):
+    """Build the wheel from a copy of the tracked files (the checkout stays clean), install it
+    without -e into a scratch folder and run one episode from a temp dir, with only that folder
+    and the venv's site-packages on the path (-S: no .pth, so no editable install sneaks in)."""
+    import sysconfig
+    import tarfile
+
+    src, target, cwd = tmp_path / "src", tmp_path / "site", tmp_path / "cwd"
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, capture_output=True,
+                           text=True, check=True).stdout.split()
+    with tarfile.open(tmp_path / "src.tar", "w") as tar:
+        for f in files:
+            if (ROOT / f).exists() or (ROOT / f).is_symlink():
+                tar.add(ROOT / f, arcname=f, recursive=False)
+    with tarfile.open(tmp_path / "src.tar") as tar:
+        tar.extractall(src, filter="tar")
+    pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
+    subprocess.run([*pip, "wheel", "--no-deps", "--no-build-isolation", ".", "-w", str(tmp_path / "dist")],
+                   cwd=src, check=True, capture_output=True, timeout=300)
+    wheel, = (tmp_path / "dist").glob("darom-*.whl")
+    subprocess.run([*pip, "install", "--no-deps", "--target", str(target), str(wheel)], check=True,
+                   capture_output=True, timeout=300)
+    assert (target / "darom" / "data" / "ngsim_us101_demand.json").is_file()
+    assert not (target / "darom" / "data").is_symlink()
+    cwd.mkdir()
+    code = """
+import darom, gymnasium as gym, numpy as np
+from darom.tables import PAPER_RESULTS
+assert darom.__file__.startswith(%r), darom.__file__
+assert PAPER_RESULTS.is_file()
+env = gym.make(darom.ENV_ID, difficulty="easy", config={"episode_limit_s": 20.0})
+obs, info = env.reset(seed=0)
+done, steps = False, 0
+while not done:
+    obs, r, terminated, truncated, info = env.step(np.array([1.0, 0.0], dtype=np.float32))
+    done, steps = terminated or truncated, steps + 1
+print("episode", steps, info["outcome"])
+""" % str(target)
+    env = {**{k: v for k, v in os.environ.items() if k != "PYTHONPATH"},
+           "PYTHONPATH": os.pathsep.join([str(target), sysconfig.get_paths()["purelib"]])}
+    proc = subprocess.run([sys.executable, "-S", "-c", code], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    steps, outcome = proc.stdout.split()[-2:]
+    assert int(steps) > 50 and outcome in ("success", "collision", "no_merge")

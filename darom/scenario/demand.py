@@ -1,7 +1,7 @@
 """Mainline demand, driver profiles and the SUMO route file of one scenario.
 
 Demand (vehicles per hour per mainline lane) and the driver-profile ranges come
-from ``data/ngsim_us101_demand.json`` at the repository root (the paper's
+from ``data/ngsim_us101_demand.json`` (the paper's
 NGSIM US-101 derived figures, with their provenance). Each mainline lane i gets
 one ``probability`` flow ``f_i`` (insertion chance vph / 3600 per second,
 departSpeed 8.83 m/s) of the vType ``mainline``; the ego is one vehicle of vType
@@ -30,7 +30,7 @@ from darom.spec import N_MAINLINE_LANES, VEHICLE_LENGTH
 from darom.utils import atomic_write_text
 
 DIFFICULTIES: tuple[str, ...] = ("easy", "medium", "hard")
-DATA_DIR: Path = Path(darom.__file__).resolve().parents[1] / "data"
+DATA_DIR: Path = Path(darom.__file__).resolve().parent / "data"  # the package's data (symlink to data/ in a checkout)
 DEMAND_FILE: Path = DATA_DIR / "ngsim_us101_demand.json"
 EGO_ID: str = "ego"
 FLOW_PREFIX: str = "f_"
