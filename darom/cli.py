@@ -1,8 +1,10 @@
 """Command line: ``python -m darom <command> ...``.
 
-Every command is a thin wrapper around a library function; errors from bad
-input (``ValueError``, ``FileNotFoundError``, :class:`darom.SumoNotFoundError`)
-are printed as one ``error:`` line with exit status 2, never a traceback.
+Every command is a thin wrapper around a library function. Every failure of
+every command, from a bad flag (argparse) to an error raised by the library,
+is printed as one ``error:`` line on stderr with exit status 2, never a
+traceback (``DAROM_TRACEBACK=1`` prints it too, for debugging). Commands check
+their whole input before they write anything.
 Commands that report numbers print, with ``--json``, one JSON object as their
 last output line.
 """
@@ -10,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from typing import Any, Callable
 
@@ -42,13 +45,23 @@ def _print_result(result: Any, as_json: bool) -> None:
 
 def _cmd_build_network(args: argparse.Namespace) -> Any:
     from darom.scenario.network import build_network
+    from darom.validation import check_output_dir
 
+    if args.out is not None:
+        check_output_dir(args.out, "--out")
     return {"net_file": str(build_network(out_dir=args.out))}
 
 
 def _cmd_ngsim(args: argparse.Namespace) -> Any:
-    from darom.scenario.ngsim import derive_demand
+    from pathlib import Path
 
+    from darom.scenario.ngsim import derive_demand
+    from darom.validation import check_output_dir
+
+    if args.out is not None:
+        if Path(args.out).is_dir():
+            raise ValueError(f"--out {args.out!r} is a folder; give the path of the JSON file to write")
+        check_output_dir(Path(args.out).parent, f"--out {args.out!r}: its folder")
     return derive_demand(args.csv, out=args.out)
 
 
@@ -70,9 +83,22 @@ def _cmd_evaluate(args: argparse.Namespace) -> Any:
     return evaluate_from_cli(args)
 
 
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one ``error:`` line (no usage block), exit status 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"error: {self.prog}: {message} (see --help)\n")
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    expected = (ValueError, FileNotFoundError, ImportError, OSError)
+    return text if isinstance(exc, expected) and not isinstance(exc, KeyError) else f"{type(exc).__name__}: {text}"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m darom`` (subcommands register their options here)."""
-    p = argparse.ArgumentParser(prog="python -m darom", description=__doc__.split("\n")[0])
+    p = _Parser(prog="python -m darom", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("build-network", help="regenerate the on-ramp .net.xml from the plain XML with netconvert")
@@ -116,14 +142,21 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit status."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a bad flag (2, its error line already printed)
+        return exc.code if isinstance(exc.code, int) else 2
     try:
         result = _COMMANDS[args.command](args)
-    except (ValueError, FileNotFoundError, KeyError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except ImportError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print("error: interrupted (a rerun resumes from the last checkpoint)", file=sys.stderr)
+        return 130
+    except Exception as exc:  # every failure is one line; DAROM_TRACEBACK=1 shows where
+        if os.environ.get("DAROM_TRACEBACK"):
+            import traceback
+
+            traceback.print_exc()
+        print(f"error: {_one_line(exc)}", file=sys.stderr)
         return 2
     _print_result(result, getattr(args, "json", False))
     return 0

@@ -17,11 +17,12 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -109,7 +110,8 @@ def play_episode(env: Any, policy: Any, seed: int) -> dict[str, Any]:
             "merge_time": merge_time, "safety_overrides": overrides, "steps": steps}
 
 
-def _worker(job: dict[str, Any]) -> list[dict[str, Any]]:
+def _worker(job: dict[str, Any], on_rows: Callable[[list[dict[str, Any]]], None] | None = None
+            ) -> list[dict[str, Any]]:
     import torch
 
     from darom.agents import make_env
@@ -124,35 +126,47 @@ def _worker(job: dict[str, Any]) -> list[dict[str, Any]]:
         policy = load_policy(job["method"], job["run"], job["max_delay"])
     env = make_env(job["method"], job["difficulty"], job["delay_profile"], job["max_delay"],
                    job["env_config"], train_reward=False)
+    rows = []
     try:
-        return [play_episode(env, policy, s) for s in job["seeds"]]
+        for s in job["seeds"]:
+            rows.append(play_episode(env, policy, s))
+            if on_rows is not None:
+                on_rows(rows[-1:])
+        return rows
     finally:
         env.close()
 
 
 def run_episodes(policy: Any, method: str, difficulty: str, delay_profile: Any, seeds: Sequence[int],
                  max_delay: int = 20, env_config: dict[str, Any] | None = None, run: Any = None,
-                 workers: int = 1, in_subprocess: bool = False) -> list[dict[str, Any]]:
+                 workers: int = 1, in_subprocess: bool = False,
+                 on_rows: Callable[[list[dict[str, Any]]], None] | None = None) -> list[dict[str, Any]]:
     """Play the episodes with the given environment seeds; one row each.
 
     :param policy: an object with SB3's ``predict``, or ``None`` to load it from ``run``
         (a training run directory, or a bare SB3 ``.zip`` model file)
     :param workers: worker processes (each builds its own env); 1 runs in this process
         unless ``in_subprocess``
+    :param on_rows: called with the rows of finished episodes as they finish (to save progress)
     """
     base = {"method": method, "difficulty": difficulty, "delay_profile": delay_profile,
             "max_delay": max_delay, "env_config": env_config or {}, "run": run}
     seeds = [int(s) for s in seeds]
     if workers <= 1 and not in_subprocess:
-        return _worker({**base, "policy": policy, "seeds": seeds})
+        return _worker({**base, "policy": policy, "seeds": seeds}, on_rows)
     n = max(1, min(int(workers), len(seeds)))
     if policy is not None and run is None and get_method(method).learned:
         raise ValueError("worker processes load the model themselves: pass run= instead of a policy")
-    chunks = [seeds[i::n] for i in range(n)]
+    size = -(-len(seeds) // (4 * n if on_rows is not None else n))  # smaller chunks report progress sooner
+    chunks = [seeds[i:i + size] for i in range(0, len(seeds), size)]
     jobs = [{**base, "policy": policy if not get_method(method).learned else None, "seeds": c} for c in chunks]
+    by_seed = {}
     with ProcessPoolExecutor(n, mp_context=get_context("spawn")) as pool:
-        results = list(pool.map(_worker, jobs))
-    by_seed = {r["seed"]: r for rows in results for r in rows}
+        for fut in as_completed([pool.submit(_worker, job) for job in jobs]):
+            rows = fut.result()
+            by_seed.update((r["seed"], r) for r in rows)
+            if on_rows is not None:
+                on_rows(rows)
     return [by_seed[s] for s in seeds]
 
 
@@ -176,74 +190,126 @@ def summarize(episodes: pd.DataFrame) -> dict[str, dict[str, float]]:
     return out
 
 
-def evaluate(method: str, difficulty: str = "hard", delay_profile: str = "uniform", episodes: int = 20,
+def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, episodes: int = 20,
              seeds: Sequence[int] = (0, 1, 2), run: str | os.PathLike | Sequence[str | os.PathLike] | None = None,
-             workers: int = 1, max_delay: int = 20, env_config: dict[str, Any] | None = None,
+             workers: int = 1, max_delay: int | None = None, env_config: dict[str, Any] | None = None,
              out: str | os.PathLike | None = None) -> dict[str, Any]:
     """Evaluate a method and return the summary (see module docstring).
 
+    A learned method's run supplies what is not given: its delay profile, its Ω_max
+    and its env config (``env_config`` then overrides keys of the run's).
+
     :param method: a name of :data:`darom.methods.METHODS`
     :param difficulty: ``"easy"``, ``"medium"`` or ``"hard"``
-    :param delay_profile: a delay-profile name (evaluation may differ from training)
+    :param delay_profile: any profile form :func:`darom.train` takes (a name, a trace, a
+        ``.csv`` of latencies); ``None``: the run's training profile (``"uniform"`` for the MPC)
     :param episodes: episodes per evaluation seed
     :param seeds: evaluation seeds
     :param run: one training run directory, or one per seed (learned methods)
     :param workers: worker processes
-    :param max_delay: Ω_max in steps
-    :param env_config: merge-env overrides (e.g. a preset's shorter episodes)
+    :param max_delay: Ω_max in steps; ``None``: the run's (20 for the MPC)
+    :param env_config: merge-env overrides (on top of the run's env config)
     :param out: folder for ``episodes.csv`` and ``summary.json``; an existing
-        complete result there for the same inputs is reused
+        complete result there for the same inputs is reused, and an interrupted
+        evaluation keeps its finished episodes (``episodes.partial.json``) and plays only the rest
+    :raises ValueError: any bad input, before an episode is played or a file written
     """
-    from darom.delay import PROFILES
+    from darom.delay.profiles import check_max_delay, profile_spec
+    from darom.scenario.config import merge_config
+    from darom.validation import check_number, check_output_dir
 
     m = get_method(method)
     check_difficulty(difficulty)
-    if isinstance(delay_profile, str) and delay_profile not in PROFILES:
-        raise ValueError(f"unknown delay profile {delay_profile!r}; allowed: {', '.join(PROFILES)}")
-    if int(episodes) <= 0 or not seeds:
-        raise ValueError(f"need episodes > 0 and at least one seed, got episodes={episodes!r} seeds={seeds!r}")
+    episodes = check_number("episodes", episodes, integer=True, low=1)
+    workers = check_number("workers", workers, integer=True, low=1)
+    if isinstance(seeds, (str, bytes)) or not isinstance(seeds, Sequence) or not seeds:
+        raise ValueError(f"seeds must be a non-empty list of evaluation seeds, got {seeds!r}")
+    seeds = [check_number("evaluation seed", s, integer=True, low=0) for s in seeds]
+    if out is not None:
+        check_output_dir(out, "out (the evaluation folder)")
     runs = list(run) if isinstance(run, (list, tuple)) else [run] * len(seeds)
     if len(runs) != len(seeds):
         raise ValueError(f"got {len(runs)} runs for {len(seeds)} seeds: pass one run, or one per seed")
+    trained = None
     if m.learned:
         for r in runs:
             if r is None:
                 raise ValueError(f"method {method!r} is learned: pass a training run directory (--run DIR)")
             _check_run(method, r)
+        configs = [json.loads((Path(r) / "config.json").read_text()) for r in runs]
+        trained = configs[0]
+        if len({c["max_delay"] for c in configs}) > 1:
+            raise ValueError(f"the runs were trained with different Ω_max: {[c['max_delay'] for c in configs]}")
+    if max_delay is None:
+        max_delay = trained["max_delay"] if trained else 20
+    max_delay = check_max_delay(max_delay)
+    if trained and max_delay != trained["max_delay"]:
+        raise ValueError(f"run {runs[0]} was trained with Ω_max = {trained['max_delay']} steps; its policy "
+                         f"cannot take Ω_max = {max_delay} (omit --max-delay to use the run's)")
+    if delay_profile is None:
+        delay_profile = trained["delay_profile"] if trained else "uniform"
+    delay_profile = profile_spec(delay_profile, max_delay, saved=out is not None)
+    env_config = _overlay(trained["env"] if trained else {}, env_config or {})
+    merge_config(env_config)  # checks every key and value
     key = {"method": method, "difficulty": difficulty, "delay_profile": delay_profile, "episodes": int(episodes),
            "seeds": [int(s) for s in seeds], "runs": [str(r) if r else None for r in runs],
-           "max_delay": max_delay, "env_config": env_config or {}}
-    if out is not None and (Path(out) / "summary.json").exists():
-        import json
+           "max_delay": max_delay, "env_config": env_config}
+    partial_file = Path(out) / "episodes.partial.json" if out is not None else None
+    done: dict[tuple[int, int], dict[str, Any]] = {}
+    if out is not None:
+        if (Path(out) / "summary.json").exists():
+            cached = json.loads((Path(out) / "summary.json").read_text())
+            if cached.get("key") == key:
+                return cached
+        if partial_file.exists():
+            saved = json.loads(partial_file.read_text())
+            if saved.get("key") == key:
+                done = {(row["eval_seed"], row["seed"]): row for row in saved["rows"]}
+    resumed = len(done)
 
-        cached = json.loads((Path(out) / "summary.json").read_text())
-        if cached.get("key") == key:
-            return cached
-    frames = []
+    def keep(rows: list[dict[str, Any]], eval_seed: int, r: Any) -> None:
+        for row in rows:
+            done[(eval_seed, row["seed"])] = {**row, "eval_seed": eval_seed, "run": str(r) if r else ""}
+        if partial_file is not None:
+            atomic_write_json(partial_file, {"key": key, "rows": list(done.values())})
+
+    order = []
     for s, r in zip(seeds, runs):
         ep_seeds = [episode_seed(s, i) for i in range(int(episodes))]
-        rows = run_episodes(None, method, difficulty, delay_profile, ep_seeds, max_delay, env_config, run=r,
-                            workers=workers)
-        frames.append(pd.DataFrame(rows).assign(eval_seed=int(s), run=str(r) if r else ""))
-    table = pd.concat(frames, ignore_index=True)
+        order += [(s, e) for e in ep_seeds]
+        todo = [e for e in ep_seeds if (s, e) not in done]
+        if todo:
+            run_episodes(None, method, difficulty, delay_profile, todo, max_delay, env_config, run=r,
+                         workers=workers, on_rows=lambda rows, s=s, r=r: keep(rows, s, r))
+    table = pd.DataFrame([done[k] for k in order])
     independent = m.learned and len(set(map(str, runs))) > 1
     summary = {"method": method, "label": m.label, "difficulty": difficulty, "delay_profile": delay_profile,
                "n_episodes": int(episodes), "n_seeds": len(seeds), "key": key, "key_hash": config_hash(key),
+               "max_delay": max_delay, "resumed_episodes": resumed,
                "protocol": "independent training seeds" if independent else
                ("re-runs of one model" if m.learned else "deterministic controller, different episodes"),
                **summarize(table)}
     if out is not None:
         atomic_write(Path(out) / "episodes.csv", lambda tmp: table.to_csv(tmp, index=False))
         atomic_write_json(Path(out) / "summary.json", summary)
+        partial_file.unlink(missing_ok=True)
     return summary
+
+
+def _overlay(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with ``override`` merged in, nested dicts key by key (the run's env config + overrides)."""
+    if not isinstance(override, dict):
+        raise ValueError(f"env_config must be a dict of env config keys, got {override!r}")
+    out = dict(base)
+    for k, v in override.items():
+        out[k] = _overlay(out[k], v) if isinstance(out.get(k), dict) and isinstance(v, dict) else v
+    return out
 
 
 def _check_run(method: str, run: str | os.PathLike) -> None:
     run = Path(run)
     if not (run / "config.json").exists():
         raise FileNotFoundError(f"{run} is not a training run (no config.json)")
-    import json
-
     trained = json.loads((run / "config.json").read_text())["method"]["name"]
     if trained != method:
         raise ValueError(f"run {run} trained method {trained!r}, not {method!r}")
@@ -255,24 +321,42 @@ def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``python -m darom evaluate``."""
     p.add_argument("--method", required=True)
     p.add_argument("--difficulty", default="hard")
-    p.add_argument("--delay-profile", default="uniform")
+    p.add_argument("--delay-profile", default=None,
+                   help="a profile name, a .csv of latencies in ms, or a trace as a JSON list "
+                        "(default: the run's training profile; uniform for the MPC)")
     p.add_argument("--episodes", type=int, default=20, help="episodes per evaluation seed")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--run", nargs="*", default=None, help="training run directory (one, or one per seed)")
     p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--max-delay", type=int, default=20, help="Ω_max in steps")
+    p.add_argument("--max-delay", type=int, default=None, help="Ω_max in steps (default: the run's; 20 for the MPC)")
     p.add_argument("--out", default=None, help="folder for episodes.csv and summary.json")
     p.add_argument("--env", action="append", metavar="KEY=VALUE",
-                   help="merge-env config override, e.g. episode_limit_s=60 (repeatable)")
+                   help="merge-env config override on top of the run's, e.g. episode_limit_s=60 (repeatable)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line (last line)")
 
 
 def evaluate_from_cli(args: argparse.Namespace) -> dict[str, Any]:
     """``python -m darom evaluate``."""
+    from darom.delay.profiles import parse_profile_arg
     from darom.presets import parse_set
 
     run = args.run[0] if args.run and len(args.run) == 1 else (args.run or None)
-    summary = evaluate(args.method, args.difficulty, args.delay_profile, args.episodes, args.seeds, run,
-                       args.workers, args.max_delay, env_config=parse_set(args.env), out=args.out)
+    profile = None if args.delay_profile is None else parse_profile_arg(args.delay_profile)
+    summary = evaluate(args.method, args.difficulty, profile, args.episodes, args.seeds, run,
+                       args.workers, args.max_delay, env_config=_nest(parse_set(args.env)), out=args.out)
     summary.pop("key", None)
     return summary
+
+
+def _nest(flat: dict[str, Any]) -> dict[str, Any]:
+    """``{"reward.events.goal": 1}`` -> ``{"reward": {"events": {"goal": 1}}}`` (CLI ``--env`` keys)."""
+    out: dict[str, Any] = {}
+    for key, value in flat.items():
+        *parents, leaf = key.split(".")
+        target = out
+        for part in parents:
+            target = target.setdefault(part, {})
+            if not isinstance(target, dict):
+                raise ValueError(f"--env {key}: {part!r} is not a nested config key")
+        target[leaf] = value
+    return out

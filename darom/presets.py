@@ -15,7 +15,9 @@ listed in the README's Deviations.
 from __future__ import annotations
 
 import copy
-from typing import Any
+from typing import Any, Callable
+
+from darom.validation import check_bool, check_number
 
 PRESETS: dict[str, dict[str, Any]] = {
     "smoke": {
@@ -57,6 +59,102 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
+def _train_freq(name: str, value: Any) -> None:
+    if isinstance(value, (list, tuple)):
+        if len(value) != 2 or value[1] not in ("step", "episode"):
+            raise ValueError(f"{name} must be a positive integer or [n, 'step' | 'episode'], got {value!r}")
+        value = value[0]
+    check_number(name, value, integer=True, low=1)
+
+
+def _gradient_steps(name: str, value: Any) -> None:
+    if check_number(name, value, integer=True, low=-1) == 0:
+        raise ValueError(f"{name} must be a positive integer or -1 (as many as env steps), got 0")
+
+
+def _auto_or_number(low: float | None, low_open: bool) -> Callable[[str, Any], None]:
+    def check(name: str, value: Any) -> None:
+        if isinstance(value, str) and (value == "auto" or value.startswith("auto_")):
+            if value.startswith("auto_"):
+                check_number(f"{name} initial value", _float_or_none(value[5:]), low=0, low_open=True)
+            return
+        check_number(name, value, low=low, low_open=low_open)
+    return check
+
+
+def _float_or_none(text: str) -> Any:
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def _number(**limits: Any) -> Callable[[str, Any], None]:
+    return lambda name, value: check_number(name, value, **limits)
+
+
+# The keys of "sac" a run may set (Stable-Baselines3 SAC keyword arguments) and the rule of each.
+# A new key (e.g. a trainer option) needs an entry here, or check_run_config rejects it.
+SAC_KEYS: dict[str, Callable[[str, Any], Any]] = {
+    "learning_rate": _number(low=0, low_open=True),
+    "buffer_size": _number(integer=True, low=1),
+    "learning_starts": _number(integer=True, low=0),
+    "batch_size": _number(integer=True, low=1),
+    "tau": _number(low=0, high=1, low_open=True),
+    "gamma": _number(low=0, high=1),
+    "train_freq": _train_freq,
+    "gradient_steps": _gradient_steps,
+    "n_steps": _number(integer=True, low=1),
+    "ent_coef": _auto_or_number(0, True),
+    "target_update_interval": _number(integer=True, low=1),
+    "target_entropy": _auto_or_number(None, False),
+    "use_sde": check_bool,
+    "sde_sample_freq": _number(integer=True, low=-1),
+    "use_sde_at_warmup": check_bool,
+    "optimize_memory_usage": check_bool,
+    "stats_window_size": _number(integer=True, low=1),
+}
+# Every other preset key and its rule ("sac" and "env" have their own).
+RUN_KEYS: dict[str, Callable[[str, Any], Any]] = {
+    "timesteps": _number(integer=True, low=1),
+    "checkpoint_freq": _number(integer=True, low=0),
+    "eval_freq": _number(integer=True, low=0),
+    "eval_episodes": _number(integer=True, low=0),
+    "table_episodes": _number(integer=True, low=1),
+    "table_repeats": _number(integer=True, low=1),
+}
+
+
+def check_run_config(config: dict[str, Any]) -> dict[str, Any]:
+    """Check the type and range of every key of a preset-shaped config (``sac.*`` and ``env.*`` included).
+
+    :param config: a preset with overrides applied (``train_seeds``/``table_*`` may be absent)
+    :return: ``config``, unchanged
+    :raises ValueError: the first bad key, naming its value and what is allowed
+    """
+    from darom.scenario.config import merge_config
+
+    for key, value in config.items():
+        if key in RUN_KEYS:
+            RUN_KEYS[key](key, value)
+        elif key == "train_seeds":
+            if not isinstance(value, (list, tuple)) or not value:
+                raise ValueError(f"train_seeds must be a non-empty list of seeds, got {value!r}")
+            for seed in value:
+                check_number("train_seeds entry", seed, integer=True, low=0)
+        elif key == "sac":
+            if not isinstance(value, dict):
+                raise ValueError(f"sac must be a dict of SAC options, got {value!r}")
+            for name, v in value.items():
+                if name not in SAC_KEYS:
+                    raise ValueError(f"unknown config key 'sac.{name}'; allowed: "
+                                     f"{', '.join('sac.' + k for k in SAC_KEYS)}")
+                SAC_KEYS[name](f"sac.{name}", v)
+        elif key == "env":
+            merge_config(value)
+    return config
+
+
 def get_preset(name: str) -> dict[str, Any]:
     """A deep copy of a preset; ``ValueError`` names the allowed ones."""
     if name not in PRESETS:
@@ -66,9 +164,14 @@ def get_preset(name: str) -> dict[str, Any]:
 
 def apply_overrides(config: dict[str, Any], overrides: dict[str, Any] | None) -> dict[str, Any]:
     """Merge ``overrides`` into ``config`` (nested dicts merge; dotted keys like
-    ``"sac.batch_size"`` reach inside). Unknown top-level keys raise ``ValueError``."""
+    ``"sac.batch_size"`` reach inside). Unknown top-level keys raise ``ValueError``;
+    :func:`check_run_config` checks the values."""
+    if overrides is not None and not isinstance(overrides, dict):
+        raise ValueError(f"overrides must be a dict of preset keys, got {type(overrides).__name__} {overrides!r}")
     out = copy.deepcopy(config)
     for key, value in (overrides or {}).items():
+        if not isinstance(key, str) or not key:
+            raise ValueError(f"override keys must be names like 'sac.batch_size', got {key!r}")
         parts = key.split(".")
         target = out
         for part in parts[:-1]:

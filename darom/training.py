@@ -12,25 +12,33 @@ A run is a pure function of its resolved config. Its directory
 - ``logs/``: SB3's human-readable ``log.txt`` and ``progress.csv``;
 - ``checkpoint/``: model + replay buffer every ``checkpoint_freq`` steps;
   a rerun of an interrupted run resumes from there;
-- ``done.json``: written last; a run with it is reused, never retrained.
+- ``done.json``: written last; a run with it is reused, never retrained;
+- ``failed.json``: the error of a run that raised; a rerun of a failed run
+  discards its partial files and trains it again from scratch.
 
-Every file is written atomically (temp file, then rename).
+The whole config (every ``sac.*`` and ``env.*`` key, the delay profile, Ω_max,
+the output folder, the device) is checked before the run directory is
+created, so bad input never leaves a half run behind. A run killed (even
+``SIGKILL``) resumes from its last complete checkpoint. Every file is written
+atomically (temp file, then rename).
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import shutil
 import time
+import traceback
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from darom.methods import check_difficulty, get_method
-from darom.presets import apply_overrides, get_preset, parse_set
+from darom.presets import apply_overrides, check_run_config, get_preset, parse_set
 from darom.utils import atomic_write, atomic_write_json, config_hash
+from darom.validation import check_number, check_output_dir
 
 DEFAULT_OUT = Path(os.environ.get("DAROM_RUNS", "runs"))
 
@@ -48,21 +56,28 @@ def resolve_config(method: str, difficulty: str = "hard", seed: int = 0, preset:
     :param delay_profile: training delay profile (the paper: uniform)
     :param max_delay: Ω_max in steps
     :param overrides: preset keys to change, e.g. ``{"sac.batch_size": 256}``
+    :raises ValueError: any bad value (types and ranges of every key are checked)
     """
+    from darom.delay.profiles import check_max_delay, profile_spec
+
+    if not isinstance(method, str):
+        raise ValueError(f"method must be a method name, got {method!r}")
     m = get_method(method)
     if not m.learned:
         raise ValueError(f"method {method!r} is a controller, not a learned agent: nothing to train")
     check_difficulty(difficulty)
-    if not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    seed = check_number("seed", seed, integer=True, low=0)
+    if not isinstance(preset, str):
+        raise ValueError(f"preset must be a preset name, got {preset!r}")
     cfg = apply_overrides(get_preset(preset), overrides)
     if timesteps is not None:
-        if int(timesteps) <= 0:
-            raise ValueError(f"timesteps must be positive, got {timesteps!r}")
-        cfg["timesteps"] = int(timesteps)
+        cfg["timesteps"] = check_number("timesteps", timesteps, integer=True, low=1)
+    check_run_config(cfg)
+    max_delay = check_max_delay(max_delay)
+    profile = profile_spec(delay_profile, max_delay)
     cfg.pop("train_seeds", None), cfg.pop("table_episodes", None), cfg.pop("table_repeats", None)
-    return {"method": m.to_dict(), "difficulty": difficulty, "seed": int(seed), "preset": preset,
-            "delay_profile": delay_profile, "max_delay": int(max_delay), **cfg}
+    return {"method": m.to_dict(), "difficulty": difficulty, "seed": seed, "preset": preset,
+            "delay_profile": profile, "max_delay": max_delay, **cfg}
 
 
 def run_dir_for(config: dict[str, Any], out: str | os.PathLike | None = None) -> Path:
@@ -76,6 +91,38 @@ def is_done(run_dir: str | os.PathLike) -> bool:
     return (Path(run_dir) / "done.json").exists()
 
 
+def is_failed(run_dir: str | os.PathLike) -> bool:
+    """Whether a run raised an error (its ``failed.json`` exists); a rerun retries it from scratch."""
+    return (Path(run_dir) / "failed.json").exists()
+
+
+def check_device(device: Any) -> str:
+    """Return a torch device string (``auto``, ``cpu``, ``cuda``, ``cuda:N``, ...) or raise ``ValueError``."""
+    if not isinstance(device, str) or not device:
+        raise ValueError(f"device must be 'auto' or a torch device such as 'cpu' or 'cuda:0', got {device!r}")
+    if device != "auto":
+        import torch
+
+        try:
+            torch.device(device)
+        except (RuntimeError, ValueError):
+            raise ValueError(f"unknown device {device!r}; allowed: auto, cpu, cuda, cuda:N, mps") from None
+    return device
+
+
+def _mark_failed(run_dir: Path, exc: BaseException) -> None:
+    atomic_write_json(run_dir / "failed.json", {
+        "failed": time.strftime("%Y-%m-%dT%H:%M:%S"), "error": f"{type(exc).__name__}: {exc}",
+        "traceback": traceback.format_exc()})
+
+
+def _clear_failed(run_dir: Path) -> None:
+    """Remove every file of a failed run except its config, so the rerun starts clean."""
+    for child in run_dir.iterdir():
+        if child.name != "config.json":
+            shutil.rmtree(child) if child.is_dir() and not child.is_symlink() else child.unlink()
+
+
 def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int | None = None,
           preset: str = "quick", out: str | os.PathLike | None = None, delay_profile: str = "uniform",
           max_delay: int = 20, overrides: dict[str, Any] | None = None, progress_bar: bool = True,
@@ -87,16 +134,25 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
     :param out: root folder of runs (default ``$DAROM_RUNS`` or ``./runs``)
     :param progress_bar: show SB3's progress bar
     :param device: torch device for SB3 (``"auto"`` uses a GPU when there is one)
+    :raises ValueError: bad input, before anything is written
     """
     config = resolve_config(method, difficulty, seed, preset, timesteps, delay_profile, max_delay, overrides)
+    check_output_dir(out if out is not None else DEFAULT_OUT, "out (the root folder of runs)")
+    check_device(device)
     run_dir = run_dir_for(config, out)
     if is_done(run_dir):
         return run_dir
+    if is_failed(run_dir):
+        _clear_failed(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(run_dir / "config.json", config)
     from darom._sac import run_training
 
-    info = run_training(config, run_dir, progress_bar=progress_bar, device=device)
+    try:
+        info = run_training(config, run_dir, progress_bar=progress_bar, device=device)
+    except Exception as exc:  # an interruption (KeyboardInterrupt, a kill) stays resumable instead
+        _mark_failed(run_dir, exc)
+        raise
     atomic_write_json(run_dir / "done.json", {"finished": time.strftime("%Y-%m-%dT%H:%M:%S"), **info})
     return run_dir
 
@@ -118,7 +174,8 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--timesteps", type=int, default=None, help="env steps (default: the preset's)")
     p.add_argument("--preset", default="quick", help="smoke, quick or paper")
-    p.add_argument("--delay-profile", default="uniform")
+    p.add_argument("--delay-profile", default="uniform",
+                   help="a profile name, a .csv of latencies in ms, or a trace as a JSON list, e.g. '[0, 3, 5]'")
     p.add_argument("--max-delay", type=int, default=20, help="Ω_max in steps")
     p.add_argument("--out", default=None, help="root folder of runs (default ./runs)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a preset key (repeatable)")
@@ -129,7 +186,9 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
 
 def train_from_cli(args: argparse.Namespace) -> dict[str, Any]:
     """``python -m darom train`` -> ``{"run_dir": ...}``."""
+    from darom.delay.profiles import parse_profile_arg
+
     run_dir = train(args.method, args.difficulty, args.seed, args.timesteps, args.preset, args.out,
-                    args.delay_profile, args.max_delay, parse_set(args.set), not args.no_progress,
+                    parse_profile_arg(args.delay_profile), args.max_delay, parse_set(args.set), not args.no_progress,
                     args.device)
     return {"run_dir": str(run_dir), "config": json.loads((run_dir / "config.json").read_text())["method"]["name"]}

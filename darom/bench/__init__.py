@@ -18,5 +18,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     """Dispatch to ``darom.bench.<args.target>.bench(args)``."""
     if args.target not in TARGETS:
         raise ValueError(f"unknown bench target {args.target!r}; allowed: {', '.join(TARGETS)}")
+    from darom.methods import check_difficulty
+    from darom.validation import check_number
+
+    check_difficulty(args.difficulty)
+    for flag, low in (("steps", 1), ("episodes", 1), ("seed", 0)):
+        check_number(f"--{flag}", getattr(args, flag), integer=True, low=low)
     module = importlib.import_module(f"darom.bench.{args.target}")
     return module.bench(args)

@@ -385,3 +385,46 @@ def sample_delays(name: Any, n: int, max_delay: int = DEFAULT_MAX_DELAY,
     rng = delay_streams(seed, 1)[0]
     profile.reset(rng)
     return np.array([draw_delay(profile, rng, max_delay) for _ in range(int(n))], dtype=np.int64)
+
+
+def profile_spec(profile: Any, max_delay: int = DEFAULT_MAX_DELAY, saved: bool = True) -> Any:
+    """Check a delay-profile specification and return it in the form a run's config saves.
+
+    Accepts every form :func:`make_profile` takes and builds the profile once (a CSV
+    is read, a trace checked against Ω_max), so a bad profile fails before any work.
+
+    :param profile: a name, a ``.csv`` path of latencies in ms, a trace (delays in steps),
+        or (``saved=False`` only) a profile object or callable
+    :param max_delay: Ω_max in steps
+    :param saved: whether the result must be JSON (a training run's config, a cached evaluation)
+    :return: the name; the CSV's absolute path; the trace as a list of ints; or the object itself
+    :raises ValueError: a bad profile, or an object where ``saved``
+    """
+    if isinstance(profile, (str, os.PathLike)) and os.fspath(profile).lower().endswith(".csv") \
+            and not os.path.isfile(profile):
+        raise ValueError(f"delay-profile CSV {os.fspath(profile)!r} not found")
+    try:
+        make_profile(profile, max_delay)
+    except (OSError, TypeError) as exc:
+        raise ValueError(f"bad delay profile {profile!r}: {exc}") from None
+    if isinstance(profile, (str, os.PathLike)):
+        text = os.fspath(profile)
+        return text if text in PROFILES else os.path.abspath(text)
+    if isinstance(profile, (Sequence, np.ndarray)):
+        return [int(d) for d in np.asarray(profile).ravel()]
+    if saved:
+        raise ValueError(f"delay profile {profile!r} cannot be saved with the run: use a name "
+                         f"({', '.join(PROFILES)}), a trace (list of delays in steps) or a .csv of latencies")
+    return profile
+
+
+def parse_profile_arg(text: str) -> Any:
+    """A ``--delay-profile`` value: a JSON list (``[0, 3, 5]``) is a trace, anything else a name or CSV path."""
+    import json
+
+    if text.strip().startswith("["):
+        try:
+            return json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"--delay-profile {text!r} is not a JSON list of delays in steps ({exc})") from None
+    return text

@@ -8,9 +8,11 @@ whole. Unknown keys raise ``ValueError`` naming the allowed ones.
 from __future__ import annotations
 
 import copy
+import os
 from typing import Any, Mapping
 
 from darom.scenario.reward import DEFAULT_REWARD_PARAMS, DEFAULT_WEIGHTS
+from darom.validation import check_choice, check_number
 
 COLLISION_ACTIONS: tuple[str, ...] = ("remove", "warn")
 _REPLACED_WHOLE = frozenset({"profile_lanes", "demand_vph", "sumo_options"})
@@ -68,15 +70,51 @@ def merge_config(override: Mapping[str, Any] | None = None) -> dict[str, Any]:
     return cfg
 
 
+# Range of every numeric key: keyword arguments of darom.validation.check_number.
+NUMBER_KEYS: dict[str, dict[str, Any]] = {
+    "warmup_s": dict(low=0, low_open=True),
+    "episode_limit_s": dict(low=0, low_open=True),
+    "obs_radius": dict(low=0, low_open=True),
+    "ego_depart_speed": dict(low=0),
+    "ego_max_speed": dict(low=0, low_open=True),
+    "ego_max_accel": dict(low=0, low_open=True),
+    "lane_change_duration": dict(low=0, low_open=True),
+    "emergency_stop_tolerance": dict(low=0),
+    "depart_speed": dict(low=0),
+    "render_px_per_m": dict(low=0, low_open=True),
+    "render_lane_px": dict(integer=True, low=1),
+}
+# Keys checked by their own rule in _check (every key of default_config is in one of the two).
+OTHER_KEYS: tuple[str, ...] = ("demand_vph", "profile_lanes", "collision_action", "data_file", "sumo_options",
+                               "reward", "reward_weights")
+
+
 def _check(cfg: dict[str, Any]) -> None:
-    if cfg["collision_action"] not in COLLISION_ACTIONS:
-        raise ValueError(f"collision_action {cfg['collision_action']!r}; allowed: {', '.join(COLLISION_ACTIONS)}")
-    for key in ("warmup_s", "episode_limit_s", "obs_radius", "ego_max_speed", "ego_max_accel", "lane_change_duration"):
-        if not float(cfg[key]) > 0:
-            raise ValueError(f"config {key!r} must be > 0, got {cfg[key]!r}")
+    """Types and ranges of every key; ``ValueError`` names the key, the value and what is allowed."""
+    for key, limits in NUMBER_KEYS.items():
+        check_number(f"config {key!r}", cfg[key], **limits)
+    check_choice("collision_action", cfg["collision_action"], COLLISION_ACTIONS)
     if not cfg["episode_limit_s"] > cfg["warmup_s"]:
         raise ValueError(f"episode_limit_s ({cfg['episode_limit_s']}) must exceed warmup_s ({cfg['warmup_s']})")
-    if cfg["demand_vph"] is not None and len(cfg["demand_vph"]) != 5:
-        raise ValueError(f"demand_vph needs 5 values (vph per mainline lane), got {cfg['demand_vph']!r}")
+    demand = cfg["demand_vph"]
+    if demand is not None:
+        if not isinstance(demand, (list, tuple)) or len(demand) != 5:
+            raise ValueError(f"demand_vph needs 5 values (vph per mainline lane), got {demand!r}")
+        for v in demand:
+            check_number("config 'demand_vph' entry (vph)", v, low=0, high=3600)
+    lanes = cfg["profile_lanes"]
+    if not isinstance(lanes, Mapping) or not all(
+            isinstance(v, (list, tuple)) and all(isinstance(i, int) and not isinstance(i, bool) for i in v)
+            for v in lanes.values()):
+        raise ValueError(f"profile_lanes must map a driver profile to a list of lane indices, got {lanes!r}")
+    if cfg["data_file"] is not None and not (isinstance(cfg["data_file"], str) and os.path.isfile(cfg["data_file"])):
+        raise ValueError(f"data_file must be None or an existing JSON file, got {cfg['data_file']!r}")
     if not isinstance(cfg["sumo_options"], (list, tuple)) or not all(isinstance(o, str) for o in cfg["sumo_options"]):
         raise ValueError(f"sumo_options must be a list of str, got {cfg['sumo_options']!r}")
+    for key, value in cfg["reward"].items():
+        if key != "events":
+            check_number(f"config 'reward.{key}'", value)
+    for key, value in cfg["reward"]["events"].items():
+        check_number(f"config 'reward.events.{key}'", value)
+    for key, value in cfg["reward_weights"].items():
+        check_number(f"config 'reward_weights.{key}'", value)

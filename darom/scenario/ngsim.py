@@ -44,7 +44,10 @@ def _read(csv_path: str | os.PathLike) -> Any:
     path = Path(csv_path)
     if not path.is_file():
         raise FileNotFoundError(f"NGSIM CSV {path} not found")
-    df = pd.read_csv(path, skipinitialspace=True)
+    try:
+        df = pd.read_csv(path, skipinitialspace=True)
+    except (ValueError, UnicodeDecodeError) as exc:  # pandas' ParserError is a ValueError
+        raise ValueError(f"{path} is not an NGSIM trajectory CSV ({' '.join(str(exc).split())})") from None
     df.columns = [str(c).strip() for c in df.columns]
     missing = [c for c in REQUIRED_COLUMNS if c not in df.columns]
     if missing:

@@ -1,0 +1,241 @@
+"""Bad input to every command and every notebook: one ``error:`` line, exit status 2, no
+traceback, nothing written (issue 12, item 3).
+
+The CLI cases run in this process through :func:`darom.cli.main` (an import of SB3 costs
+seconds per subprocess); a few run as real ``python -m darom`` subprocesses, and two
+notebooks run under real papermill.
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from darom.cli import main
+from darom.notebook import ParameterError
+
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+SMOKE = ["--preset", "smoke"]
+
+
+def cli_cases(tmp: Path) -> list[tuple[list[str], str]]:
+    """(argv, a fragment the error line must contain) for every flag of every command."""
+    a_file = tmp / "a_file.txt"
+    under_file = str(a_file / "x")
+    bad_csv = tmp / "not_ngsim.csv"
+    train = ["train", "--method", "darom-gru", "--difficulty", "easy", *SMOKE, "--out", str(tmp / "runs")]
+    evaluate = ["evaluate", "--method", "mpc", "--difficulty", "easy", "--episodes", "1", "--seeds", "0",
+                "--out", str(tmp / "eval")]
+    cases = [
+        # train: every flag
+        (["train", "--method", "darom-lstm"], "unknown method 'darom-lstm'"),
+        (["train", "--method", "mpc"], "controller, not a learned agent"),
+        ([*train, "--difficulty", "extreme"], "unknown difficulty 'extreme'"),
+        ([*train, "--seed", "-1"], "seed must be an integer >= 0"),
+        ([*train, "--seed", "two"], "invalid int value: 'two'"),
+        ([*train, "--seed", "nan"], "invalid int value: 'nan'"),
+        ([*train, "--timesteps", "-5"], "timesteps must be an integer >= 1"),
+        ([*train, "--timesteps", "0"], "timesteps must be an integer >= 1"),
+        ([*train, "--preset", "huge"], "unknown preset 'huge'"),
+        ([*train, "--delay-profile", "bogus"], "unknown delay profile 'bogus'"),
+        ([*train, "--delay-profile", str(tmp / "missing.csv")], "not found"),
+        ([*train, "--delay-profile", "[0, 3, 99]"], "outside [0, Ω_max=20]"),
+        ([*train, "--delay-profile", "[0, 3"], "not a JSON list"),
+        ([*train, "--max-delay", "-2"], "must be >= 0 steps"),
+        ([*train, "--max-delay", "x"], "invalid int value"),
+        ([*train, "--out", "/dev/null/x"], "'/dev/null' is not a folder"),
+        ([*train, "--out", under_file], "is not a folder"),
+        ([*train, "--set", "sac.learning_rate=abc"], "sac.learning_rate must be a number > 0, got str 'abc'"),
+        ([*train, "--set", "sac.learning_rate=NaN"], "sac.learning_rate must be a finite number"),
+        ([*train, "--set", "sac.learning_rate=-1e-4"], "sac.learning_rate must be a number > 0"),
+        ([*train, "--set", "sac.bogus=1"], "unknown config key 'sac.bogus'"),
+        ([*train, "--set", "sac.batch_size=-1"], "sac.batch_size must be an integer >= 1"),
+        ([*train, "--set", "sac.batch_size=2.5"], "sac.batch_size must be an integer"),
+        ([*train, "--set", "sac.gamma=1.5"], "sac.gamma must be a number in [0, 1]"),
+        ([*train, "--set", "sac.ent_coef=auto_x"], "sac.ent_coef initial value"),
+        ([*train, "--set", "sac.use_sde=maybe"], "sac.use_sde must be true or false"),
+        ([*train, "--set", "bogus=1"], "unknown config key 'bogus'"),
+        ([*train, "--set", "timesteps=-1"], "timesteps must be an integer >= 1"),
+        ([*train, "--set", "checkpoint_freq=abc"], "checkpoint_freq must be an integer"),
+        ([*train, "--set", "env.bogus=1"], "unknown config key 'bogus'"),
+        ([*train, "--set", "env.warmup_s=NaN"], "'warmup_s' must be a finite number > 0"),
+        ([*train, "--set", "env.collision_action=explode"], "unknown collision_action 'explode'"),
+        ([*train, "--set", "sac=3"], "sac must be a dict"),
+        ([*train, "--set", "novalue"], "--set expects key=value"),
+        ([*train, "--device", "gpu0"], "unknown device 'gpu0'"),
+        ([*train, "--bogus"], "unrecognized arguments: --bogus"),
+        # evaluate: every flag
+        (["evaluate", "--method", "darom-lstm"], "unknown method 'darom-lstm'"),
+        ([*evaluate, "--difficulty", "extreme"], "unknown difficulty 'extreme'"),
+        ([*evaluate, "--delay-profile", "gaussian"], "unknown delay profile 'gaussian'"),
+        ([*evaluate, "--delay-profile", "[5, -1]"], "outside [0, Ω_max=20]"),
+        ([*evaluate, "--episodes", "-1"], "episodes must be an integer >= 1"),
+        ([*evaluate, "--episodes", "nan"], "invalid int value: 'nan'"),
+        ([*evaluate, "--seeds", "-3"], "evaluation seed must be an integer >= 0"),
+        ([*evaluate, "--seeds", "a"], "invalid int value: 'a'"),
+        (["evaluate", "--method", "darom-gru", "--run", str(tmp / "nope")], "not a training run"),
+        (["evaluate", "--method", "darom-gru"], "pass a training run directory"),
+        ([*evaluate, "--workers", "0"], "workers must be an integer >= 1"),
+        ([*evaluate, "--workers", "-2"], "workers must be an integer >= 1"),
+        ([*evaluate, "--max-delay", "-1"], "must be >= 0 steps"),
+        ([*evaluate, "--out", "/dev/null/x"], "'/dev/null' is not a folder"),
+        ([*evaluate, "--out", under_file], "is not a folder"),
+        ([*evaluate, "--env", "bogus=1"], "unknown config key 'bogus'"),
+        ([*evaluate, "--env", "episode_limit_s=NaN"], "must be a finite number > 0"),
+        ([*evaluate, "--env", "episode_limit_s=-4"], "must be a number > 0"),
+        ([*evaluate, "--env", "reward.events.goal=abc"], "'reward.events.goal' must be a number"),
+        ([*evaluate, "--json", "--bogus"], "unrecognized arguments: --bogus"),
+        # bench
+        (["bench", "gpu"], "unknown bench target 'gpu'"),
+        (["bench", "env", "--difficulty", "x"], "unknown difficulty 'x'"),
+        (["bench", "env", "--steps", "-5"], "--steps must be an integer >= 1"),
+        (["bench", "env", "--steps", "nan"], "invalid int value: 'nan'"),
+        (["bench", "mpc", "--episodes", "0"], "--episodes must be an integer >= 1"),
+        (["bench", "train", "--seed", "-1"], "--seed must be an integer >= 0"),
+        (["bench", "env", "--bogus", "1"], "unrecognized arguments"),
+        # ngsim
+        (["ngsim", str(tmp / "missing.csv")], "not found"),
+        (["ngsim", str(bad_csv)], "lacks NGSIM column"),
+        (["ngsim", str(a_file)], "lacks NGSIM column"),
+        (["ngsim", str(bad_csv), "--out", "/dev/null/x.json"], "'/dev/null' exists and is not a folder"),
+        (["ngsim", str(bad_csv), "--out", str(tmp)], "is a folder"),
+        (["ngsim"], "the following arguments are required: csv"),
+        # build-network
+        (["build-network", "--out", "/dev/null/x"], "'/dev/null' is not a folder"),
+        (["build-network", "--out", under_file], "is not a folder"),
+        (["build-network", "--bogus"], "unrecognized arguments"),
+        # no or unknown command
+        ([], "the following arguments are required: command"),
+        (["frobnicate"], "invalid choice: 'frobnicate'"),
+    ]
+    return cases
+
+
+def _run_in_process(argv: list[str]) -> tuple[int, str, str]:
+    err, out = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+        rc = main(argv)
+    return rc, out.getvalue(), err.getvalue()
+
+
+def _files_under(folder: Path) -> set[str]:
+    return {str(p.relative_to(folder)) for p in folder.rglob("*")}
+
+
+def test_every_cli_flag_rejects_bad_input_with_one_error_line(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # default outputs (./runs) would land here
+    (tmp_path / "a_file.txt").write_text("not a folder\n")
+    (tmp_path / "not_ngsim.csv").write_text("a,b\n1,2\n")
+    before = _files_under(tmp_path)
+    failures = []
+    for argv, fragment in cli_cases(tmp_path):
+        rc, out, err = _run_in_process(argv)
+        lines = [line for line in err.splitlines() if line.strip()]
+        if not (rc == 2 and len(lines) == 1 and lines[0].startswith("error:") and fragment in lines[0]
+                and "Traceback" not in err and not out.strip()):
+            failures.append(f"{argv}: rc={rc} stderr={err!r} stdout={out[:200]!r}")
+    assert not failures, "\n".join(failures)
+    assert _files_under(tmp_path) == before  # nothing written: no run, evaluation or network folder
+
+
+def test_help_still_exits_zero():
+    rc, out, err = _run_in_process(["train", "--help"])
+    assert rc == 0 and "--delay-profile" in out and not err
+
+
+@pytest.mark.parametrize("args,fragment", [
+    (["train", "--method", "darom-gru", *SMOKE, "--set", "sac.learning_rate=abc"], "sac.learning_rate"),
+    (["train", "--method", "darom-gru", *SMOKE, "--set", "sac.bogus=1"], "unknown config key 'sac.bogus'"),
+    (["train", "--method", "darom-gru", *SMOKE, "--seed", "x"], "invalid int value: 'x'"),
+    (["evaluate", "--method", "mpc", "--out", "/dev/null/x"], "'/dev/null' is not a folder"),
+])
+def test_real_cli_subprocess_prints_one_error_line(args, fragment, tmp_path):
+    out = tmp_path / "runs"
+    if args[0] == "train":
+        args = [*args, "--out", str(out)]
+    proc = subprocess.run([sys.executable, "-m", "darom", *args], capture_output=True, text=True, timeout=120,
+                          cwd=tmp_path)
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert lines[0].startswith("error:") and fragment in lines[0] and "Traceback" not in proc.stderr
+    assert not out.exists() and not any(tmp_path.iterdir())
+
+
+# ----------------------------------------------------------------------------- notebooks
+def _cells(path: Path) -> tuple[str, str]:
+    """(the parameters cell, the cell after it that validates them) of a notebook."""
+    cells = json.loads(path.read_text())["cells"]
+    i = next(i for i, c in enumerate(cells) if "parameters" in c["metadata"].get("tags", []))
+    return "".join(cells[i]["source"]), "".join(cells[i + 1]["source"])
+
+
+def _bad_values(name: str, default: object) -> list[object]:
+    bad: list[object] = [float("nan"), [1]]  # a NaN and a list are wrong for every parameter
+    if isinstance(default, bool):
+        bad.append("yes")
+    elif isinstance(default, int):
+        bad += ["two", -1, 2.5]
+    elif isinstance(default, str):
+        bad += [5, "/dev/null/x" if name.endswith("_DIR") else "bogus"]
+    elif isinstance(default, dict):
+        bad += ["{}"]
+    return bad
+
+
+def _validate_with(params_src: str, check_src: str, injected: str) -> None:
+    ns: dict[str, object] = {}
+    exec(params_src, ns)
+    exec(injected, ns)
+    ns["_ih"] = ["", params_src, injected]  # what IPython records of the cells run so far
+    exec(check_src, ns)
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_every_notebook_parameter_rejects_bad_values(path, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    params_src, check_src = _cells(path)
+    defaults: dict[str, object] = {}
+    exec(params_src, defaults)
+    names = [n for n in defaults if n.isupper()]
+    dirs = [n for n in names if n.endswith("_DIR")]
+    redirect = "".join(f"{n} = {str(tmp_path / n.lower())!r}\n" for n in dirs)
+    _validate_with(params_src, check_src, redirect)  # the defaults pass
+    cases = [(f"BOGUS_PARAMETER = 1\n", "unknown parameter BOGUS_PARAMETER")]
+    for name in names:
+        cases += [(f"{name} = {value!r}\n".replace("nan", "float('nan')"), f"parameter {name}")
+                  for value in _bad_values(name, defaults[name])]
+    failures = []
+    for injected, fragment in cases:
+        try:
+            _validate_with(params_src, check_src, redirect + injected)
+            failures.append(f"accepted: {injected.strip()}")
+        except (ParameterError, ValueError) as exc:
+            if fragment not in str(exc):
+                failures.append(f"{injected.strip()}: message {exc!r} lacks {fragment!r}")
+    assert not failures, "\n".join(failures)
+    assert not any(tmp_path.iterdir())  # the output folders were never created
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("param,value,fragment", [
+    ("JOBS", "-1", "parameter JOBS must be positive"),
+    ("JOSB", "2", "unknown parameter JOSB"),
+])
+def test_papermill_stops_a_notebook_with_a_bad_parameter(param, value, fragment, tmp_path):
+    out = tmp_path / "out.ipynb"
+    dirs = [arg for name in ("RUNS_DIR", "FIGURES_DIR", "OUTPUT_DIR")
+            for arg in ("-p", name, str(tmp_path / name.lower()))]
+    proc = subprocess.run([sys.executable, "-m", "papermill", str(ROOT / "notebooks" / "03_main_results.ipynb"),
+                           str(out), "--cwd", str(ROOT / "notebooks"), "-p", "PRESET", "smoke", *dirs,
+                           "-p", param, value], capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert proc.returncode != 0
+    assert "ParameterError" in proc.stderr and fragment in proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.ipynb"]  # only papermill's own record
