@@ -2,25 +2,30 @@
 # DAROM main job: executes the notebooks with papermill and produces every
 # figure and table of the paper's experiments.
 #
-#   ./run_all.sh [--preset smoke|quick|paper] [--jobs N]
+#   ./run_all.sh [--preset smoke|quick|paper] [--jobs N] [--fresh]
 #
 # quick (default) finishes in about 2 hours on 2 cores; smoke in minutes;
 # paper is the paper's budget (7M steps per agent: GPUs and clusters).
-# Resumable: training runs and evaluations are cached under runs/ by config
-# hash, so a second run skips the work already done (an interrupted training
-# resumes from its last checkpoint). Executed notebooks go to outputs/<preset>/.
+# Resumable: a notebook that finished is skipped by a rerun (a stamp records
+# the notebook, its parameters and the darom sources; --fresh runs all again);
+# training runs and evaluations are cached under runs/ by config hash (an
+# interrupted training resumes from its last checkpoint). Executed notebooks
+# go to outputs/<preset>/. Environment: DAROM_RUNS, DAROM_OUTPUTS (instead of
+# runs/ and outputs/), DAROM_NOTEBOOKS (run only these, space-separated).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 preset=quick
 jobs=2
+fresh=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --preset) preset="${2:?--preset needs a value}"; shift 2 ;;
     --preset=*) preset="${1#*=}"; shift ;;
     --jobs) jobs="${2:?--jobs needs a value}"; shift 2 ;;
     --jobs=*) jobs="${1#*=}"; shift ;;
-    -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
-    *) echo "run_all.sh: unknown option '$1' (allowed: --preset smoke|quick|paper, --jobs N)" >&2; exit 2 ;;
+    --fresh) fresh=1; shift ;;
+    -h|--help) sed -n '2,14p' "$0"; exit 0 ;;
+    *) echo "run_all.sh: unknown option '$1' (allowed: --preset smoke|quick|paper, --jobs N, --fresh)" >&2; exit 2 ;;
   esac
 done
 case "$preset" in smoke|quick|paper) ;; *)
@@ -32,8 +37,9 @@ fi
 
 bash "$root/scripts/bootstrap.sh"
 export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}" MPLBACKEND=Agg PYTHONHASHSEED=0
-py="$root/.venv/bin/python"
-out="$root/outputs/$preset"
+py="${DAROM_VENV:-$root/.venv}/bin/python"
+nbdir="${DAROM_NOTEBOOK_DIR:-$root/notebooks}"  # tests point this at stub notebooks
+out="${DAROM_OUTPUTS:-$root/outputs}/$preset"
 runs="${DAROM_RUNS:-$root/runs}"
 # The committed figures/ hold the quick (or paper) preset's results; smoke
 # runs write theirs under outputs/smoke/figures so they never overwrite them.
@@ -42,11 +48,24 @@ mkdir -p "$out" "$figures"
 log="$out/run_all.log"
 echo "[run_all] preset=$preset jobs=$jobs runs=$runs figures=$figures (log: $log)"
 
-run_nb() {  # run_nb NOTEBOOK [papermill -p args...]
+code_hash="$(cd "$root" && find darom -name '*.py' -print0 | sort -z | xargs -0 cat | sha256sum | cut -d' ' -f1)"
+mkdir -p "$out/.done"
+run_nb() {  # run_nb NOTEBOOK [papermill -p args...]: skipped when its stamp says it already ran so
   local nb="$1"; shift
+  if [ -n "${DAROM_NOTEBOOKS:-}" ] && [[ " $DAROM_NOTEBOOKS " != *" $nb "* ]]; then return 0; fi
+  local stamp="$out/.done/$nb" want
+  want="$({ cat "$nbdir/$nb.ipynb"; echo "$figures $out $*"; echo "$code_hash"; } | sha256sum | cut -d' ' -f1)"
+  if [ "$fresh" = 0 ] && [ -f "$out/$nb.ipynb" ] && [ "$(cat "$stamp" 2>/dev/null)" = "$want" ]; then
+    echo "[run_all] $(date +%H:%M:%S) $nb: done in an earlier run, skipped (--fresh reruns it)"
+    return 0
+  fi
   echo "[run_all] $(date +%H:%M:%S) $nb"
-  "$py" -m papermill "$root/notebooks/$nb.ipynb" "$out/$nb.ipynb" --cwd "$root/notebooks" \
+  rm -f "$stamp"
+  # executed into a partial file, renamed when it finished: a kill never leaves a finished-looking notebook
+  "$py" -m papermill "$nbdir/$nb.ipynb" "$out/.$nb.partial.ipynb" --cwd "$nbdir" \
     -p FIGURES_DIR "$figures" -p OUTPUT_DIR "$out" --log-output "$@" 2> >(tee -a "$log" >&2)
+  mv -f "$out/.$nb.partial.ipynb" "$out/$nb.ipynb"
+  echo "$want" > "$stamp"
 }
 
 run_nb 00_formulation -p PRESET "$preset"

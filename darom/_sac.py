@@ -5,6 +5,8 @@ best model. :func:`darom.training.train` is the public entry point.
 from __future__ import annotations
 
 import os
+import shutil
+import time
 from pathlib import Path
 from typing import Any
 
@@ -100,15 +102,37 @@ class CheckpointAndEval(BaseCallback):
             _save_model(self.model, self.run_dir / "best_model.zip")
 
 
-def save_checkpoint(model: SAC, run_dir: Path, curves: CurvesCallback) -> None:
-    """Write ``checkpoint/``: replay buffer and curves first, the model, then
-    ``checkpoint.json`` last so a half-written checkpoint is never resumed."""
-    ckpt = run_dir / "checkpoint"
-    ckpt.mkdir(exist_ok=True)
-    atomic_write(ckpt / "replay_buffer.pkl", lambda tmp: model.save_replay_buffer(tmp))
-    atomic_write(ckpt / "curves.csv", lambda tmp: curves.frame().to_csv(tmp, index=False))
-    _save_model(model, ckpt / "model.zip")
-    atomic_write_json(ckpt / "checkpoint.json", {"num_timesteps": int(model.num_timesteps)})
+def save_checkpoint(model: SAC, run_dir: Path, curves: CurvesCallback) -> Path:
+    """Write ``checkpoint/step-<n>/``: replay buffer, curves, model, then ``checkpoint.json``
+    last, and only then delete the older checkpoints. A kill at any moment leaves the
+    previous complete checkpoint in place (:func:`latest_checkpoint` ignores a half-written one)."""
+    n = int(model.num_timesteps)
+    step = run_dir / "checkpoint" / f"step-{n:012d}"
+    step.mkdir(parents=True, exist_ok=True)
+    atomic_write(step / "replay_buffer.pkl", lambda tmp: model.save_replay_buffer(tmp))
+    _pause_for_tests(n)
+    atomic_write(step / "curves.csv", lambda tmp: curves.frame().to_csv(tmp, index=False))
+    _save_model(model, step / "model.zip")
+    atomic_write_json(step / "checkpoint.json", {"num_timesteps": n})
+    for old in step.parent.glob("step-*"):
+        if old != step:
+            shutil.rmtree(old, ignore_errors=True)
+    return step
+
+
+def latest_checkpoint(run_dir: Path) -> Path | None:
+    """The newest complete checkpoint folder of a run (one with ``checkpoint.json``), or None."""
+    done = sorted(p for p in (Path(run_dir) / "checkpoint").glob("step-*") if (p / "checkpoint.json").exists())
+    return done[-1] if done else None
+
+
+def _pause_for_tests(num_timesteps: int) -> None:
+    """Test hook: with ``DAROM_TEST_PAUSE_IN_CHECKPOINT=<steps>:<marker file>`` the checkpoint
+    at that step stops half-written (marker written) so that a test can kill the process there."""
+    spec = os.environ.get("DAROM_TEST_PAUSE_IN_CHECKPOINT")
+    if spec and int(spec.split(":", 1)[0]) == num_timesteps:
+        Path(spec.split(":", 1)[1]).write_text(str(os.getpid()))
+        time.sleep(600)
 
 
 def _build_model(config: dict[str, Any], env: Any, device: str) -> SAC:
@@ -132,10 +156,10 @@ def run_training(config: dict[str, Any], run_dir: Path, progress_bar: bool = Tru
     torch.set_num_threads(int(config.get("torch_threads", 1)))
     env = Monitor(make_env(config["method"]["name"], config["difficulty"], config["delay_profile"],
                            config["max_delay"], config["env"], train_reward=True))
-    ckpt = run_dir / "checkpoint"
+    ckpt = latest_checkpoint(run_dir)
     rows: list[dict[str, Any]] = []
     resumed_from = 0
-    if (ckpt / "checkpoint.json").exists():
+    if ckpt is not None:
         model = SAC.load(ckpt / "model.zip", env=env, device=device)
         model.load_replay_buffer(ckpt / "replay_buffer.pkl")
         rows = pd.read_csv(ckpt / "curves.csv").to_dict("records")

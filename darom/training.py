@@ -10,8 +10,9 @@ A run is a pure function of its resolved config. Its directory
 - ``curves.csv``: per training episode: env steps, DAROM return, success,
   critic loss, actor loss, entropy coefficient (the learning-curve figures);
 - ``logs/``: SB3's human-readable ``log.txt`` and ``progress.csv``;
-- ``checkpoint/``: model + replay buffer every ``checkpoint_freq`` steps;
-  a rerun of an interrupted run resumes from there;
+- ``checkpoint/step-<n>/``: model + replay buffer every ``checkpoint_freq`` steps
+  (``checkpoint.json`` written last marks it complete); a rerun of an
+  interrupted run resumes from the newest complete one;
 - ``done.json``: written last; a run with it is reused, never retrained;
 - ``failed.json``: the error of a run that raised; a rerun of a failed run
   discards its partial files and trains it again from scratch.

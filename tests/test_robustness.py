@@ -239,3 +239,138 @@ def test_papermill_stops_a_notebook_with_a_bad_parameter(param, value, fragment,
     assert proc.returncode != 0
     assert "ParameterError" in proc.stderr and fragment in proc.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.ipynb"]  # only papermill's own record
+
+
+# ----------------------------------------------------------------------------- kill anywhere (item 8)
+def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 240.0) -> None:
+    import time
+
+    deadline = time.monotonic() + timeout
+    while not path.exists():
+        if proc.poll() is not None:
+            raise AssertionError(f"process ended (rc={proc.returncode}) before {path.name} appeared: "
+                                 f"{proc.stderr.read() if proc.stderr else ''}")
+        if time.monotonic() > deadline:
+            proc.kill()
+            raise AssertionError(f"{path} did not appear within {timeout} s")
+        time.sleep(0.2)
+
+
+@pytest.mark.sumo
+@pytest.mark.slow
+def test_a_run_killed_while_writing_a_checkpoint_resumes_from_the_previous_one(tmp_path):
+    from darom import _sac
+    from darom.training import resolve_config, run_dir_for, train
+
+    marker, out = tmp_path / "paused", tmp_path / "runs"
+    kwargs = dict(method="no-encoder", difficulty="easy", seed=7, preset="smoke", overrides={"checkpoint_freq": 100})
+    argv = [sys.executable, "-m", "darom", "train", "--method", "no-encoder", "--difficulty", "easy", "--seed", "7",
+            "--preset", "smoke", "--set", "checkpoint_freq=100", "--out", str(out), "--no-progress"]
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(ROOT),
+                                 "DAROM_TEST_PAUSE_IN_CHECKPOINT": f"200:{marker}"})
+    _wait_for(marker, proc)
+    proc.kill()  # SIGKILL: no handler runs, half of checkpoint step-200 is on disk
+    proc.wait(timeout=30)
+    run_dir = run_dir_for(resolve_config(**kwargs), out)
+    half = run_dir / "checkpoint" / f"step-{200:012d}"
+    assert (half / "replay_buffer.pkl").exists() and not (half / "checkpoint.json").exists()
+    assert _sac.latest_checkpoint(run_dir).name == f"step-{100:012d}"
+    assert not (run_dir / "done.json").exists() and not (run_dir / "failed.json").exists()
+    train(**kwargs, out=out, progress_bar=False)
+    done = json.loads((run_dir / "done.json").read_text())
+    assert done["resumed_from"] == 100 and done["num_timesteps"] == 300
+    assert [p.name for p in (run_dir / "checkpoint").glob("step-*")] == [f"step-{300:012d}"]
+
+
+@pytest.mark.sumo
+@pytest.mark.slow
+def test_an_evaluation_killed_mid_way_keeps_its_finished_episodes(tmp_path):
+    import time
+
+    from darom.evaluation import evaluate
+
+    out = tmp_path / "eval"
+    argv = [sys.executable, "-m", "darom", "evaluate", "--method", "mpc", "--difficulty", "easy", "--episodes", "4",
+            "--seeds", "0", "--env", "episode_limit_s=20", "--out", str(out)]
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    partial = out / "episodes.partial.json"
+    _wait_for(partial, proc)
+    proc.kill()
+    proc.wait(timeout=30)
+    time.sleep(0.1)
+    kept = json.loads(partial.read_text())["rows"]
+    assert 1 <= len(kept) < 4 and not (out / "summary.json").exists()
+    kwargs = dict(method="mpc", difficulty="easy", episodes=4, seeds=[0], env_config={"episode_limit_s": 20})
+    resumed = evaluate(**kwargs, out=out)
+    assert resumed["resumed_episodes"] == len(kept) and not partial.exists()
+    episodes = pd_read(out / "episodes.csv")
+    assert len(episodes) == 4 and episodes["seed"].is_unique
+    fresh = evaluate(**kwargs)  # the same four episodes, none kept: the kill changed nothing
+    assert fresh["resumed_episodes"] == 0
+    for key in ("success_rate", "avg_return", "avg_velocity", "avg_jerk"):
+        assert resumed[key]["mean"] == pytest.approx(fresh[key]["mean"])
+
+
+def pd_read(path: Path):
+    import pandas as pd
+
+    return pd.read_csv(path)
+
+
+STUB_CELL = """
+import os, pathlib, time
+pathlib.Path(OUTPUT_DIR, "ran.txt").open("a").write({name!r} + "\\n")
+if os.environ.get("STUB_BLOCK_AT") == {name!r} and not pathlib.Path(OUTPUT_DIR, "unblock").exists():
+    parent = os.getppid()
+    pathlib.Path(OUTPUT_DIR, "blocked").write_text("1")
+    while os.getppid() == parent:  # until killed with papermill (then the kernel ends itself)
+        time.sleep(0.2)
+"""
+
+
+def _stub_notebooks(folder: Path, names: list[str]) -> None:
+    import nbformat
+
+    folder.mkdir()
+    for name in names:
+        params = nbformat.v4.new_code_cell('PRESET = "quick"\nJOBS = 1\nRUNS_DIR = ""\nFIGURES_DIR = ""\n'
+                                           'OUTPUT_DIR = ""\nMETHOD = ""\nDIFFICULTY = ""')
+        params.metadata["tags"] = ["parameters"]
+        nb = nbformat.v4.new_notebook(cells=[params, nbformat.v4.new_code_cell(STUB_CELL.format(name=name))])
+        nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+        nbformat.write(nb, folder / f"{name}.ipynb")
+
+
+@pytest.mark.slow
+def test_run_all_killed_between_notebooks_skips_the_finished_ones(tmp_path):
+    """The real run_all.sh and real papermill on stub notebooks (DAROM_NOTEBOOK_DIR), three of six."""
+    import signal
+
+    venv = Path(sys.prefix)
+    if not (venv / ".darom-stamp").exists():
+        pytest.skip("run_all.sh needs the bootstrapped venv")
+    names = ["00_formulation", "01_environment", "03_main_results"]
+    _stub_notebooks(tmp_path / "nb", names)
+    outputs = tmp_path / "outputs"
+    env = {**os.environ, "DAROM_VENV": str(venv), "DAROM_NOTEBOOK_DIR": str(tmp_path / "nb"),
+           "DAROM_OUTPUTS": str(outputs), "DAROM_RUNS": str(tmp_path / "runs"), "DAROM_NOTEBOOKS": " ".join(names),
+           "PYTHONPATH": str(ROOT), "STUB_BLOCK_AT": "01_environment"}
+    cmd = ["bash", str(ROOT / "run_all.sh"), "--preset", "smoke", "--jobs", "1"]
+    out = outputs / "smoke"
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    _wait_for(out / "blocked", proc)
+    os.killpg(proc.pid, signal.SIGKILL)  # the script, papermill and tee (our own session)
+    proc.wait(timeout=30)
+    assert (out / "00_formulation.ipynb").exists() and not (out / "01_environment.ipynb").exists()
+    assert (out / "ran.txt").read_text().split() == ["00_formulation", "01_environment"]
+    (out / "unblock").write_text("1")
+    rerun = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert rerun.returncode == 0, rerun.stdout + rerun.stderr
+    assert "00_formulation: done in an earlier run, skipped" in rerun.stdout
+    assert (out / "ran.txt").read_text().split() == ["00_formulation", "01_environment", "01_environment",
+                                                     "03_main_results"]
+    assert all((out / f"{n}.ipynb").exists() for n in names)
+    assert "02_training" not in rerun.stdout  # DAROM_NOTEBOOKS leaves the others out

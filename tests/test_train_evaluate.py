@@ -35,7 +35,7 @@ def test_smoke_training_saves_a_reloadable_model_and_curves(method, runs):
     curves = pd.read_csv(run_dir / "curves.csv")
     assert list(curves.columns) == _sac.CURVE_COLUMNS
     assert len(curves) >= 1 and curves["env_steps"].is_monotonic_increasing
-    assert (run_dir / "checkpoint" / "replay_buffer.pkl").exists()
+    assert (_sac.latest_checkpoint(run_dir) / "replay_buffer.pkl").exists()
     assert (run_dir / "logs" / "log.txt").exists()
 
 
@@ -61,11 +61,57 @@ def test_an_interrupted_run_resumes_from_its_checkpoint(runs, monkeypatch):
         train(**kwargs)
     run_dir = run_dir_for(resolve_config("no-encoder", "easy", 3, "smoke"), runs)
     assert not (run_dir / "done.json").exists() and not (run_dir / "model.zip").exists()
-    assert json.loads((run_dir / "checkpoint" / "checkpoint.json").read_text())["num_timesteps"] == 200
+    assert json.loads((_sac.latest_checkpoint(run_dir) / "checkpoint.json").read_text())["num_timesteps"] == 200
     monkeypatch.setattr(_sac, "save_checkpoint", original)
     train(**kwargs)
     done = json.loads((run_dir / "done.json").read_text())
     assert done["resumed_from"] == 200 and done["num_timesteps"] == 300
+
+
+def test_a_failed_run_is_marked_and_a_rerun_retries_it_cleanly(runs, monkeypatch):
+    original = _sac.save_checkpoint
+
+    def save_then_fail(model, run_dir, curves):
+        original(model, run_dir, curves)
+        raise RuntimeError("disk on fire")
+
+    monkeypatch.setattr(_sac, "save_checkpoint", save_then_fail)
+    kwargs = dict(method="no-encoder", difficulty="easy", seed=4, preset="smoke", out=runs, progress_bar=False)
+    with pytest.raises(RuntimeError, match="disk on fire"):
+        train(**kwargs)
+    run_dir = run_dir_for(resolve_config("no-encoder", "easy", 4, "smoke"), runs)
+    failed = json.loads((run_dir / "failed.json").read_text())
+    assert failed["error"] == "RuntimeError: disk on fire" and not (run_dir / "done.json").exists()
+    assert _sac.latest_checkpoint(run_dir) is not None  # what the failed attempt left behind
+    monkeypatch.setattr(_sac, "save_checkpoint", original)
+    train(**kwargs)
+    done = json.loads((run_dir / "done.json").read_text())
+    assert done["resumed_from"] == 0 and done["num_timesteps"] == 300  # from scratch, not from its checkpoint
+    assert not (run_dir / "failed.json").exists()
+
+
+def test_evaluate_reads_the_runs_env_config_max_delay_and_delay_profile(runs, tmp_path):
+    run_dir = train("darom-mlp", "easy", seed=6, preset="smoke", out=runs, progress_bar=False, max_delay=8,
+                    delay_profile=[0, 2, 8, 1], overrides={"env.episode_limit_s": 30.0})
+    summary = evaluate("darom-mlp", "easy", episodes=1, seeds=[0], run=run_dir)
+    assert summary["max_delay"] == 8 and summary["delay_profile"] == [0, 2, 8, 1]
+    assert summary["key"]["env_config"] == {"episode_limit_s": 30.0}
+    told = evaluate("darom-mlp", "easy", "bursty", episodes=1, seeds=[0], run=run_dir, env_config={"warmup_s": 5.0})
+    assert told["delay_profile"] == "bursty"
+    assert told["key"]["env_config"] == {"episode_limit_s": 30.0, "warmup_s": 5.0}
+    with pytest.raises(ValueError, match="trained with Ω_max = 8 steps"):
+        evaluate("darom-mlp", "easy", episodes=1, seeds=[0], run=run_dir, max_delay=20)
+    csv = tmp_path / "latency.csv"
+    csv.write_text("latency_ms\n120\n40\n310\n")
+    for profile in (str(csv), [3, 1, 0]):
+        result = evaluate("darom-mlp", "easy", profile, episodes=1, seeds=[0], run=run_dir, out=tmp_path / "e")
+        assert result["delay_profile"] == (str(csv) if isinstance(profile, str) else profile)
+    cli = subprocess.run([sys.executable, "-m", "darom", "evaluate", "--method", "darom-mlp", "--difficulty", "easy",
+                          "--episodes", "1", "--seeds", "0", "--run", str(run_dir), "--delay-profile", "[4, 0]",
+                          "--json"], capture_output=True, text=True, timeout=300)
+    assert cli.returncode == 0, cli.stderr
+    printed = json.loads(cli.stdout.strip().splitlines()[-1])
+    assert printed["max_delay"] == 8 and printed["delay_profile"] == [4, 0]
 
 
 def test_evaluation_rates_add_up_and_are_deterministic(runs, tmp_path):
