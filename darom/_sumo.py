@@ -55,3 +55,28 @@ def require_libsumo() -> ModuleType:
     except ImportError as exc:  # pragma: no cover - exercised only without SUMO
         raise SumoNotFoundError(f"libsumo cannot be imported ({exc}). {INSTALL_HINT}") from exc
     return libsumo
+
+
+def require_traci() -> ModuleType:
+    """Import and return the ``traci`` package (TraCI client), or raise :class:`SumoNotFoundError`."""
+    sumo_home()
+    try:
+        import traci
+        import traci.constants  # noqa: F401
+    except ImportError as exc:
+        raise SumoNotFoundError(f"traci cannot be imported ({exc}). {INSTALL_HINT}") from exc
+    return traci
+
+
+def sim_error_types() -> tuple[type[BaseException], ...]:
+    """Exception classes by which SUMO reports a fault: a TraCI error (libsumo's or the socket
+    client's), a fatal one (the SUMO process died), or a broken socket."""
+    traci = require_traci()
+    types: list[type[BaseException]] = [traci.exceptions.TraCIException, traci.exceptions.FatalTraCIError, OSError]
+    try:
+        import libsumo
+
+        types += [libsumo.TraCIException, libsumo.FatalTraCIError]
+    except ImportError:  # pragma: no cover - TraCI only
+        pass
+    return tuple(dict.fromkeys(types))

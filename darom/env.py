@@ -1,4 +1,4 @@
-"""``darom/OnRampMerge-v0``: the paper's highway on-ramp merge as a Gymnasium env (SUMO via libsumo).
+"""``darom/OnRampMerge-v0``: the paper's highway on-ramp merge as a Gymnasium env (SUMO via libsumo or TraCI).
 
 The ego enters the ramp after a warm-up, drives onto the acceleration lane
 (merge-section lane 0, dead end at x = 383 m) and must merge left into the
@@ -23,17 +23,29 @@ mainline and reach the end of the downstream edge (x = 629 m).
   simulated time (warm-up included) -> outcome "no_merge".
 * Seeding: ``reset(seed=s)`` seeds the env's numpy Generator, which draws SUMO's
   ``--seed`` and every driver profile; reset without a seed continues that stream.
-* One libsumo per process: a second live env raises ``RuntimeError``; use one
-  process per env (stable_baselines3 ``SubprocVecEnv``).
+* Backends (config ``backend``): ``libsumo`` runs SUMO in this process (fast, one
+  simulation per process: a second live libsumo env raises ``RuntimeError``);
+  ``traci`` runs it as a subprocess over a socket with its own connection label
+  (about 10x slower, any number per process); ``auto`` (default) takes libsumo
+  when this process's is free, else TraCI, so Gymnasium's ``check_env`` and a
+  notebook with two envs just work. Both give the same episode for a seed.
+* SUMO faults: a SUMO error inside ``step`` (the TraCI process died, the ego was
+  removed behind the env's back) ends the episode, truncated, with
+  ``info["outcome"] = "sim_error"`` and the error in ``info["sim_error"]``; the
+  next ``reset()`` starts a fresh SUMO.
 When the ego leaves the simulation (collision with ``remove``, or arrival) the
 final observation's ego row is its kinematic prediction [x + v·Δt, y, v] and the
 neighbour rows are those of the previous step.
 """
 from __future__ import annotations
 
+import contextlib
+import io
+import itertools
 import math
 import os
 import shutil
+import subprocess
 import tempfile
 import weakref
 from typing import Any, ClassVar
@@ -41,12 +53,12 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from darom._sumo import require_libsumo, sumo_binary
+from darom._sumo import require_libsumo, require_traci, sim_error_types, sumo_binary, sumo_home
 from darom.scenario import demand as dm
 from darom.scenario.config import default_config as _default_config, merge_config
 from darom.scenario.network import DOWNSTREAM_EDGE, MERGE_EDGE, MERGE_END_JUNCTION, RAMP_EDGE, net_file
 from darom.scenario.observation import linear_predictor as _linear_predictor, observe_states, same_lane_gaps
-from darom.scenario.reward import reward_components, select_event, total_reward
+from darom.scenario.reward import COMPONENTS, reward_components, select_event, total_reward
 from darom.spec import (
     ACTION_HIGH, ACTION_LOW, DT, EGO_ROW, KEEP, MERGE_START_X, N_NEIGHBOURS, OBS_SHAPE, decode_lane_change,
     merge_lane_of,
@@ -54,8 +66,11 @@ from darom.spec import (
 from darom.utils import atomic_write_text
 
 EGO = dm.EGO_ID
-_LS = require_libsumo()
-_VAR_POSITION, _VAR_SPEED = _LS.VAR_POSITION, _LS.VAR_SPEED
+sumo_home()  # fail fast with the install hint when SUMO is missing
+_TC = require_traci().constants  # the same values in libsumo
+_VAR_POSITION, _VAR_SPEED = _TC.VAR_POSITION, _TC.VAR_SPEED
+_SIM_ERRORS = sim_error_types()
+_LABELS = itertools.count()
 _CONTEXT_MARGIN = 1.0  # m added to the subscription radius (SUMO's set is a superset); exact radius in numpy
 _MERGE_END_PREFIX = f":{MERGE_END_JUNCTION}_"
 _INSERT_GRACE_S = 60.0  # s after the warm-up within which the ego must have been inserted
@@ -89,8 +104,10 @@ class OnRampMergeEnv(gym.Env):
         self.config = cfg = merge_config(config)
         self.difficulty = difficulty
         self.render_mode = render_mode
-        self._ls = require_libsumo()
-        self._sumo = {"started": False}  # shared with the finalizer: close libsumo only if we started it
+        self.backend = self._choose_backend(cfg["backend"])
+        self._ls: Any = require_libsumo() if self.backend == "libsumo" else None  # or a TraCI connection
+        # shared with the finalizer: close libsumo only if we started it; the TraCI connection and process
+        self._sumo: dict[str, Any] = {"started": False, "backend": self.backend, "conn": None, "process": None}
         self._closed = True  # until the libsumo claim below succeeds
         data = dm.load_demand_data(cfg["data_file"])
         self.lane_vph = [float(v) for v in (cfg["demand_vph"] or dm.lane_demand(difficulty, data))]
@@ -99,10 +116,11 @@ class OnRampMergeEnv(gym.Env):
                              ego_accel=cfg["ego_max_accel"])
         self._flow_profile = dm.flow_profiles(cfg["profile_lanes"], dm.driver_profiles(data))
         self.net_file = str(net_file())
-        self._claim_libsumo()  # after every check, so a bad argument never holds the claim
+        if self.backend == "libsumo":
+            self._claim_libsumo()  # after every check, so a bad argument never holds the claim
         self._closed = False
         self._tmpdir = tempfile.mkdtemp(prefix="darom-env-")
-        self._finalizer = weakref.finalize(self, OnRampMergeEnv._release, self._ls, self._tmpdir, self._sumo)
+        self._finalizer = weakref.finalize(self, OnRampMergeEnv._release, self._tmpdir, self._sumo)
         self.route_file = os.path.join(self._tmpdir, "onramp.rou.xml")
         atomic_write_text(self.route_file, route)
         self.observation_space = gym.spaces.Box(-1e3, 1e3, shape=OBS_SHAPE, dtype=np.float32)
@@ -112,25 +130,88 @@ class OnRampMergeEnv(gym.Env):
         self._done = True
         self.sumo_seed: int | None = None
 
-    # ------------------------------------------------------------------ libsumo ownership
-    def _claim_libsumo(self) -> None:
+    # ------------------------------------------------------------------ SUMO backends
+    @staticmethod
+    def _libsumo_taken() -> bool:
         cls = OnRampMergeEnv
         other = cls._live() if cls._live is not None else None
-        if other is not None and cls._live_pid == os.getpid() and not other._closed:
+        return other is not None and cls._live_pid == os.getpid() and not other._closed
+
+    def _choose_backend(self, backend: str) -> str:
+        """``libsumo`` or ``traci`` for the config's ``backend`` (``auto``: libsumo when free)."""
+        if backend != "auto":
+            return backend
+        return "traci" if self._libsumo_taken() else "libsumo"
+
+    def _claim_libsumo(self) -> None:
+        cls = OnRampMergeEnv
+        if self._libsumo_taken():
             raise RuntimeError(
                 "another OnRampMergeEnv is live in this process: libsumo runs one simulation per process. "
-                "close() it first, or run several environments in worker processes "
-                "(stable_baselines3.common.vec_env.SubprocVecEnv)")
+                "close() it first, use config backend='traci' (or 'auto') for a second simulation in this "
+                "process, or run environments in worker processes (stable_baselines3 SubprocVecEnv)")
         cls._live, cls._live_pid = weakref.ref(self), os.getpid()
 
+    def _start_traci(self, args: list[str]) -> Any:
+        """Start SUMO as a subprocess and connect to it under a label of its own."""
+        traci = require_traci()
+        from sumolib.miscutils import getFreeSocketPort
+
+        for _ in range(3):  # a port taken between choosing and binding it: try another
+            port = getFreeSocketPort()
+            proc = subprocess.Popen([sumo_binary("sumo"), *args, "--remote-port", str(port)],
+                                    stdout=subprocess.DEVNULL)
+            label = f"darom-{os.getpid()}-{next(_LABELS)}"
+            try:
+                with contextlib.redirect_stdout(io.StringIO()):  # traci prints each retry
+                    traci.connect(port, numRetries=600, proc=proc, waitBetweenRetries=0.05, label=label)
+            except _SIM_ERRORS:
+                _stop(proc)
+                continue
+            self._sumo.update(conn=traci.getConnection(label), process=proc)
+            return self._sumo["conn"]
+        raise RuntimeError("could not start SUMO over TraCI (three tries)")
+
+    def _start_or_load(self, args: list[str]) -> Any:
+        """Load the episode into the running SUMO, or start one (again, after a fault)."""
+        sumo = self._sumo
+        if sumo["started"] and not sumo.get("dead"):
+            self._ls.load(args)
+            return self._ls
+        OnRampMergeEnv._stop_sumo(sumo)
+        if self.backend == "libsumo":
+            if self._ls.simulation.isLoaded():  # left over by other code or an env that was never closed
+                self._ls.close()
+            self._ls.start([sumo_binary("sumo"), *args])
+        else:
+            self._ls = self._start_traci(args)
+        sumo.update(started=True, dead=False)
+        return self._ls
+
+    @property
+    def sumo_process(self) -> subprocess.Popen | None:
+        """The SUMO subprocess of the TraCI backend (None with libsumo or before the first reset)."""
+        return self._sumo["process"]
+
     @staticmethod
-    def _release(ls: Any, tmpdir: str, sumo: dict[str, bool]) -> None:
+    def _stop_sumo(sumo: dict[str, Any]) -> None:
+        """Close this env's simulation, whichever backend; never raises."""
         try:
-            if sumo["started"] and ls.simulation.isLoaded():
-                ls.close()
-            sumo["started"] = False
+            if sumo["backend"] == "libsumo":
+                ls = require_libsumo()
+                if sumo["started"] and ls.simulation.isLoaded():
+                    ls.close()
+            elif sumo["conn"] is not None:
+                with contextlib.suppress(Exception):
+                    sumo["conn"].close(wait=False)
+                _stop(sumo["process"])
         except Exception:  # pragma: no cover - best effort at interpreter exit
             pass
+        sumo.update(started=False, conn=None, process=None)
+
+    @staticmethod
+    def _release(tmpdir: str, sumo: dict[str, Any]) -> None:
+        OnRampMergeEnv._stop_sumo(sumo)
         shutil.rmtree(tmpdir, ignore_errors=True)
 
     def close(self) -> None:
@@ -178,16 +259,8 @@ class OnRampMergeEnv(gym.Env):
         if self._closed:
             raise RuntimeError("this OnRampMergeEnv is closed; create a new one")
         super().reset(seed=seed)
-        ls = self._ls
         self.sumo_seed = int(self.np_random.integers(0, 2**31 - 1))
-        args = self.sumo_args(self.sumo_seed)
-        if self._sumo["started"]:
-            ls.simulation.load(args)
-        else:
-            if ls.simulation.isLoaded():  # left over by other code or an env that was never closed
-                ls.close()
-            ls.start([sumo_binary("sumo"), *args])
-            self._sumo["started"] = True
+        ls = self._start_or_load(self.sumo_args(self.sumo_seed))
         deadline = self.config["warmup_s"] + _INSERT_GRACE_S
         while True:
             ls.simulationStep()
@@ -200,8 +273,8 @@ class OnRampMergeEnv(gym.Env):
         ls.vehicle.setSpeedMode(EGO, 32)
         ls.vehicle.setLaneChangeMode(EGO, 0)
         radius = float(self.config["obs_radius"])
-        ls.vehicle.subscribeContext(EGO, ls.CMD_GET_VEHICLE_VARIABLE, radius + _CONTEXT_MARGIN,
-                                    [ls.VAR_POSITION, ls.VAR_SPEED])
+        ls.vehicle.subscribeContext(EGO, _TC.CMD_GET_VEHICLE_VARIABLE, radius + _CONTEXT_MARGIN,
+                                    [_VAR_POSITION, _VAR_SPEED])
         self._merged = False
         self._a_prev = 0.0
         self._steps = 0
@@ -266,6 +339,23 @@ class OnRampMergeEnv(gym.Env):
         if self._done:
             raise RuntimeError("episode is over (or reset() was never called); call reset()")
         a_lk, a_lc = self._check_action(action)
+        try:
+            return self._step(a_lk, a_lc)
+        except _SIM_ERRORS as exc:
+            return self._sim_error(exc)
+
+    def _sim_error(self, exc: BaseException) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """End the episode after a SUMO fault (truncated, outcome "sim_error"); reset() starts a fresh SUMO."""
+        self._done = True
+        self._sumo["dead"] = True
+        info: dict[str, Any] = {
+            "rewards": {k: 0.0 for k in COMPONENTS}, "event": None, "speed": float(self._ego[2]),
+            "acceleration": 0.0, "lane": self._lane_label(), "merged": self._merged, "time": self._time,
+            "x": float(self._ego[0]), "lane_change": KEEP, "a_lk": 0.0, "outcome": "sim_error",
+            "sim_error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"}
+        return self._obs.copy(), 0.0, False, True, info
+
+    def _step(self, a_lk: float, a_lc: float) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         ls, cfg = self._ls, self.config
         a_lk = min(max(a_lk, -cfg["ego_max_accel"]), cfg["ego_max_accel"])
         command = decode_lane_change(a_lc)
@@ -338,3 +428,12 @@ class OnRampMergeEnv(gym.Env):
                                           lane_px=self.config["render_lane_px"])
         vehicles = vehicles_from_sumo(self._ls) if self._sumo["started"] else []
         return self._renderer.draw(vehicles, ego=self._obs[EGO_ROW, :2])
+
+
+def _stop(proc: subprocess.Popen | None) -> None:
+    """Kill a SUMO subprocess and reap it (no-op when None or already gone)."""
+    if proc is not None and proc.poll() is None:
+        proc.kill()
+    if proc is not None:
+        with contextlib.suppress(Exception):
+            proc.wait(timeout=10)

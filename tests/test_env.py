@@ -74,8 +74,7 @@ def test_checkers_pass() -> None:
     from gymnasium.utils.env_checker import check_env as gym_check_env
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-    # constructed directly (no spec): gymnasium's checker would otherwise build a second env from the
-    # spec while this one is live, which one-libsumo-per-process forbids; render is tested below
+    # constructed directly, with render_mode; gym.make(...).unwrapped is checked below
     env = OnRampMergeEnv(difficulty="easy", config={"episode_limit_s": 20.0}, render_mode="rgb_array")
     try:
         with warnings.catch_warnings():
@@ -87,15 +86,86 @@ def test_checkers_pass() -> None:
     env.close()  # idempotent
 
 
-def test_second_live_env_raises_until_closed(make_env) -> None:
-    env = make_env("easy")
+def test_second_live_libsumo_env_raises_until_closed(make_env) -> None:
+    env = make_env("easy", config={"backend": "libsumo"})
     env.reset(seed=0)
-    with pytest.raises(RuntimeError, match="SubprocVecEnv"):
-        make_env("easy")
+    with pytest.raises(RuntimeError, match="backend='traci'"):
+        make_env("easy", config={"backend": "libsumo"})
     env.close()
-    other = make_env("easy")
+    other = make_env("easy", config={"backend": "libsumo"})
     obs, _ = other.reset(seed=0)
     assert obs.shape == (31, 3)
+
+
+def test_gymnasium_checker_passes_on_gym_make_unwrapped() -> None:
+    """The checker's documented use: it builds a second env from the spec while the first is live."""
+    from gymnasium.utils.env_checker import check_env as gym_check_env
+
+    env = gym.make(darom.ENV_ID, config={"episode_limit_s": 20.0}).unwrapped
+    try:
+        assert env.backend == "libsumo"
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            gym_check_env(env)
+    finally:
+        env.close()
+
+
+def test_two_live_envs_libsumo_and_traci_play_the_same_episode(make_env) -> None:
+    first, second = make_env("hard"), make_env("hard")  # a notebook holding two envs
+    assert (first.unwrapped.backend, second.unwrapped.backend) == ("libsumo", "traci")
+    policy = GapMergePolicy(target_speed=20.0)
+    for seed in (3, 4):
+        o1, i1 = first.reset(seed=seed)
+        o2, i2 = second.reset(seed=seed)
+        np.testing.assert_array_equal(o1, o2)
+        assert i1 == i2
+        steps, done = 0, False
+        while not done:
+            action, _ = policy.predict(o1)
+            o1, r1, te1, tr1, i1 = first.step(action)
+            o2, r2, te2, tr2, i2 = second.step(action)
+            np.testing.assert_array_equal(o1, o2)
+            assert (r1, te1, tr1) == (r2, te2, tr2) and i1 == i2
+            steps, done = steps + 1, te1 or tr1
+        assert steps > 100 and i1["outcome"] in ("success", "collision", "no_merge")
+
+
+def test_a_killed_traci_sumo_ends_the_episode_and_reset_starts_a_fresh_one(make_env) -> None:
+    import os
+    import signal
+
+    env = make_env("easy", config={"backend": "traci", "episode_limit_s": 30.0})
+    env.reset(seed=0)
+    env.step(np.zeros(2))
+    dead = env.unwrapped.sumo_process
+    os.kill(dead.pid, signal.SIGKILL)
+    dead.wait(timeout=10)
+    obs, reward, terminated, truncated, info = env.step(np.zeros(2))
+    assert truncated and not terminated and reward == 0.0 and obs.shape == (31, 3)
+    assert info["outcome"] == "sim_error" and "FatalTraCIError" in info["sim_error"]
+    with pytest.raises(RuntimeError, match="episode is over"):
+        env.step(np.zeros(2))
+    env.reset(seed=0)
+    assert env.unwrapped.sumo_process.pid != dead.pid
+    infos, _, _, _ = run_episode(env, KeepLanePolicy(), seed=0)
+    assert infos[-1]["outcome"] in ("success", "collision", "no_merge")
+
+
+def test_a_libsumo_error_inside_a_step_ends_the_episode(make_env) -> None:
+    env = make_env("easy", config={"backend": "libsumo", "episode_limit_s": 30.0})
+    env.reset(seed=0)
+    ls.vehicle.remove(darom_ego())  # behind the env's back: its next command fails in SUMO
+    obs, reward, terminated, truncated, info = env.step(np.zeros(2))
+    assert truncated and info["outcome"] == "sim_error" and "not known" in info["sim_error"]
+    infos, _, _, _ = run_episode(env, KeepLanePolicy(), seed=0)
+    assert infos[-1]["outcome"] in ("success", "collision", "no_merge")
+
+
+def darom_ego() -> str:
+    from darom.scenario.demand import EGO_ID
+
+    return EGO_ID
 
 
 def test_reset_step_info_and_observation_is_exact(make_env) -> None:

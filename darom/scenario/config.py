@@ -15,6 +15,7 @@ from darom.scenario.reward import DEFAULT_REWARD_PARAMS, DEFAULT_WEIGHTS
 from darom.validation import check_choice, check_number
 
 COLLISION_ACTIONS: tuple[str, ...] = ("remove", "warn")
+BACKENDS: tuple[str, ...] = ("auto", "libsumo", "traci")
 _REPLACED_WHOLE = frozenset({"profile_lanes", "demand_vph", "sumo_options"})
 
 
@@ -35,6 +36,8 @@ def default_config() -> dict[str, Any]:
         "collision_action": "remove",  # SUMO --collision.action: "remove" or "warn"
         "data_file": None,             # None: data/ngsim_us101_demand.json; else a JSON file with its keys
         "sumo_options": [],            # extra SUMO command-line options (list of str)
+        "backend": "auto",             # "libsumo" (in-process, one per process), "traci" (a SUMO subprocess),
+                                       # "auto": libsumo when this process's is free, else TraCI
         "reward": copy.deepcopy(DEFAULT_REWARD_PARAMS),   # constants of darom.scenario.reward
         "reward_weights": dict(DEFAULT_WEIGHTS),          # w_k per component (0.1 = the release's scale)
         "render_px_per_m": 2.0,        # px/m along x in render() frames
@@ -86,7 +89,7 @@ NUMBER_KEYS: dict[str, dict[str, Any]] = {
 }
 # Keys checked by their own rule in _check (every key of default_config is in one of the two).
 OTHER_KEYS: tuple[str, ...] = ("demand_vph", "profile_lanes", "collision_action", "data_file", "sumo_options",
-                               "reward", "reward_weights")
+                               "reward", "reward_weights", "backend")
 
 
 def _check(cfg: dict[str, Any]) -> None:
@@ -94,6 +97,7 @@ def _check(cfg: dict[str, Any]) -> None:
     for key, limits in NUMBER_KEYS.items():
         check_number(f"config {key!r}", cfg[key], **limits)
     check_choice("collision_action", cfg["collision_action"], COLLISION_ACTIONS)
+    check_choice("backend", cfg["backend"], BACKENDS)
     if not cfg["episode_limit_s"] > cfg["warmup_s"]:
         raise ValueError(f"episode_limit_s ({cfg['episode_limit_s']}) must exceed warmup_s ({cfg['warmup_s']})")
     demand = cfg["demand_vph"]
