@@ -11,6 +11,10 @@
   on), mean ego speed, mean signed and mean absolute jerk (from ego speed
   differences), merge time, safety overrides. Per seed: the paper's rates and
   means; across seeds: mean and 95% interval half-width 1.96·sd/√n.
+- An episode that SUMO failed (outcome ``sim_error``) is kept in
+  ``episodes.csv`` with its error, counted in ``sim_error_rate`` (the four
+  rates add up to 100%) and in ``sim_errors``, and left out of the means of
+  return, speed and jerk (cut short by a fault, not by the policy).
 - Episodes run in worker processes (one libsumo each) with ``workers > 1``;
   ``workers=1`` runs in this process (which then must hold no other merge env).
 """
@@ -32,8 +36,9 @@ from darom.scoring import darom_reward, jerk_stats
 from darom.utils import atomic_write, atomic_write_json, config_hash
 
 METRICS = ("success_rate", "collision_rate", "no_merge_rate", "avg_return", "avg_velocity", "avg_jerk")
-EXTRA_METRICS = ("avg_abs_jerk", "merge_time", "safety_overrides")
-OUTCOMES = ("success", "collision", "no_merge")
+EXTRA_METRICS = ("avg_abs_jerk", "merge_time", "safety_overrides", "sim_error_rate")
+# "sim_error": SUMO failed mid-episode (info["outcome"], see darom.env); counted, never dropped
+OUTCOMES = ("success", "collision", "no_merge", "sim_error")
 
 
 def episode_seed(seed: int, index: int) -> int:
@@ -105,7 +110,8 @@ def play_episode(env: Any, policy: Any, seed: int) -> dict[str, Any]:
         if info.get("merged") and np.isnan(merge_time):
             merge_time = float(info["time"]) - float(start_time)
     jerk, abs_jerk = jerk_stats(np.asarray(speeds))
-    return {"seed": int(seed), "outcome": info.get("outcome", "no_merge"), "return": ret,
+    return {"seed": int(seed), "outcome": info.get("outcome", "no_merge"), "sim_error": info.get("sim_error", ""),
+            "return": ret,
             "velocity": float(np.mean(speeds)), "jerk": jerk, "abs_jerk": abs_jerk,
             "merge_time": merge_time, "safety_overrides": overrides, "steps": steps}
 
@@ -174,8 +180,8 @@ def summarize(episodes: pd.DataFrame) -> dict[str, dict[str, float]]:
     """Paper metrics per evaluation seed, then mean and 95% half-width across seeds."""
     per_seed = []
     for _, g in episodes.groupby("eval_seed"):
-        row = {f"{o}_rate" if o != "no_merge" else "no_merge_rate": 100.0 * float((g["outcome"] == o).mean())
-               for o in OUTCOMES}
+        row = {f"{o}_rate": 100.0 * float((g["outcome"] == o).mean()) for o in OUTCOMES}
+        g = g[g["outcome"] != "sim_error"]
         row.update(avg_return=g["return"].mean(), avg_velocity=g["velocity"].mean(), avg_jerk=g["jerk"].mean(),
                    avg_abs_jerk=g["abs_jerk"].mean(), merge_time=g["merge_time"].mean(),
                    safety_overrides=g["safety_overrides"].mean())
@@ -286,6 +292,7 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
     summary = {"method": method, "label": m.label, "difficulty": difficulty, "delay_profile": delay_profile,
                "n_episodes": int(episodes), "n_seeds": len(seeds), "key": key, "key_hash": config_hash(key),
                "max_delay": max_delay, "resumed_episodes": resumed,
+               "sim_errors": int((table["outcome"] == "sim_error").sum()),
                "protocol": "independent training seeds" if independent else
                ("re-runs of one model" if m.learned else "deterministic controller, different episodes"),
                **summarize(table)}

@@ -114,6 +114,49 @@ def test_evaluate_reads_the_runs_env_config_max_delay_and_delay_profile(runs, tm
     assert printed["max_delay"] == 8 and printed["delay_profile"] == [4, 0]
 
 
+def _kill_sumo_at(monkeypatch, steps: set[int]) -> None:
+    """SIGKILL the TraCI SUMO process right before the env's n-th step (counted over all envs)."""
+    import os
+    import signal
+
+    from darom.env import OnRampMergeEnv
+
+    original, count = OnRampMergeEnv._step, [0]
+
+    def step(self, a_lk, a_lc):
+        count[0] += 1
+        if count[0] in steps:
+            os.kill(self.sumo_process.pid, signal.SIGKILL)
+            self.sumo_process.wait(timeout=10)
+        return original(self, a_lk, a_lc)
+
+    monkeypatch.setattr(OnRampMergeEnv, "_step", step)
+
+
+def test_evaluation_counts_sim_errors_separately(monkeypatch, tmp_path):
+    _kill_sumo_at(monkeypatch, {30})
+    summary = evaluate("mpc", "easy", episodes=3, seeds=[0], env_config={**SMOKE_ENV, "backend": "traci",
+                                                                          "episode_limit_s": 20.0},
+                       out=tmp_path)
+    episodes = pd.read_csv(tmp_path / "episodes.csv")
+    assert len(episodes) == 3 and episodes["outcome"].tolist()[0] == "sim_error"
+    assert "FatalTraCIError" in episodes["sim_error"][0] and episodes["steps"][0] == 30
+    assert summary["sim_errors"] == 1 and summary["sim_error_rate"]["mean"] == pytest.approx(100 / 3)
+    assert sum(summary[f"{o}_rate"]["mean"] for o in OUTCOMES) == pytest.approx(100.0)
+    finished = episodes[episodes["outcome"] != "sim_error"]
+    assert summary["avg_return"]["mean"] == pytest.approx(finished["return"].mean())  # faults left out of means
+
+
+def test_training_survives_a_sumo_crash(runs, monkeypatch):
+    _kill_sumo_at(monkeypatch, {150})
+    run_dir = train("no-encoder", "easy", seed=8, preset="smoke", out=runs, progress_bar=False,
+                    overrides={"env.backend": "traci"})
+    done = json.loads((run_dir / "done.json").read_text())
+    curves = pd.read_csv(run_dir / "curves.csv")
+    assert curves["outcome"].tolist()[0] == "sim_error" and curves["env_steps"][0] == 150
+    assert done["num_timesteps"] == 300  # the next episodes ran on a fresh SUMO
+
+
 def test_evaluation_rates_add_up_and_are_deterministic(runs, tmp_path):
     run_dir = train("darom-gru", "easy", seed=0, preset="smoke", out=runs, progress_bar=False)
     kwargs = dict(method="darom-gru", difficulty="easy", episodes=2, seeds=[0, 1], run=run_dir, env_config=SMOKE_ENV)
