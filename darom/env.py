@@ -176,8 +176,11 @@ class OnRampMergeEnv(gym.Env):
         """Load the episode into the running SUMO, or start one (again, after a fault)."""
         sumo = self._sumo
         if sumo["started"] and not sumo.get("dead"):
-            self._ls.load(args)
-            return self._ls
+            try:
+                self._ls.load(args)
+                return self._ls
+            except _SIM_ERRORS:  # SUMO died between episodes: start a fresh one below
+                pass
         OnRampMergeEnv._stop_sumo(sumo)
         if self.backend == "libsumo":
             if self._ls.simulation.isLoaded():  # left over by other code or an env that was never closed

@@ -150,6 +150,11 @@ def test_a_killed_traci_sumo_ends_the_episode_and_reset_starts_a_fresh_one(make_
     assert env.unwrapped.sumo_process.pid != dead.pid
     infos, _, _, _ = run_episode(env, KeepLanePolicy(), seed=0)
     assert infos[-1]["outcome"] in ("success", "collision", "no_merge")
+    between = env.unwrapped.sumo_process
+    os.kill(between.pid, signal.SIGKILL)  # dies between episodes: reset notices and starts another
+    between.wait(timeout=10)
+    obs, _ = env.reset(seed=1)
+    assert env.unwrapped.sumo_process.pid != between.pid and obs.shape == (31, 3)
 
 
 def test_a_libsumo_error_inside_a_step_ends_the_episode(make_env) -> None:

@@ -97,6 +97,9 @@ def test_tables_exist_in_three_formats(executed, stem):
     ("03_main_results", {"JOBS": "two"}, "parameter JOBS must be int, got str 'two'"),
     ("02_training", {"METHOD": "mpc"}, "parameter METHOD='mpc' is not allowed"),
     ("01_environment", {"DIFFICULTY": "extreme"}, "parameter DIFFICULTY='extreme' is not allowed"),
+    ("03_main_results", {"JOBS": -1}, "parameter JOBS must be positive, got -1"),
+    ("03_main_results", {"JOSB": 2}, "unknown parameter JOSB"),
+    ("04_ablations", {"RUNS_DIR": "/dev/null/runs"}, "parameter RUNS_DIR '/dev/null/runs' cannot be created"),
 ])
 def test_bad_parameter_stops_with_its_validation_message(tmp_path, name, params, message):
     with pytest.raises(pm.PapermillExecutionError) as err:
@@ -104,6 +107,7 @@ def test_bad_parameter_stops_with_its_validation_message(tmp_path, name, params,
                             parameters={**params, "FIGURES_DIR": str(tmp_path), "OUTPUT_DIR": str(tmp_path)},
                             cwd=str(NOTEBOOKS), progress_bar=False, kernel_name="python3")
     assert "ParameterError" in str(err.value) and message in str(err.value)
+    assert [p.name for p in tmp_path.iterdir()] == ["out.ipynb"]  # nothing written but papermill's record
 
 
 def test_notebooks_are_committed_clean():

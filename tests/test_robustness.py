@@ -2,8 +2,9 @@
 traceback, nothing written (issue 12, item 3).
 
 The CLI cases run in this process through :func:`darom.cli.main` (an import of SB3 costs
-seconds per subprocess); a few run as real ``python -m darom`` subprocesses, and two
-notebooks run under real papermill.
+seconds per subprocess); a few run as real ``python -m darom`` subprocesses. Every notebook
+parameter is checked against the notebook's own validation cell here; tests/test_notebooks.py
+runs bad parameters under real papermill. Then: kill anywhere (item 8).
 """
 from __future__ import annotations
 
@@ -221,24 +222,6 @@ def test_every_notebook_parameter_rejects_bad_values(path, tmp_path, monkeypatch
                 failures.append(f"{injected.strip()}: message {exc!r} lacks {fragment!r}")
     assert not failures, "\n".join(failures)
     assert not any(tmp_path.iterdir())  # the output folders were never created
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("param,value,fragment", [
-    ("JOBS", "-1", "parameter JOBS must be positive"),
-    ("JOSB", "2", "unknown parameter JOSB"),
-])
-def test_papermill_stops_a_notebook_with_a_bad_parameter(param, value, fragment, tmp_path):
-    out = tmp_path / "out.ipynb"
-    dirs = [arg for name in ("RUNS_DIR", "FIGURES_DIR", "OUTPUT_DIR")
-            for arg in ("-p", name, str(tmp_path / name.lower()))]
-    proc = subprocess.run([sys.executable, "-m", "papermill", str(ROOT / "notebooks" / "03_main_results.ipynb"),
-                           str(out), "--cwd", str(ROOT / "notebooks"), "-p", "PRESET", "smoke", *dirs,
-                           "-p", param, value], capture_output=True, text=True, timeout=300,
-                          env={**os.environ, "PYTHONPATH": str(ROOT)})
-    assert proc.returncode != 0
-    assert "ParameterError" in proc.stderr and fragment in proc.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.ipynb"]  # only papermill's own record
 
 
 # ----------------------------------------------------------------------------- kill anywhere (item 8)
