@@ -39,6 +39,8 @@ def summaries_frame(summaries: Iterable[dict[str, Any]]) -> pd.DataFrame:
         for metric in HEADERS:
             row[f"{metric}_mean"] = s[metric]["mean"]
             row[f"{metric}_ci95"] = s[metric]["ci95"]
+        faults = s.get("sim_error_rate", {"mean": 0.0, "ci95": 0.0})  # absent: made before faults were counted
+        row["sim_error_rate_mean"], row["sim_error_rate_ci95"] = faults["mean"], faults["ci95"]
         rows.append(row)
     return pd.DataFrame(rows)
 

@@ -16,6 +16,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from darom.cli import main
@@ -208,9 +209,9 @@ def test_every_notebook_parameter_rejects_bad_values(path, tmp_path, monkeypatch
     dirs = [n for n in names if n.endswith("_DIR")]
     redirect = "".join(f"{n} = {str(tmp_path / n.lower())!r}\n" for n in dirs)
     _validate_with(params_src, check_src, redirect)  # the defaults pass
-    cases = [(f"BOGUS_PARAMETER = 1\n", "unknown parameter BOGUS_PARAMETER")]
+    cases = [("BOGUS_PARAMETER = 1\n", "unknown parameter BOGUS_PARAMETER")]
     for name in names:
-        cases += [(f"{name} = {value!r}\n".replace("nan", "float('nan')"), f"parameter {name}")
+        cases += [(f"{name} = {value!r}\n".replace(" nan", " float('nan')"), f"parameter {name}")
                   for value in _bad_values(name, defaults[name])]
     failures = []
     for injected, fragment in cases:
@@ -269,8 +270,6 @@ def test_a_run_killed_while_writing_a_checkpoint_resumes_from_the_previous_one(t
 @pytest.mark.sumo
 @pytest.mark.slow
 def test_an_evaluation_killed_mid_way_keeps_its_finished_episodes(tmp_path):
-    import time
-
     from darom.evaluation import evaluate
 
     out = tmp_path / "eval"
@@ -282,24 +281,17 @@ def test_an_evaluation_killed_mid_way_keeps_its_finished_episodes(tmp_path):
     _wait_for(partial, proc)
     proc.kill()
     proc.wait(timeout=30)
-    time.sleep(0.1)
     kept = json.loads(partial.read_text())["rows"]
     assert 1 <= len(kept) < 4 and not (out / "summary.json").exists()
     kwargs = dict(method="mpc", difficulty="easy", episodes=4, seeds=[0], env_config={"episode_limit_s": 20})
     resumed = evaluate(**kwargs, out=out)
     assert resumed["resumed_episodes"] == len(kept) and not partial.exists()
-    episodes = pd_read(out / "episodes.csv")
+    episodes = pd.read_csv(out / "episodes.csv")
     assert len(episodes) == 4 and episodes["seed"].is_unique
     fresh = evaluate(**kwargs)  # the same four episodes, none kept: the kill changed nothing
     assert fresh["resumed_episodes"] == 0
     for key in ("success_rate", "avg_return", "avg_velocity", "avg_jerk"):
         assert resumed[key]["mean"] == pytest.approx(fresh[key]["mean"])
-
-
-def pd_read(path: Path):
-    import pandas as pd
-
-    return pd.read_csv(path)
 
 
 STUB_CELL = """
