@@ -2,16 +2,19 @@
 # DAROM main job: executes the notebooks with papermill and produces every
 # figure and table of the paper's experiments.
 #
-#   ./run_all.sh [--preset smoke|quick|paper] [--jobs N] [--fresh]
+#   ./run_all.sh [--preset smoke|quick|laptop|paper] [--jobs N] [--fresh]
 #
-# quick (default) finishes in about 2 hours on 2 cores; smoke in minutes;
-# paper is the paper's budget (7M steps per agent: GPUs and clusters).
+# quick (default) is meant to finish within 2 hours on 2 cores; smoke in minutes;
+# laptop (3 training seeds, every table) in one night; paper is the paper's
+# budget (7M steps per agent: GPUs and clusters).
 # Resumable: a notebook that finished is skipped by a rerun (a stamp records
 # the notebook, its parameters and the darom sources; --fresh runs all again);
 # training runs and evaluations are cached under runs/ by config hash (an
 # interrupted training resumes from its last checkpoint). Executed notebooks
-# go to outputs/<preset>/. Environment: DAROM_RUNS, DAROM_OUTPUTS (instead of
-# runs/ and outputs/), DAROM_NOTEBOOKS (run only these, space-separated).
+# go to outputs/<preset>/; at the end they are published (made small) to
+# docs/tutorials/, the claims are checked (figures/table_claims.md) and the
+# README's results blocks regenerated. Environment: DAROM_RUNS, DAROM_OUTPUTS
+# (instead of runs/ and outputs/), DAROM_NOTEBOOKS (run only these, space-separated).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 preset=quick
@@ -24,12 +27,12 @@ while [ $# -gt 0 ]; do
     --jobs) jobs="${2:?--jobs needs a value}"; shift 2 ;;
     --jobs=*) jobs="${1#*=}"; shift ;;
     --fresh) fresh=1; shift ;;
-    -h|--help) sed -n '2,14p' "$0"; exit 0 ;;
-    *) echo "run_all.sh: unknown option '$1' (allowed: --preset smoke|quick|paper, --jobs N, --fresh)" >&2; exit 2 ;;
+    -h|--help) sed -n '2,17p' "$0"; exit 0 ;;
+    *) echo "run_all.sh: unknown option '$1' (allowed: --preset smoke|quick|laptop|paper, --jobs N, --fresh)" >&2; exit 2 ;;
   esac
 done
-case "$preset" in smoke|quick|paper) ;; *)
-  echo "run_all.sh: unknown preset '$preset' (allowed: smoke, quick, paper)" >&2; exit 2 ;;
+case "$preset" in smoke|quick|laptop|paper) ;; *)
+  echo "run_all.sh: unknown preset '$preset' (allowed: smoke, quick, laptop, paper)" >&2; exit 2 ;;
 esac
 if ! [[ "$jobs" =~ ^[1-9][0-9]*$ ]]; then
   echo "run_all.sh: --jobs must be a positive integer, got '$jobs'" >&2; exit 2
@@ -49,7 +52,7 @@ log="$out/run_all.log"
 echo "[run_all] preset=$preset jobs=$jobs runs=$runs figures=$figures (log: $log)"
 
 code_hash="$(cd "$root" && find darom -name '*.py' -print0 | sort -z | xargs -0 cat | sha256sum | cut -d' ' -f1)"
-mkdir -p "$out/.done"
+mkdir -p "$out/.done" "$out/.partial"
 run_nb() {  # run_nb NOTEBOOK [papermill -p args...]: skipped when its stamp says it already ran so
   local nb="$1"; shift
   if [ -n "${DAROM_NOTEBOOKS:-}" ] && [[ " $DAROM_NOTEBOOKS " != *" $nb "* ]]; then return 0; fi
@@ -62,9 +65,9 @@ run_nb() {  # run_nb NOTEBOOK [papermill -p args...]: skipped when its stamp say
   echo "[run_all] $(date +%H:%M:%S) $nb"
   rm -f "$stamp"
   # executed into a partial file, renamed when it finished: a kill never leaves a finished-looking notebook
-  "$py" -m papermill "$nbdir/$nb.ipynb" "$out/.$nb.partial.ipynb" --cwd "$nbdir" \
+  "$py" -m papermill "$nbdir/$nb.ipynb" "$out/.partial/$nb.ipynb" --cwd "$nbdir" \
     -p FIGURES_DIR "$figures" -p OUTPUT_DIR "$out" --log-output "$@" 2> >(tee -a "$log" >&2)
-  mv -f "$out/.$nb.partial.ipynb" "$out/$nb.ipynb"
+  mv -f "$out/.partial/$nb.ipynb" "$out/$nb.ipynb"
   echo "$want" > "$stamp"
 }
 
@@ -76,11 +79,21 @@ run_nb 02_training -p METHOD darom-gru -p DIFFICULTY hard -p PRESET "$preset" -p
 run_nb 04_ablations -p PRESET "$preset" -p JOBS "$jobs" -p RUNS_DIR "$runs"
 run_nb 05_delay_profiles -p PRESET "$preset" -p JOBS "$jobs" -p RUNS_DIR "$runs"
 
-echo "[run_all] $(date +%H:%M:%S) done. Executed notebooks: $out/"
+# publish the executed notebooks, check the claims, regenerate the README's results blocks (smoke: under $out)
+if [ -n "${DAROM_NOTEBOOKS:-}" ]; then
+  echo "[run_all] DAROM_NOTEBOOKS=$DAROM_NOTEBOOKS: a partial run, nothing published or reported"; exit 0
+fi
+if [ "$preset" = smoke ]; then readme="$out/README.md"; tutorials="$out/tutorials"; cp "$root/README.md" "$readme"
+else readme="$root/README.md"; tutorials="$root/docs/tutorials"; fi
+"$py" -m darom publish-notebooks "$out" "$tutorials" >/dev/null
+"$py" -m darom report --preset "$preset" --figures "$figures" --readme "$readme" --tutorials "$tutorials"
+
+echo "[run_all] $(date +%H:%M:%S) done. Executed notebooks: $out/ (published: $tutorials/)"
 echo "[run_all] figures and tables:"
 for f in fig_scenario.png fig_delay_profiles.png fig_main_performance.png fig_main_performance.pdf \
          fig_ablation_hard.png fig_ablation_hard.pdf table_augmented_state_example.md \
-         table_main_results.md table_ablation.md table_delay_profiles.md episode_scripted.gif episode_mpc.gif; do
+         table_main_results.md table_ablation.md table_delay_profiles.md episode_scripted.gif episode_mpc.gif \
+         fig_reliable_hard.png table_probability_of_improvement.md table_claims.md; do
   if [ -f "$figures/$f" ]; then echo "  $figures/$f"; else echo "  MISSING $figures/$f"; fi
 done
 echo "[run_all] (each table also as .csv and .tex beside its .md)"

@@ -37,7 +37,7 @@ from typing import Any
 import pandas as pd
 
 from darom.methods import check_difficulty, get_method
-from darom.presets import apply_overrides, check_run_config, get_preset, parse_set
+from darom.presets import apply_overrides, check_run_config, get_preset, parse_set, steps_for
 from darom.utils import atomic_write, atomic_write_json, config_hash
 from darom.validation import check_number, check_output_dir
 
@@ -52,8 +52,9 @@ def resolve_config(method: str, difficulty: str = "hard", seed: int = 0, preset:
     :param method: a name of :data:`darom.methods.METHODS` that is learned
     :param difficulty: ``"easy"``, ``"medium"`` or ``"hard"``
     :param seed: training seed (SAC, the environment's traffic and delays)
-    :param preset: ``"smoke"``, ``"quick"`` or ``"paper"``
-    :param timesteps: env steps; ``None`` takes the preset's
+    :param preset: a name of :data:`darom.presets.PRESETS`
+    :param timesteps: env steps; ``None`` takes the preset's for this method and
+        difficulty (:func:`darom.presets.steps_for`)
     :param delay_profile: training delay profile (the paper: uniform)
     :param max_delay: Ω_max in steps
     :param overrides: preset keys to change, e.g. ``{"sac.batch_size": 256}``
@@ -74,9 +75,11 @@ def resolve_config(method: str, difficulty: str = "hard", seed: int = 0, preset:
     if timesteps is not None:
         cfg["timesteps"] = check_number("timesteps", timesteps, integer=True, low=1)
     check_run_config(cfg)
+    cfg["timesteps"] = cfg["timesteps"] if timesteps is not None else steps_for(cfg, method, difficulty)
     max_delay = check_max_delay(max_delay)
     profile = profile_spec(delay_profile, max_delay)
-    cfg.pop("train_seeds", None), cfg.pop("table_episodes", None), cfg.pop("table_repeats", None)
+    for key in ("train_seeds", "table_episodes", "table_repeats", "table_protocol", "timesteps_by_method"):
+        cfg.pop(key, None)
     return {"method": m.to_dict(), "difficulty": difficulty, "seed": seed, "preset": preset,
             "delay_profile": profile, "max_delay": max_delay, **cfg}
 
@@ -174,7 +177,7 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--difficulty", default="hard", help="easy, medium or hard")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--timesteps", type=int, default=None, help="env steps (default: the preset's)")
-    p.add_argument("--preset", default="quick", help="smoke, quick or paper")
+    p.add_argument("--preset", default="quick", help="smoke, quick, laptop or paper")
     p.add_argument("--delay-profile", default="uniform",
                    help="a profile name, a .csv of latencies in ms, or a trace as a JSON list, e.g. '[0, 3, 5]'")
     p.add_argument("--max-delay", type=int, default=20, help="Ω_max in steps")
