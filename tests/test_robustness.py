@@ -113,6 +113,15 @@ def cli_cases(tmp: Path) -> list[tuple[list[str], str]]:
         (["build-network", "--out", "/dev/null/x"], "'/dev/null' is not a folder"),
         (["build-network", "--out", under_file], "is not a folder"),
         (["build-network", "--bogus"], "unrecognized arguments"),
+        # report, claims, publish-notebooks
+        (["report", "--preset", "bogus"], "unknown preset 'bogus'"),
+        (["report", "--readme", "/dev/null/x"], "does not exist"),
+        (["claims", "--figures", str(tmp / "missing")], "does not exist"),
+        (["publish-notebooks", str(tmp / "missing"), str(tmp / "dst")], "no executed notebooks"),
+        # preset keys of budgets and table protocols
+        ([*train, "--set", "table_protocol=bogus"], "unknown table_protocol 'bogus'"),
+        ([*train, "--set", 'timesteps={"hard": -1}'], "timesteps['hard'] must be an integer >= 1"),
+        ([*train, "--set", 'timesteps_by_method={"darom-lstm": 5}'], "unknown method 'darom-lstm'"),
         # no or unknown command
         ([], "the following arguments are required: command"),
         (["frobnicate"], "invalid choice: 'frobnicate'"),
