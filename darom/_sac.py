@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import functools
 import os
+import shutil
+import time
 from pathlib import Path
 from typing import Any
 
@@ -118,15 +120,38 @@ def _crossed(n: int, step: int, freq: int) -> bool:
     return bool(freq) and n // freq > (n - step) // freq
 
 
-def save_checkpoint(model: SAC, run_dir: Path, curves: CurvesCallback) -> None:
-    """Write ``checkpoint/``: replay buffer and curves first, the model, then
-    ``checkpoint.json`` last so a half-written checkpoint is never resumed."""
-    ckpt = run_dir / "checkpoint"
-    ckpt.mkdir(exist_ok=True)
-    atomic_write(ckpt / "replay_buffer.pkl", lambda tmp: model.save_replay_buffer(tmp))
-    atomic_write(ckpt / "curves.csv", lambda tmp: curves.frame().to_csv(tmp, index=False))
-    _save_model(model, ckpt / "model.zip")
-    atomic_write_json(ckpt / "checkpoint.json", {"num_timesteps": int(model.num_timesteps)})
+def save_checkpoint(model: SAC, run_dir: Path, curves: CurvesCallback) -> Path:
+    """Write ``checkpoint/step-<n>/``: replay buffer, curves, model, then ``checkpoint.json``
+    last, and only then delete the older checkpoints. A kill at any moment leaves the
+    previous complete checkpoint in place (:func:`latest_checkpoint` ignores a half-written one).
+    The replay buffer (1.09 GB for the paper preset) is written once per checkpoint, never more often."""
+    n = int(model.num_timesteps)
+    step = run_dir / "checkpoint" / f"step-{n:012d}"
+    step.mkdir(parents=True, exist_ok=True)
+    atomic_write(step / "replay_buffer.pkl", lambda tmp: model.save_replay_buffer(tmp))
+    _pause_for_tests(n)
+    atomic_write(step / "curves.csv", lambda tmp: curves.frame().to_csv(tmp, index=False))
+    _save_model(model, step / "model.zip")
+    atomic_write_json(step / "checkpoint.json", {"num_timesteps": n})
+    for old in step.parent.glob("step-*"):
+        if old != step:
+            shutil.rmtree(old, ignore_errors=True)
+    return step
+
+
+def latest_checkpoint(run_dir: Path) -> Path | None:
+    """The newest complete checkpoint folder of a run (one with ``checkpoint.json``), or None."""
+    done = sorted(p for p in (Path(run_dir) / "checkpoint").glob("step-*") if (p / "checkpoint.json").exists())
+    return done[-1] if done else None
+
+
+def _pause_for_tests(num_timesteps: int) -> None:
+    """Test hook: with ``DAROM_TEST_PAUSE_IN_CHECKPOINT=<steps>:<marker file>`` the checkpoint
+    at that step stops half-written (marker written) so that a test can kill the process there."""
+    spec = os.environ.get("DAROM_TEST_PAUSE_IN_CHECKPOINT")
+    if spec and int(spec.split(":", 1)[0]) == num_timesteps:
+        Path(spec.split(":", 1)[1]).write_text(str(os.getpid()))
+        time.sleep(600)
 
 
 def sac_kwargs(config: dict[str, Any]) -> tuple[str, dict[str, Any]]:
@@ -183,10 +208,10 @@ def run_training(config: dict[str, Any], run_dir: Path, progress_bar: bool = Tru
 
     torch.set_num_threads(int(config.get("torch_threads", 1)))
     env = make_training_env(config)
-    ckpt = run_dir / "checkpoint"
+    ckpt = latest_checkpoint(run_dir)
     rows: list[dict[str, Any]] = []
     resumed_from = 0
-    if (ckpt / "checkpoint.json").exists():
+    if ckpt is not None:
         model = sac_class(sac_kwargs(config)[0]).load(ckpt / "model.zip", env=env, device=device)
         model.load_replay_buffer(ckpt / "replay_buffer.pkl")
         rows = pd.read_csv(ckpt / "curves.csv").to_dict("records")

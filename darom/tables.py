@@ -52,6 +52,8 @@ def summaries_frame(summaries: Iterable[dict[str, Any]], preset: str | None = No
         for metric in HEADERS:
             row[f"{metric}_mean"] = s[metric]["mean"]
             row[f"{metric}_ci95"] = s[metric]["ci95"]
+        faults = s.get("sim_error_rate", {"mean": 0.0, "ci95": 0.0})  # absent: made before faults were counted
+        row["sim_error_rate_mean"], row["sim_error_rate_ci95"] = faults["mean"], faults["ci95"]
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -111,7 +113,7 @@ def write_frame(df: pd.DataFrame, name: str, folder: str | os.PathLike = "figure
     return paths
 
 
-PAPER_RESULTS = Path(__file__).resolve().parents[1] / "data" / "paper_results.csv"
+PAPER_RESULTS = Path(__file__).resolve().parent / "data" / "paper_results.csv"  # package data
 
 
 def paper_results(table: str) -> pd.DataFrame:

@@ -10,28 +10,37 @@ A run is a pure function of its resolved config. Its directory
 - ``curves.csv``: per training episode: env steps, DAROM return, success,
   critic loss, actor loss, entropy coefficient (the learning-curve figures);
 - ``logs/``: SB3's human-readable ``log.txt`` and ``progress.csv``;
-- ``checkpoint/``: model + replay buffer every ``checkpoint_freq`` steps
-  (the buffer, 1.09 GB for the paper preset, is written once per checkpoint,
-  never more often); a rerun of an interrupted run resumes from there;
-- ``done.json``: written last; a run with it is reused, never retrained.
+- ``checkpoint/step-<n>/``: model + replay buffer every ``checkpoint_freq`` steps
+  (``checkpoint.json`` written last marks it complete); a rerun of an
+  interrupted run resumes from the newest complete one (the replay buffer,
+  1.09 GB for the paper preset, is written once per checkpoint, never more often);
+- ``done.json``: written last; a run with it is reused, never retrained;
+- ``failed.json``: the error of a run that raised; a rerun of a failed run
+  discards its partial files and trains it again from scratch.
 
-Every file is written atomically (temp file, then rename).
+The whole config (every ``sac.*`` and ``env.*`` key, the delay profile, Ω_max,
+the output folder, the device) is checked before the run directory is
+created, so bad input never leaves a half run behind. A run killed (even
+``SIGKILL``) resumes from its last complete checkpoint. Every file is written
+atomically (temp file, then rename).
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import shutil
 import time
+import traceback
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from darom.methods import check_difficulty, get_method
-from darom.presets import apply_overrides, get_preset, parse_set, steps_for
+from darom.presets import apply_overrides, check_run_config, get_preset, parse_set, steps_for
 from darom.utils import atomic_write, atomic_write_json, config_hash
+from darom.validation import check_number, check_output_dir
 
 DEFAULT_OUT = Path(os.environ.get("DAROM_RUNS", "runs"))
 
@@ -50,28 +59,30 @@ def resolve_config(method: str, difficulty: str = "hard", seed: int = 0, preset:
     :param delay_profile: training delay profile (the paper: uniform)
     :param max_delay: Ω_max in steps
     :param overrides: preset keys to change, e.g. ``{"sac.batch_size": 256}``
+    :raises ValueError: any bad value (types and ranges of every key are checked)
     """
+    from darom.delay.profiles import check_max_delay, profile_spec
+
+    if not isinstance(method, str):
+        raise ValueError(f"method must be a method name, got {method!r}")
     m = get_method(method)
     if not m.learned:
         raise ValueError(f"method {method!r} is a controller, not a learned agent: nothing to train")
     check_difficulty(difficulty)
-    if not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    seed = check_number("seed", seed, integer=True, low=0)
+    if not isinstance(preset, str):
+        raise ValueError(f"preset must be a preset name, got {preset!r}")
     cfg = apply_overrides(get_preset(preset), overrides)
     if timesteps is not None:
-        if int(timesteps) <= 0:
-            raise ValueError(f"timesteps must be positive, got {timesteps!r}")
-    cfg["timesteps"] = int(timesteps) if timesteps is not None else steps_for(cfg, method, difficulty)
+        cfg["timesteps"] = check_number("timesteps", timesteps, integer=True, low=1)
+    check_run_config(cfg)
+    cfg["timesteps"] = cfg["timesteps"] if timesteps is not None else steps_for(cfg, method, difficulty)
+    max_delay = check_max_delay(max_delay)
+    profile = profile_spec(delay_profile, max_delay)
     for key in ("train_seeds", "table_episodes", "table_repeats", "table_protocol", "timesteps_by_method"):
         cfg.pop(key, None)
-    from darom.fast_sac import check_trainer
-
-    check_trainer(cfg["sac"].get("trainer", "sb3"))
-    n_envs = cfg.get("n_envs", 1)
-    if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
-        raise ValueError(f"n_envs must be an integer >= 1 (env worker processes), got {n_envs!r}")
-    return {"method": m.to_dict(), "difficulty": difficulty, "seed": int(seed), "preset": preset,
-            "delay_profile": delay_profile, "max_delay": int(max_delay), **cfg}
+    return {"method": m.to_dict(), "difficulty": difficulty, "seed": seed, "preset": preset,
+            "delay_profile": profile, "max_delay": max_delay, **cfg}
 
 
 def run_dir_for(config: dict[str, Any], out: str | os.PathLike | None = None) -> Path:
@@ -83,6 +94,24 @@ def run_dir_for(config: dict[str, Any], out: str | os.PathLike | None = None) ->
 def is_done(run_dir: str | os.PathLike) -> bool:
     """Whether a run finished (its ``done.json`` exists)."""
     return (Path(run_dir) / "done.json").exists()
+
+
+def is_failed(run_dir: str | os.PathLike) -> bool:
+    """Whether a run raised an error (its ``failed.json`` exists); a rerun retries it from scratch."""
+    return (Path(run_dir) / "failed.json").exists()
+
+
+def _mark_failed(run_dir: Path, exc: BaseException) -> None:
+    atomic_write_json(run_dir / "failed.json", {
+        "failed": time.strftime("%Y-%m-%dT%H:%M:%S"), "error": f"{type(exc).__name__}: {exc}",
+        "traceback": traceback.format_exc()})
+
+
+def _clear_failed(run_dir: Path) -> None:
+    """Remove every file of a failed run except its config, so the rerun starts clean."""
+    for child in run_dir.iterdir():
+        if child.name != "config.json":
+            shutil.rmtree(child) if child.is_dir() and not child.is_symlink() else child.unlink()
 
 
 def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int | None = None,
@@ -97,6 +126,7 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
     :param progress_bar: show SB3's progress bar
     :param device: torch device for SB3 (``"auto"`` uses a GPU when there is one;
         ``"cuda"`` without a GPU is a ``ValueError`` before anything is written)
+    :raises ValueError: bad input, before anything is written
 
     The config's ``sac.trainer`` picks SB3's own ``SAC.train`` (``"sb3"``) or
     :class:`darom.fast_sac.FastSAC` (``"fast"``, the presets' default: same
@@ -105,16 +135,23 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
     """
     from darom.fast_sac import check_device
 
-    check_device(device)
     config = resolve_config(method, difficulty, seed, preset, timesteps, delay_profile, max_delay, overrides)
+    check_output_dir(out if out is not None else DEFAULT_OUT, "out (the root folder of runs)")
+    check_device(device)
     run_dir = run_dir_for(config, out)
     if is_done(run_dir):
         return run_dir
+    if is_failed(run_dir):
+        _clear_failed(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(run_dir / "config.json", config)
     from darom._sac import run_training
 
-    info = run_training(config, run_dir, progress_bar=progress_bar, device=device)
+    try:
+        info = run_training(config, run_dir, progress_bar=progress_bar, device=device)
+    except Exception as exc:  # an interruption (KeyboardInterrupt, a kill) stays resumable instead
+        _mark_failed(run_dir, exc)
+        raise
     atomic_write_json(run_dir / "done.json", {"finished": time.strftime("%Y-%m-%dT%H:%M:%S"), **info})
     return run_dir
 
@@ -136,7 +173,8 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--timesteps", type=int, default=None, help="env steps (default: the preset's)")
     p.add_argument("--preset", default="quick", help="smoke, quick, laptop or paper")
-    p.add_argument("--delay-profile", default="uniform")
+    p.add_argument("--delay-profile", default="uniform",
+                   help="a profile name, a .csv of latencies in ms, or a trace as a JSON list, e.g. '[0, 3, 5]'")
     p.add_argument("--max-delay", type=int, default=20, help="Ω_max in steps")
     p.add_argument("--out", default=None, help="root folder of runs (default ./runs)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a preset key (repeatable)")
@@ -147,7 +185,9 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
 
 def train_from_cli(args: argparse.Namespace) -> dict[str, Any]:
     """``python -m darom train`` -> ``{"run_dir": ...}``."""
+    from darom.delay.profiles import parse_profile_arg
+
     run_dir = train(args.method, args.difficulty, args.seed, args.timesteps, args.preset, args.out,
-                    args.delay_profile, args.max_delay, parse_set(args.set), not args.no_progress,
+                    parse_profile_arg(args.delay_profile), args.max_delay, parse_set(args.set), not args.no_progress,
                     args.device)
     return {"run_dir": str(run_dir), "config": json.loads((run_dir / "config.json").read_text())["method"]["name"]}
