@@ -82,8 +82,9 @@ class CheckpointAndEval(BaseCallback):
     def __init__(self, run_dir: Path, config: dict[str, Any], curves: CurvesCallback) -> None:
         super().__init__()
         self.run_dir, self.config, self.curves = run_dir, config, curves
-        self.best_success = -1.0
-        self.evals: list[dict[str, float]] = []
+        evals = run_dir / "evals.csv"  # a resumed run continues its evaluation history
+        self.evals: list[dict[str, float]] = pd.read_csv(evals).to_dict("records") if evals.exists() else []
+        self.best_success = max((e["success_rate"] / 100 for e in self.evals), default=-1.0)
 
     def _on_step(self) -> bool:
         n, step = self.num_timesteps, self.training_env.num_envs  # env steps now and in this call
@@ -105,9 +106,14 @@ class CheckpointAndEval(BaseCallback):
                             seeds=[10_000_000 + cfg["seed"] * 1000 + i for i in range(cfg["eval_episodes"])],
                             max_delay=cfg["max_delay"], env_config=cfg["env"], run=str(snapshot),
                             in_subprocess=True)
-        success = float(np.mean([r["outcome"] == "success" for r in rows]))
+        outcomes = [r["outcome"] for r in rows]
+        success = float(np.mean([o == "success" for o in outcomes]))
+        self.evals = [e for e in self.evals if e["env_steps"] < self.num_timesteps]
         self.evals.append({"env_steps": self.num_timesteps, "success_rate": 100 * success,
-                           "avg_return": float(np.mean([r["return"] for r in rows]))})
+                           "collision_rate": 100 * float(np.mean([o == "collision" for o in outcomes])),
+                           "no_merge_rate": 100 * float(np.mean([o == "no_merge" for o in outcomes])),
+                           "avg_return": float(np.mean([r["return"] for r in rows])),
+                           "avg_velocity": float(np.mean([r.get("velocity", np.nan) for r in rows]))})
         atomic_write(self.run_dir / "evals.csv", lambda tmp: pd.DataFrame(self.evals).to_csv(tmp, index=False))
         if success > self.best_success:
             self.best_success = success
@@ -184,9 +190,13 @@ def _monitored_env(method: str, difficulty: str, delay_profile: Any, max_delay: 
 
 
 def make_training_env(config: dict[str, Any]) -> Any:
-    """The training env of a config: one env in this process, or ``n_envs`` worker processes."""
+    """The training env of a config: one env in this process, or ``n_envs`` worker processes.
+
+    Its env config is ``env`` with ``train_env`` on top: keys that shape the training MDP only
+    (e.g. ``idle_limit_s``); evaluations, in training and for the tables, use ``env`` alone."""
+    env_config = {**config["env"], **config.get("train_env", {})}  # train_env: training-only MDP keys
     make = functools.partial(_monitored_env, config["method"]["name"], config["difficulty"],
-                             config["delay_profile"], config["max_delay"], config["env"])
+                             config["delay_profile"], config["max_delay"], env_config)
     n_envs = int(config.get("n_envs", 1))
     if n_envs == 1:
         return make()

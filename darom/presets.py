@@ -60,6 +60,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "table_repeats": 1,           # evaluation repeats of one model (paper: 3), paper protocol
         "table_protocol": "training_seeds",  # or "paper": re-runs of the first seed's model
         "env": {"episode_limit_s": 40.0},  # s, shorter episodes keep smoke runs fast
+        "train_env": {},              # env keys for the training env only (evaluations use "env")
     },
     "quick": {
         # PROVISIONAL (issue 11): Hard carries the claims, so it trains longer; the lead
@@ -78,6 +79,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "table_repeats": 3,
         "table_protocol": "training_seeds",
         "env": {},
+        "train_env": {},
     },
     "paper": {
         "timesteps": 7_000_000,
@@ -94,6 +96,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "table_repeats": 3,
         "table_protocol": "paper",
         "env": {},
+        "train_env": {},
     },
 }
 # Every table with 3 training seeds and >= 100 evaluation episodes per row (3 x 34), resumable (runs and
@@ -218,7 +221,7 @@ def check_run_config(config: dict[str, Any]) -> dict[str, Any]:
             for method, budget in value.items():
                 get_method(method)
                 _budget(f"timesteps_by_method[{method!r}]", budget)
-        elif key == "env":
+        elif key in ("env", "train_env"):
             merge_config(value)
     return config
 
