@@ -120,8 +120,10 @@ def _build_model(config: dict[str, Any], env: Any, device: str) -> SAC:
 
 
 def run_training(config: dict[str, Any], run_dir: Path, progress_bar: bool = True,
-                 device: str = "auto") -> dict[str, Any]:
+                 device: str = "auto", callbacks: list[BaseCallback] | None = None) -> dict[str, Any]:
     """Train (resuming from ``checkpoint/`` when there is one) and write the run's files.
+
+    :param callbacks: more SB3 callbacks (e.g. :func:`darom.progress.sb3_callback`)
 
     :return: ``{"resumed_from": env steps of the checkpoint resumed (0 for a fresh run),
         "num_timesteps": env steps at the end}``
@@ -148,7 +150,7 @@ def run_training(config: dict[str, Any], run_dir: Path, progress_bar: bool = Tru
     remaining = int(config["timesteps"]) - int(model.num_timesteps)
     try:
         if remaining > 0:
-            model.learn(remaining, callback=[curves, CheckpointAndEval(run_dir, config, curves)],
+            model.learn(remaining, callback=[curves, CheckpointAndEval(run_dir, config, curves), *(callbacks or [])],
                         progress_bar=progress_bar, reset_num_timesteps=not resumed, log_interval=10)
     finally:
         env.close()

@@ -70,6 +70,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> Any:
     return evaluate_from_cli(args)
 
 
+def _cmd_grid(args: argparse.Namespace) -> Any:
+    from darom.grid import grid_from_cli
+
+    return grid_from_cli(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m darom`` (subcommands register their options here)."""
     p = argparse.ArgumentParser(prog="python -m darom", description=__doc__.split("\n")[0])
@@ -110,6 +116,11 @@ def build_parser() -> argparse.ArgumentParser:
         s = sub.add_parser("evaluate", help="evaluate a method with the paper's protocol")
         add_evaluate_arguments(s)
         _COMMANDS["evaluate"] = _cmd_evaluate
+    from darom.grid import add_grid_arguments
+
+    s = sub.add_parser("grid", help="train and evaluate the tables' grid (local processes or a Ray cluster)")
+    add_grid_arguments(s)
+    _COMMANDS["grid"] = _cmd_grid
     return p
 
 

@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import argparse
 import os
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -110,11 +108,8 @@ def play_episode(env: Any, policy: Any, seed: int) -> dict[str, Any]:
 
 
 def _worker(job: dict[str, Any]) -> list[dict[str, Any]]:
-    import torch
-
     from darom.agents import make_env
 
-    torch.set_num_threads(1)
     policy = job["policy"]
     if policy is None and str(job["run"]).endswith(".zip"):  # a bare model file (in-training evaluation)
         from stable_baselines3 import SAC
@@ -137,20 +132,26 @@ def run_episodes(policy: Any, method: str, difficulty: str, delay_profile: Any, 
 
     :param policy: an object with SB3's ``predict``, or ``None`` to load it from ``run``
         (a training run directory, or a bare SB3 ``.zip`` model file)
-    :param workers: worker processes (each builds its own env); 1 runs in this process
+    :param workers: worker processes (each builds its own env and sizes its thread
+        pools to its share of the cores, :mod:`darom.workers`); 1 runs in this process
         unless ``in_subprocess``
     """
     base = {"method": method, "difficulty": difficulty, "delay_profile": delay_profile,
             "max_delay": max_delay, "env_config": env_config or {}, "run": run}
     seeds = [int(s) for s in seeds]
     if workers <= 1 and not in_subprocess:
+        import torch
+
+        torch.set_num_threads(1)
         return _worker({**base, "policy": policy, "seeds": seeds})
     n = max(1, min(int(workers), len(seeds)))
     if policy is not None and run is None and get_method(method).learned:
         raise ValueError("worker processes load the model themselves: pass run= instead of a policy")
     chunks = [seeds[i::n] for i in range(n)]
     jobs = [{**base, "policy": policy if not get_method(method).learned else None, "seeds": c} for c in chunks]
-    with ProcessPoolExecutor(n, mp_context=get_context("spawn")) as pool:
+    from darom.workers import worker_pool
+
+    with worker_pool(n) as pool:
         results = list(pool.map(_worker, jobs))
     by_seed = {r["seed"]: r for rows in results for r in rows}
     return [by_seed[s] for s in seeds]
@@ -210,25 +211,56 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: str = "unifor
             if r is None:
                 raise ValueError(f"method {method!r} is learned: pass a training run directory (--run DIR)")
             _check_run(method, r)
-    key = {"method": method, "difficulty": difficulty, "delay_profile": delay_profile, "episodes": int(episodes),
-           "seeds": [int(s) for s in seeds], "runs": [str(r) if r else None for r in runs],
-           "max_delay": max_delay, "env_config": env_config or {}}
-    if out is not None and (Path(out) / "summary.json").exists():
-        import json
-
-        cached = json.loads((Path(out) / "summary.json").read_text())
-        if cached.get("key") == key:
-            return cached
+    key = evaluation_key(method, difficulty, delay_profile, episodes, seeds, runs, max_delay, env_config)
+    cached = cached_summary(out, key)
+    if cached is not None:
+        return cached
     frames = []
     for s, r in zip(seeds, runs):
         ep_seeds = [episode_seed(s, i) for i in range(int(episodes))]
         rows = run_episodes(None, method, difficulty, delay_profile, ep_seeds, max_delay, env_config, run=r,
                             workers=workers)
-        frames.append(pd.DataFrame(rows).assign(eval_seed=int(s), run=str(r) if r else ""))
-    table = pd.concat(frames, ignore_index=True)
-    independent = m.learned and len(set(map(str, runs))) > 1
-    summary = {"method": method, "label": m.label, "difficulty": difficulty, "delay_profile": delay_profile,
-               "n_episodes": int(episodes), "n_seeds": len(seeds), "key": key, "key_hash": config_hash(key),
+        frames.append(episode_frame(rows, s, r))
+    return write_summary(key, pd.concat(frames, ignore_index=True), out)
+
+
+def evaluation_key(method: str, difficulty: str, delay_profile: Any, episodes: int, seeds: Sequence[int],
+                   runs: Sequence[Any], max_delay: int = 20, env_config: dict[str, Any] | None = None
+                   ) -> dict[str, Any]:
+    """What names an evaluation's result (an ``out`` folder holding it is reused)."""
+    return {"method": method, "difficulty": difficulty, "delay_profile": delay_profile, "episodes": int(episodes),
+            "seeds": [int(s) for s in seeds], "runs": [str(r) if r else None for r in runs],
+            "max_delay": max_delay, "env_config": env_config or {}}
+
+
+def cached_summary(out: str | os.PathLike | None, key: dict[str, Any]) -> dict[str, Any] | None:
+    """The ``summary.json`` in ``out`` when it is the result of ``key``, else ``None``."""
+    if out is None or not (Path(out) / "summary.json").exists():
+        return None
+    import json
+
+    cached = json.loads((Path(out) / "summary.json").read_text())
+    return cached if cached.get("key") == key else None
+
+
+def episode_frame(rows: Sequence[dict[str, Any]], eval_seed: int, run: Any) -> pd.DataFrame:
+    """Episode rows of one evaluation seed (:func:`play_episode`) as :func:`write_summary` reads them."""
+    return pd.DataFrame(list(rows)).assign(eval_seed=int(eval_seed), run=str(run) if run else "")
+
+
+def write_summary(key: dict[str, Any], table: pd.DataFrame, out: str | os.PathLike | None = None) -> dict[str, Any]:
+    """The summary of an evaluation from its episodes (one place: :func:`evaluate`
+    and the grid's merge of episode chunks both end here); writes ``episodes.csv``
+    and ``summary.json`` to ``out`` when given.
+
+    :param key: :func:`evaluation_key`
+    :param table: all episodes, in seed then episode order (:func:`episode_frame`)
+    """
+    m = get_method(key["method"])
+    independent = m.learned and len(set(map(str, key["runs"]))) > 1
+    summary = {"method": key["method"], "label": m.label, "difficulty": key["difficulty"],
+               "delay_profile": key["delay_profile"], "n_episodes": int(key["episodes"]),
+               "n_seeds": len(key["seeds"]), "key": key, "key_hash": config_hash(key),
                "protocol": "independent training seeds" if independent else
                ("re-runs of one model" if m.learned else "deterministic controller, different episodes"),
                **summarize(table)}

@@ -7,13 +7,14 @@
 Training runs and evaluations are pure functions of their configs and reused
 when they exist (see :mod:`darom.training`, :func:`darom.evaluation.evaluate`), so
 rerunning a grid only does the missing work. Each job runs in its own process
-(one libsumo each); ``jobs`` of them at a time.
+(one libsumo each); ``jobs`` of them at a time. :func:`evaluate_grid` runs
+through :func:`darom.grid.run_grid` (``python -m darom grid``), which also
+runs the grid on a Ray cluster.
 """
 from __future__ import annotations
 
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
+from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
@@ -36,9 +37,10 @@ def grid(kind: str) -> list[tuple[str, str]]:
     raise ValueError(f"unknown grid {kind!r}; allowed: main, ablation, delay_profiles")
 
 
-def training_jobs(kinds: Iterable[str], preset: str) -> list[dict[str, Any]]:
-    """Distinct training runs the given tables need (learned methods x train seeds)."""
-    seeds = get_preset(preset)["train_seeds"]
+def training_jobs(kinds: Iterable[str], preset: str, seeds: Sequence[int] | None = None) -> list[dict[str, Any]]:
+    """Distinct training runs the given tables need (learned methods x train seeds,
+    ``seeds`` or the preset's ``train_seeds``)."""
+    seeds = get_preset(preset)["train_seeds"] if seeds is None else list(seeds)
     seen, jobs = set(), []
     for kind in kinds:
         for method, difficulty in grid(kind):
@@ -60,7 +62,9 @@ def _run_pool(fn: Any, jobs: Sequence[dict[str, Any]], n_jobs: int, desc: str) -
     results: list[Any] = [None] * len(jobs)
     if n_jobs <= 0:
         raise ValueError(f"jobs must be a positive integer, got {n_jobs!r}")
-    with ProcessPoolExecutor(max(1, min(n_jobs, len(jobs) or 1)), mp_context=get_context("spawn")) as pool:
+    from darom.workers import worker_pool
+
+    with worker_pool(max(1, min(n_jobs, len(jobs) or 1))) as pool:
         futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
         for fut in tqdm(as_completed(futures), total=len(futures), desc=desc):
             results[futures[fut]] = fut.result()
@@ -75,24 +79,20 @@ def train_grid(kinds: Iterable[str], preset: str, out: str | os.PathLike = "runs
     return {(j["method"], j["difficulty"], j["seed"]): Path(d) for j, d in zip(todo, dirs)}
 
 
-def _eval_job(job: dict[str, Any]) -> dict[str, Any]:
-    from darom.evaluation import evaluate
-
-    return evaluate(job["method"], job["difficulty"], job["profile"], job["episodes"], job["seeds"], job["run"],
-                    workers=1, env_config=job["env_config"], out=job["out"])
-
-
 def evaluation_jobs(kind: str, preset: str, out: str | os.PathLike = "runs", profiles: Sequence[str] = ("uniform",),
-                    overrides: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+                    overrides: dict[str, Any] | None = None, seeds: Sequence[int] | None = None
+                    ) -> list[dict[str, Any]]:
     """The evaluations of a table's grid with its preset's protocol, in grid order.
 
     With one training seed the preset's ``table_repeats`` evaluation seeds re-run
     that model (the paper's protocol); with several, each seed has its own run.
+    ``overrides`` apply to the protocol too (``env.*``, ``table_episodes``).
     """
+    from darom.presets import apply_overrides
     from darom.training import resolve_config, run_dir_for
 
-    cfg = get_preset(preset)
-    seeds = cfg["train_seeds"]
+    cfg = apply_overrides(get_preset(preset), overrides)
+    seeds = cfg["train_seeds"] if seeds is None else list(seeds)
     eval_seeds = list(range(cfg["table_repeats"])) if len(seeds) == 1 else list(seeds)
     todo = []
     for method, difficulty in grid(kind):
@@ -107,12 +107,20 @@ def evaluation_jobs(kind: str, preset: str, out: str | os.PathLike = "runs", pro
 
 
 def evaluate_grid(kind: str, preset: str, out: str | os.PathLike = "runs", jobs: int = 1,
-                  profiles: Sequence[str] = ("uniform",), overrides: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+                  profiles: Sequence[str] = ("uniform",), overrides: dict[str, Any] | None = None,
+                  **grid_options: Any) -> list[dict[str, Any]]:
     """Train what is missing, then evaluate a table's grid (see :func:`evaluation_jobs`);
-    returns the summaries in grid order. Finished evaluations are reused."""
-    train_grid([kind], preset, out, jobs, overrides)
-    return _run_pool(_eval_job, evaluation_jobs(kind, preset, out, profiles, overrides), jobs,
-                     f"evaluating {kind} ({preset})")
+    returns the summaries in grid order. Finished evaluations are reused.
+
+    :param grid_options: more options of :func:`darom.grid.run_grid` (``backend="ray"``, ``address``, ...)
+    """
+    from darom.grid import grid_summaries, run_grid
+
+    result = run_grid([kind], preset, out=out, jobs=jobs, overrides=overrides, profiles={kind: tuple(profiles)},
+                      **grid_options)
+    if result["failed"]:
+        raise RuntimeError(f"{result['failed']} runs of the {kind} grid failed: {result['failed_runs']}")
+    return grid_summaries(kind, preset, out, tuple(profiles), overrides, grid_options.get("seeds"))
 
 
 def load_grid_curves(kind: str, preset: str, out: str | os.PathLike = "runs",

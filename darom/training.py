@@ -79,7 +79,7 @@ def is_done(run_dir: str | os.PathLike) -> bool:
 def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int | None = None,
           preset: str = "quick", out: str | os.PathLike | None = None, delay_profile: str = "uniform",
           max_delay: int = 20, overrides: dict[str, Any] | None = None, progress_bar: bool = True,
-          device: str = "auto") -> Path:
+          device: str = "auto", progress_file: str | os.PathLike | None = None) -> Path:
     """Train (or resume, or reuse) one agent and return its run directory.
 
     Parameters as :func:`resolve_config`, plus:
@@ -87,6 +87,7 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
     :param out: root folder of runs (default ``$DAROM_RUNS`` or ``./runs``)
     :param progress_bar: show SB3's progress bar
     :param device: torch device for SB3 (``"auto"`` uses a GPU when there is one)
+    :param progress_file: keep a :mod:`darom.progress` file (steps, steps/s, ETA) here
     """
     config = resolve_config(method, difficulty, seed, preset, timesteps, delay_profile, max_delay, overrides)
     run_dir = run_dir_for(config, out)
@@ -96,7 +97,12 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
     atomic_write_json(run_dir / "config.json", config)
     from darom._sac import run_training
 
-    info = run_training(config, run_dir, progress_bar=progress_bar, device=device)
+    callbacks = []
+    if progress_file is not None:
+        from darom.progress import sb3_callback
+
+        callbacks.append(sb3_callback(progress_file, config["timesteps"]))
+    info = run_training(config, run_dir, progress_bar=progress_bar, device=device, callbacks=callbacks)
     atomic_write_json(run_dir / "done.json", {"finished": time.strftime("%Y-%m-%dT%H:%M:%S"), **info})
     return run_dir
 

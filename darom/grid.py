@@ -1,0 +1,417 @@
+"""The paper's grid from one command, on this machine or on a Ray cluster:
+``python -m darom grid --preset P --tables main,ablation,profiles [--backend local|ray]``.
+
+:func:`plan` lists the training runs and the evaluations the tables need
+(:func:`darom.experiments.training_jobs`, :func:`~darom.experiments.evaluation_jobs`);
+those already in the run folder (a training run with ``done.json``, an
+evaluation whose ``summary.json`` holds the same key) are *cached* and skipped.
+:func:`run_grid` runs the rest as tasks, each evaluation after the training
+runs it needs:
+
+- a **training task** is :func:`darom.training.train` (it resumes from its last
+  checkpoint, so a retried or rerun task only does the missing steps) and keeps
+  ``progress.json`` in its run directory (:mod:`darom.progress`);
+- an **evaluation chunk** plays episodes ``[a, b)`` of one evaluation seed of one
+  table row and writes them as one JSON file (atomically) under
+  ``<row>/chunks/<key hash>/``; when a row's chunks are all there the driver
+  merges them with :func:`darom.evaluation.write_summary`, the code that
+  :func:`darom.evaluation.evaluate` ends in, so the merged summary equals a
+  single-process evaluation of the same episodes.
+
+Backends: ``local`` runs tasks in ``jobs`` spawn worker processes; ``ray``
+submits each task to Ray with ``num_cpus``, fractional ``num_gpus`` (training)
+and ``max_retries``; without ``address`` it starts a local Ray of ``jobs`` CPUs.
+Ray is imported only here, and only for ``backend="ray"``. Every worker sizes
+its thread pools to its share of the cores (:mod:`darom.workers`). The driver
+prints progress lines to stderr and writes ``<out>/grid-<preset>.json``; a
+failed task is counted and named, the rest of the grid goes on.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence, TextIO
+
+TABLES = {"main": "main", "ablation": "ablation", "profiles": "delay_profiles", "delay_profiles": "delay_profiles"}
+BACKENDS = ("local", "ray")
+_ADDRESS = re.compile(r"^(auto|local|(ray://)?[A-Za-z0-9_.\-]+:\d+)$")
+
+
+@dataclass
+class Task:
+    """One unit of work: a training run or an evaluation chunk."""
+
+    id: str
+    kind: str  # "train" or "eval"
+    job: dict[str, Any]
+    deps: tuple[str, ...] = ()
+    row: str | None = None  # the evaluation row of a chunk
+
+
+@dataclass
+class Row:
+    """One evaluation of a table row (one :func:`darom.evaluation.evaluate` call)."""
+
+    id: str
+    key: dict[str, Any]
+    out: Path
+    cached: bool
+    chunks: list[Task] = field(default_factory=list)
+
+
+@dataclass
+class Plan:
+    trainings: list[Task]
+    cached_trainings: list[str]
+    rows: list[Row]
+
+
+def parse_tables(tables: str | Sequence[str]) -> list[str]:
+    """Table names (``main``, ``ablation``, ``profiles``) -> grid kinds of :func:`darom.experiments.grid`."""
+    names = [t.strip() for t in (tables.split(",") if isinstance(tables, str) else tables) if t.strip()]
+    bad = [t for t in names if t not in TABLES]
+    if bad or not names:
+        raise ValueError(f"unknown table {', '.join(bad) or repr(tables)}; allowed: main, ablation, profiles")
+    return list(dict.fromkeys(TABLES[t] for t in names))
+
+
+def _default_profiles(kind: str) -> tuple[str, ...]:
+    from darom.delay import PROFILES
+
+    return tuple(PROFILES) if kind == "delay_profiles" else ("uniform",)
+
+
+def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None = None,
+         out: str | os.PathLike = "runs", overrides: dict[str, Any] | None = None, chunk_episodes: int = 50,
+         profiles: dict[str, Sequence[str]] | None = None) -> Plan:
+    """List the work of a grid and what of it is cached (reads the run folder, writes nothing).
+
+    :param tables: e.g. ``"main,ablation,profiles"``
+    :param seeds: training seeds (default: the preset's ``train_seeds``)
+    :param chunk_episodes: episodes per evaluation chunk
+    :param profiles: evaluation delay profiles per grid kind (default: all five for ``profiles``, else uniform)
+    """
+    from darom.evaluation import cached_summary, evaluation_key
+    from darom.experiments import evaluation_jobs, training_jobs
+    from darom.training import is_done, resolve_config, run_dir_for
+    from darom.utils import config_hash
+
+    kinds = parse_tables(tables)
+    trainings, cached, by_dir = [], [], {}
+    for j in training_jobs(kinds, preset, seeds):
+        run_dir = run_dir_for(resolve_config(j["method"], j["difficulty"], j["seed"], preset, overrides=overrides), out)
+        tid = f"train {j['method']}/{j['difficulty']}/s{j['seed']}"
+        by_dir[str(run_dir)] = tid
+        if is_done(run_dir):
+            cached.append(tid)
+        else:
+            trainings.append(Task(tid, "train", {**j, "out": str(out), "overrides": overrides,
+                                                  "run_dir": str(run_dir)}))
+    rows: dict[str, Row] = {}
+    for kind in kinds:
+        for e in evaluation_jobs(kind, preset, out, (profiles or {}).get(kind) or _default_profiles(kind),
+                                 overrides, seeds):
+            if e["out"] in rows:
+                continue
+            runs = e["run"] if isinstance(e["run"], list) else [e["run"]] * len(e["seeds"])
+            key = evaluation_key(e["method"], e["difficulty"], e["profile"], e["episodes"], e["seeds"], runs,
+                                 env_config=e["env_config"])
+            rid = f"eval {e['method']}/{e['difficulty']}/{e['profile']}"
+            row = rows[e["out"]] = Row(rid, key, Path(e["out"]), cached_summary(e["out"], key) is not None)
+            if row.cached:
+                continue
+            folder = Path(e["out"]) / "chunks" / config_hash(key)
+            for s, r in zip(e["seeds"], runs):
+                deps = tuple(d for d in [by_dir.get(str(r))] if d and d not in cached)
+                for a in range(0, e["episodes"], chunk_episodes):
+                    b = min(a + chunk_episodes, e["episodes"])
+                    path = folder / f"s{s}_{a:05d}-{b:05d}.json"
+                    job = {"method": e["method"], "difficulty": e["difficulty"], "profile": e["profile"],
+                           "env_config": e["env_config"], "run": r, "eval_seed": s, "a": a, "b": b, "path": str(path)}
+                    row.chunks.append(Task(f"{rid} s{s} [{a}:{b})", "eval", job, deps, row.id))
+    return Plan(trainings, cached, list(rows.values()))
+
+
+def run_task(kind: str, job: dict[str, Any], threads: int) -> str:
+    """Run one task in a worker (local process or Ray task); returns the path it wrote."""
+    from darom.workers import limit_threads
+
+    limit_threads(threads)
+    if kind == "train":
+        from darom.training import train
+
+        return str(train(job["method"], job["difficulty"], job["seed"], preset=job["preset"], out=job["out"],
+                         overrides=job["overrides"], progress_bar=False,
+                         progress_file=Path(job["run_dir"]) / "progress.json"))
+    from darom.evaluation import episode_seed, run_episodes
+    from darom.utils import atomic_write_text
+
+    if not Path(job["path"]).exists():  # a retried chunk that had finished
+        seeds = [episode_seed(job["eval_seed"], i) for i in range(job["a"], job["b"])]
+        rows = run_episodes(None, job["method"], job["difficulty"], job["profile"], seeds,
+                            env_config=job["env_config"], run=job["run"], workers=1)
+        atomic_write_text(job["path"], json.dumps(rows))  # keeps the column order of play_episode
+    return job["path"]
+
+
+def merge_chunks(row: Row) -> dict[str, Any]:
+    """Merge a row's chunk files into ``episodes.csv`` and ``summary.json`` (:func:`darom.evaluation.write_summary`)."""
+    import pandas as pd
+
+    from darom.evaluation import episode_frame, write_summary
+
+    frames = []
+    for s, r in zip(row.key["seeds"], row.key["runs"]):
+        chunks = sorted((c for c in row.chunks if c.job["eval_seed"] == s), key=lambda c: c.job["a"])
+        rows = [ep for c in chunks for ep in json.loads(Path(c.job["path"]).read_text())]
+        frames.append(episode_frame(rows, s, r))
+    return write_summary(row.key, pd.concat(frames, ignore_index=True), row.out)
+
+
+class _Local:
+    """``jobs`` spawn worker processes (:func:`darom.workers.worker_pool`)."""
+
+    def __init__(self, jobs: int) -> None:
+        from darom.workers import thread_share, worker_pool
+
+        self.threads = thread_share(jobs)
+        self._cm = worker_pool(jobs, self.threads)
+        self.pool = self._cm.__enter__()
+
+    def submit(self, task: Task) -> Any:
+        return self.pool.submit(run_task, task.kind, task.job, self.threads)
+
+    def wait(self, handles: list[Any], timeout: float) -> list[Any]:
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        return list(wait(handles, timeout=timeout, return_when=FIRST_COMPLETED)[0]) if handles else []
+
+    def result(self, handle: Any) -> Any:
+        return handle.result()
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
+        self._cm.__exit__(None, None, None)
+
+
+class _Ray:
+    """Each task a Ray task with declared resources, retried ``retries`` times."""
+
+    def __init__(self, address: str | None, jobs: int, cpus: float, gpus: float, retries: int) -> None:
+        import ray
+
+        self.ray, self.started = ray, False
+        if not ray.is_initialized():
+            try:
+                if address:
+                    ray.init(address=address, log_to_driver=False)
+                else:
+                    ray.init(address="local", num_cpus=jobs, include_dashboard=False, log_to_driver=False)
+            except Exception as exc:  # ConnectionError, a RuntimeError from ray start, ...
+                raise ValueError(f"cannot start or reach Ray at address {address or 'local'!r}: {exc}") from None
+            self.started = True
+        self.threads = max(1, int(cpus))
+        # a training task gets a fresh worker process (max_calls=1): one libsumo, torch memory freed after
+        self.train = ray.remote(max_calls=1)(run_task).options(num_cpus=cpus, num_gpus=gpus, max_retries=retries,
+                                                               retry_exceptions=True)
+        self.eval = ray.remote(run_task).options(num_cpus=cpus, num_gpus=0, max_retries=retries,
+                                                 retry_exceptions=True)
+
+    def submit(self, task: Task) -> Any:
+        return (self.train if task.kind == "train" else self.eval).remote(task.kind, task.job, self.threads)
+
+    def wait(self, handles: list[Any], timeout: float) -> list[Any]:
+        return self.ray.wait(handles, num_returns=1, timeout=timeout)[0] if handles else []
+
+    def result(self, handle: Any) -> Any:
+        return self.ray.get(handle)
+
+    def close(self) -> None:
+        if self.started:
+            self.ray.shutdown()
+
+
+def _check(tables: Any, preset: str, seeds: Any, backend: str, address: str | None, jobs: int,
+           out: Any, chunk_episodes: int, cpus: float, gpus: float, retries: int) -> None:
+    from darom.presets import get_preset
+
+    get_preset(preset)
+    parse_tables(tables)
+    if seeds is not None and (not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds)):
+        raise ValueError(f"seeds must be non-negative integers, got {seeds!r}")
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; allowed: {', '.join(BACKENDS)}")
+    if address is not None and (backend != "ray" or not _ADDRESS.match(str(address))):
+        raise ValueError(f"--address {address!r} needs --backend ray and is auto, local or HOST:PORT")
+    for name, value, low in (("jobs", jobs, 1), ("chunk_episodes", chunk_episodes, 1), ("retries", retries, 0)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    if not (isinstance(cpus, (int, float)) and cpus > 0) or not (isinstance(gpus, (int, float)) and 0 <= gpus):
+        raise ValueError(f"cpus_per_task must be > 0 and gpus_per_run >= 0, got {cpus!r}, {gpus!r}")
+    existing = Path(out).absolute()
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir() or not os.access(existing, os.W_OK):
+        raise ValueError(f"run folder {str(out)!r} is not writable ({existing} is not a writable folder)")
+
+
+def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None = None, backend: str = "local",
+             address: str | None = None, jobs: int = 1, out: str | os.PathLike = "runs",
+             overrides: dict[str, Any] | None = None, chunk_episodes: int = 50, cpus_per_task: float = 1,
+             gpus_per_run: float = 0, retries: int = 2, progress_interval: float = 30.0,
+             profiles: dict[str, Sequence[str]] | None = None, log: TextIO | None = None) -> dict[str, Any]:
+    """Run (the missing part of) a grid; returns counts of done / cached / failed work.
+
+    :param tables: ``main``, ``ablation``, ``profiles``, comma-separated or a list
+    :param preset: ``smoke``, ``quick`` or ``paper``
+    :param seeds: training seeds (default: the preset's)
+    :param backend: ``local`` (worker processes) or ``ray``
+    :param address: a Ray cluster (``auto``, ``HOST:PORT``); none starts a local Ray of ``jobs`` CPUs
+    :param jobs: worker processes (local) or CPUs of the local Ray
+    :param out: the run folder (on a cluster: a path every node sees)
+    :param overrides: preset keys to change, e.g. ``{"timesteps": 200}``
+    :param chunk_episodes: evaluation episodes per task
+    :param cpus_per_task: Ray ``num_cpus`` of every task (and its threads)
+    :param gpus_per_run: Ray ``num_gpus`` of a training task, e.g. 0.25 (4 runs share a GPU)
+    :param retries: Ray ``max_retries`` of a task (it resumes from its checkpoint)
+    :param progress_interval: seconds between two progress reports
+    :param profiles: evaluation delay profiles per grid kind
+    :param log: where progress lines go (default stderr)
+    """
+    _check(tables, preset, seeds, backend, address, jobs, out, chunk_episodes, cpus_per_task, gpus_per_run, retries)
+    log = log or sys.stderr
+    p = plan(tables, preset, seeds, out, overrides, chunk_episodes, profiles)
+    rows = {r.id: r for r in p.rows}
+    tasks = {t.id: t for t in p.trainings + [c for r in p.rows for c in r.chunks]}
+    state = {tid: "waiting" for tid in tasks}
+    state.update({tid: "cached" for tid in p.cached_trainings})
+    row_state = {r.id: "cached" if r.cached else "waiting" for r in p.rows}
+    errors: dict[str, str] = {}
+    start = time.time()
+
+    def say(msg: str) -> None:
+        print(f"[grid {time.strftime('%H:%M:%S')}] {msg}", file=log, flush=True)
+
+    say(f"{preset}: {len(p.trainings) + len(p.cached_trainings)} training runs ({len(p.cached_trainings)} cached), "
+        f"{len(p.rows)} evaluations ({sum(r.cached for r in p.rows)} cached, "
+        f"{sum(len(r.chunks) for r in p.rows)} chunks to run); backend {backend}; run folder {Path(out).absolute()}")
+    runner = None
+    in_flight: dict[Any, str] = {}
+    try:
+        if tasks:
+            runner = _Ray(address, jobs, cpus_per_task, gpus_per_run, retries) if backend == "ray" else _Local(jobs)
+        last_report = time.time()
+        while any(s in ("waiting", "queued") for s in state.values()):
+            for tid, task in tasks.items():
+                if state[tid] != "waiting":
+                    continue
+                if any(state[d] == "failed" for d in task.deps):
+                    state[tid], errors[tid] = "failed", f"needs {', '.join(d for d in task.deps if state[d] == 'failed')}"
+                elif all(state[d] in ("done", "cached") for d in task.deps):
+                    in_flight[runner.submit(task)], state[tid] = tid, "queued"
+            for handle in runner.wait(list(in_flight), timeout=1.0):
+                tid = in_flight.pop(handle)
+                try:
+                    runner.result(handle)
+                    state[tid] = "done"
+                    say(f"done {tid}")
+                except Exception as exc:  # a failed task is counted and named; the grid goes on
+                    lines = [ln for ln in str(exc).splitlines() if ln.strip()] or [type(exc).__name__]
+                    state[tid], errors[tid] = "failed", lines[-1].strip()
+                    say(f"FAILED {tid}: {errors[tid]}")
+            for rid, row in rows.items():
+                if row_state[rid] == "waiting" and row.chunks and all(state[c.id] == "done" for c in row.chunks):
+                    merge_chunks(row)
+                    row_state[rid] = "done"
+                    say(f"done {rid} (merged {len(row.chunks)} chunks)")
+                elif row_state[rid] == "waiting" and any(state[c.id] == "failed" for c in row.chunks):
+                    row_state[rid], errors[rid] = "failed", "a chunk failed"
+            if time.time() - last_report >= progress_interval:
+                last_report = time.time()
+                _report(say, p, state, start)
+    finally:
+        if runner is not None:
+            runner.close()
+    return _result(preset, tables, backend, out, p, state, row_state, errors, start)
+
+
+def _report(say: Any, p: Plan, state: dict[str, str], start: float) -> None:
+    from darom.progress import format_line, read_progress
+
+    counts = {k: sum(1 for t in p.trainings if state[t.id] == k) for k in ("done", "queued", "waiting", "failed")}
+    chunks = [c for r in p.rows for c in r.chunks]
+    running = []
+    for t in p.trainings:
+        prog = read_progress(Path(t.job["run_dir"]) / "progress.json") if state[t.id] == "queued" else None
+        if prog and prog.get("updated", 0) >= start and prog.get("state") == "running":
+            running.append(format_line(t.id[6:], prog))
+    say(f"training: {counts['done']} done, {len(running)} running, {counts['queued'] - len(running)} queued, "
+        f"{counts['waiting']} waiting, {len(p.cached_trainings)} cached, {counts['failed']} failed; "
+        f"evaluation chunks: {sum(state[c.id] == 'done' for c in chunks)}/{len(chunks)} done, "
+        f"{sum(state[c.id] == 'queued' for c in chunks)} in flight, {sum(state[c.id] == 'failed' for c in chunks)} failed")
+    for line in running:
+        say("  " + line)
+
+
+def _result(preset: str, tables: Any, backend: str, out: Any, p: Plan, state: dict[str, str],
+            row_state: dict[str, str], errors: dict[str, str], start: float) -> dict[str, Any]:
+    from darom.utils import atomic_write_json
+
+    train_ids = [t.id for t in p.trainings] + p.cached_trainings
+    training = {k: sum(state[t] == k for t in train_ids) for k in ("done", "cached", "failed")}
+    evaluation = {k: sum(v == k for v in row_state.values()) for k in ("done", "cached", "failed")}
+    failed = {tid: errors[tid] for tid in train_ids if state[tid] == "failed"}
+    failed.update({rid: errors[rid] for rid, v in row_state.items() if v == "failed"})
+    result = {"preset": preset, "tables": parse_tables(tables), "backend": backend,
+              "training": {"total": len(train_ids), **training}, "evaluation": {"total": len(row_state), **evaluation},
+              **{k: training[k] + evaluation[k] for k in ("done", "cached", "failed")},
+              "failed_runs": failed, "runs_dir": str(Path(out).absolute()),
+              "summaries": [str(r.out.absolute() / "summary.json") for r in p.rows if row_state[r.id] != "failed"],
+              "wall_s": round(time.time() - start, 1)}
+    result["status_file"] = str(atomic_write_json(Path(out) / f"grid-{preset}.json", result).absolute())
+    return result
+
+
+def grid_summaries(kind: str, preset: str, out: str | os.PathLike = "runs", profiles: Sequence[str] | None = None,
+                   overrides: dict[str, Any] | None = None, seeds: Sequence[int] | None = None) -> list[dict[str, Any]]:
+    """The finished summaries of a table's rows, in grid order (``FileNotFoundError`` if one is missing)."""
+    from darom.evaluation import cached_summary
+
+    rows = plan([k for k, v in TABLES.items() if v == kind][0], preset, seeds, out, overrides,
+                profiles={kind: profiles} if profiles else None).rows
+    missing = [r.id for r in rows if not r.cached]
+    if missing:
+        raise FileNotFoundError(f"evaluations not run yet: {', '.join(missing)} (python -m darom grid ...)")
+    return [cached_summary(r.out, r.key) for r in rows]
+
+
+def add_grid_arguments(p: Any) -> None:
+    """Options of ``python -m darom grid``."""
+    p.add_argument("--preset", default="quick", help="smoke, quick or paper")
+    p.add_argument("--tables", default="main,ablation,profiles", help="comma-separated: main, ablation, profiles")
+    p.add_argument("--seeds", type=int, nargs="+", default=None, help="training seeds (default: the preset's)")
+    p.add_argument("--backend", default="local", help="local (worker processes) or ray")
+    p.add_argument("--address", default=None, help="Ray cluster: auto or HOST:PORT (default: start a local Ray)")
+    p.add_argument("--jobs", type=int, default=2, help="worker processes, or CPUs of a local Ray")
+    p.add_argument("--out", default=os.environ.get("DAROM_RUNS", "runs"), help="run folder (shared on a cluster)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a preset key (repeatable)")
+    p.add_argument("--chunk-episodes", type=int, default=50, help="evaluation episodes per task")
+    p.add_argument("--cpus-per-task", type=float, default=1.0, help="Ray num_cpus of each task")
+    p.add_argument("--gpus-per-run", type=float, default=0.0, help="Ray num_gpus of a training run, e.g. 0.25")
+    p.add_argument("--retries", type=int, default=2, help="Ray max_retries of a task")
+    p.add_argument("--progress-interval", type=float, default=30.0, help="seconds between progress reports")
+    p.add_argument("--json", action="store_true", help="print the counts as one JSON line (last line)")
+
+
+def grid_from_cli(args: Any) -> dict[str, Any]:
+    """``python -m darom grid``."""
+    from darom.presets import parse_set
+
+    return run_grid(args.tables, args.preset, args.seeds, args.backend, args.address, args.jobs, args.out,
+                    parse_set(args.set), args.chunk_episodes, args.cpus_per_task, args.gpus_per_run, args.retries,
+                    args.progress_interval)

@@ -1,0 +1,166 @@
+"""The grid (``python -m darom grid``) on the local backend and on a local Ray,
+with real SUMO and real SB3 at a cut-down smoke preset; worker thread pools."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from darom import cli
+from darom.evaluation import evaluate
+from darom.grid import plan, run_grid
+from darom.tables import summaries_frame
+from darom.utils import config_hash
+
+pytestmark = [pytest.mark.sumo, pytest.mark.slow]
+ROOT = Path(__file__).resolve().parents[1]
+# two runs (DAROM-GRU, Hard, seeds 0 and 1) and the delay-profile table's 5 rows x 2 seeds x 2 episodes
+CUT = {"timesteps": 150, "checkpoint_freq": 50, "env.episode_limit_s": 20.0}
+GRID = dict(tables="profiles", preset="smoke", seeds=[0, 1], overrides=CUT)
+CLI_GRID = ["grid", "--preset", "smoke", "--tables", "profiles", "--seeds", "0", "1",
+            *[a for k, v in CUT.items() for a in ("--set", f"{k}={v}")]]
+
+
+def _darom(*args, timeout=300):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, "-m", "darom", *args], capture_output=True, text=True, env=env,
+                          cwd=ROOT, timeout=timeout)
+
+
+def _table(result):
+    return summaries_frame(json.loads(Path(p).read_text()) for p in result["summaries"])
+
+
+def _stamps(folder):
+    return {str(p): p.stat().st_mtime_ns for p in Path(folder).rglob("*") if p.name in ("done.json", "summary.json")}
+
+
+@pytest.fixture(scope="module")
+def ray_session():
+    ray = pytest.importorskip("ray")
+    ctx = ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ctx.address_info["gcs_address"]
+    ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def local_grid(tmp_path_factory):
+    out = tmp_path_factory.mktemp("local")
+    proc = _darom(*CLI_GRID, "--jobs", "2", "--out", str(out), "--json")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out, json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_local_grid_trains_then_evaluates_and_reports_counts(local_grid):
+    out, result = local_grid
+    assert result["training"] == {"total": 2, "done": 2, "cached": 0, "failed": 0}
+    assert result["evaluation"] == {"total": 5, "done": 5, "cached": 0, "failed": 0}
+    table = _table(result)
+    assert list(table["delay_profile"]) == ["uniform", "bimodal", "bursty", "triangular", "exponential"]
+    assert set(table["n_seeds"]) == {2} and set(table["protocol"]) == {"independent training seeds"}
+    assert len(list(out.glob("darom-gru/hard/s*/done.json"))) == 2
+    # grid runs are the runs train() and evaluate() name: the notebooks find them cached
+    assert plan("profiles", "smoke", [0, 1], out, CUT).trainings == []
+
+
+def test_ray_grid_equals_local_grid_and_a_second_run_does_nothing(local_grid, ray_session, tmp_path):
+    result = run_grid(**GRID, backend="ray", out=tmp_path, chunk_episodes=1)
+    assert result["failed"] == 0 and result["done"] == 7, result
+    pd.testing.assert_frame_equal(_table(result), _table(local_grid[1]))
+    stamps = _stamps(tmp_path)
+    again = run_grid(**GRID, backend="ray", out=tmp_path, chunk_episodes=1)
+    assert (again["done"], again["cached"], again["failed"]) == (0, 7, 0)
+    assert _stamps(tmp_path) == stamps
+
+
+def test_merged_chunks_equal_a_single_process_evaluation(local_grid, tmp_path):
+    out, _ = local_grid
+    overrides = {**CUT, "table_episodes": 3}  # new evaluations of the same (cached) runs, 2 chunks per seed
+    result = run_grid("profiles", "smoke", [0, 1], out=out, overrides=overrides, chunk_episodes=2, jobs=2,
+                      profiles={"delay_profiles": ["bursty"]})
+    assert result["training"]["cached"] == 2 and result["evaluation"]["done"] == 1
+    row = plan("profiles", "smoke", [0, 1], out, overrides, 2, {"delay_profiles": ["bursty"]}).rows[0]
+    merged = json.loads((row.out / "summary.json").read_text())
+    assert len(list((row.out / "chunks" / config_hash(row.key)).glob("*.json"))) == 4
+    single = evaluate("darom-gru", "hard", "bursty", 3, [0, 1], row.key["runs"], workers=2,
+                      env_config={"episode_limit_s": 20.0}, out=tmp_path)
+    assert json.dumps(single, sort_keys=True) == json.dumps(merged, sort_keys=True)
+    pd.testing.assert_frame_equal(pd.read_csv(row.out / "episodes.csv"), pd.read_csv(tmp_path / "episodes.csv"))
+
+
+def test_a_killed_grid_resumes_with_only_the_missing_work(ray_session, tmp_path):
+    args = [*CLI_GRID, "--backend", "ray", "--address", ray_session, "--out", str(tmp_path), "--json"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-m", "darom", *args], cwd=ROOT, env=env, start_new_session=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    deadline = time.time() + 240
+    while not list(tmp_path.glob("darom-gru/hard/s*/done.json")) and time.time() < deadline:
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)  # the driver dies mid-grid; Ray drops its tasks
+    proc.wait()
+    finished = _stamps(tmp_path)
+    checkpoints = {p.parents[1].name: json.loads(p.read_text())["num_timesteps"]
+                   for p in tmp_path.glob("darom-gru/hard/s*/checkpoint/checkpoint.json")
+                   if not (p.parents[1] / "done.json").exists()}
+    assert 0 < len(finished) < 7, "the grid was not killed mid-way"
+    rerun = _darom(*args)
+    assert rerun.returncode == 0, rerun.stderr[-3000:]
+    result = json.loads(rerun.stdout.strip().splitlines()[-1])
+    assert result["failed"] == 0 and result["cached"] == len(finished)
+    assert result["done"] == 7 - len(finished)
+    assert {p: t for p, t in _stamps(tmp_path).items() if p in finished} == finished  # finished work not redone
+    for name, steps in checkpoints.items():  # a run killed mid-way resumed from its checkpoint
+        assert json.loads((tmp_path / "darom-gru" / "hard" / name / "done.json").read_text())["resumed_from"] >= steps
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--tables", "main,bogus"], "bogus"), (["--backend", "spark"], "spark"), (["--jobs", "0"], "jobs"),
+    (["--seeds", "-1"], "-1"), (["--preset", "huge"], "huge"), (["--address", "auto"], "--backend ray"),
+    (["--chunk-episodes", "0"], "chunk_episodes"), (["--set", "bogus=1"], "bogus"),
+    (["--gpus-per-run", "-0.5"], "gpus_per_run"),
+])
+def test_bad_grid_input_is_one_error_line_before_anything_is_written(argv, needle, tmp_path, capsys):
+    out = tmp_path / "runs"
+    assert cli.main(["grid", "--preset", "smoke", "--out", str(out), *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and needle in err[0], err
+    assert not out.exists()
+
+
+def test_an_unwritable_run_folder_is_refused(capsys):
+    assert cli.main(["grid", "--preset", "smoke", "--out", "/dev/null/runs"]) == 2
+    assert capsys.readouterr().err.startswith("error: run folder '/dev/null/runs'")
+
+
+def test_the_package_never_imports_ray():
+    code = ("import sys, darom, darom.grid, darom.experiments, darom.cli, darom.evaluation, darom.training, "
+            "darom.workers, darom.progress; print('ray' in sys.modules)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert proc.stdout.strip() == "False", proc.stderr
+
+
+def test_workers_size_their_thread_pools_from_their_share_of_the_cores():
+    code = """
+import json
+from darom.workers import cpu_count, thread_report, thread_share, worker_pool
+for n in (1, 2):
+    with worker_pool(n) as pool:
+        print(json.dumps({"n": n, "share": thread_share(n), "reports": [r for r in pool.map(thread_report, [0] * n)]}))
+"""
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                          env={**env, "PYTHONPATH": str(ROOT)}, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    for line in proc.stdout.strip().splitlines():
+        got = json.loads(line)
+        assert got["share"] == max(1, len(os.sched_getaffinity(0)) // got["n"])
+        for report in got["reports"]:
+            assert report["torch"] == got["share"]
+            assert set(report["threadpoolctl"].values()) == {got["share"]}, report
+            assert report["env"]["OMP_NUM_THREADS"] == str(got["share"])
