@@ -2,10 +2,13 @@
 # DAROM main job: executes the notebooks with papermill and produces every
 # figure and table of the paper's experiments.
 #
-#   ./run_all.sh [--preset smoke|quick|paper] [--jobs N]
+#   ./run_all.sh [--preset smoke|quick|paper] [--jobs N] [--ray auto|local|HOST:PORT]
 #
 # quick (default) finishes in about 2 hours on 2 cores; smoke in minutes;
 # paper is the paper's budget (7M steps per agent: GPUs and clusters).
+# First `python -m darom grid` trains and evaluates every table's runs (N worker
+# processes, or Ray tasks with --ray: `local` starts a Ray on this machine,
+# `auto`/HOST:PORT joins a cluster; see docs/cluster.md), then the notebooks.
 # Resumable: training runs and evaluations are cached under runs/ by config
 # hash, so a second run skips the work already done (an interrupted training
 # resumes from its last checkpoint). Executed notebooks go to outputs/<preset>/.
@@ -13,14 +16,17 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 preset=quick
 jobs=2
+ray=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --preset) preset="${2:?--preset needs a value}"; shift 2 ;;
     --preset=*) preset="${1#*=}"; shift ;;
     --jobs) jobs="${2:?--jobs needs a value}"; shift 2 ;;
     --jobs=*) jobs="${1#*=}"; shift ;;
-    -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
-    *) echo "run_all.sh: unknown option '$1' (allowed: --preset smoke|quick|paper, --jobs N)" >&2; exit 2 ;;
+    --ray) ray="${2:?--ray needs a value: auto, local or HOST:PORT}"; shift 2 ;;
+    --ray=*) ray="${1#*=}"; shift ;;
+    -h|--help) sed -n '2,15p' "$0"; exit 0 ;;
+    *) echo "run_all.sh: unknown option '$1' (allowed: --preset smoke|quick|paper, --jobs N, --ray auto|local|HOST:PORT)" >&2; exit 2 ;;
   esac
 done
 case "$preset" in smoke|quick|paper) ;; *)
@@ -28,6 +34,13 @@ case "$preset" in smoke|quick|paper) ;; *)
 esac
 if ! [[ "$jobs" =~ ^[1-9][0-9]*$ ]]; then
   echo "run_all.sh: --jobs must be a positive integer, got '$jobs'" >&2; exit 2
+fi
+grid_backend=(--backend local)
+if [ -n "$ray" ]; then
+  if ! [[ "$ray" =~ ^(auto|local|(ray://)?[A-Za-z0-9_.-]+:[0-9]+)$ ]]; then
+    echo "run_all.sh: --ray must be auto, local or HOST:PORT, got '$ray'" >&2; exit 2
+  fi
+  grid_backend=(--backend ray); [ "$ray" = local ] || grid_backend+=(--address "$ray")
 fi
 
 bash "$root/scripts/bootstrap.sh"
@@ -40,7 +53,7 @@ runs="${DAROM_RUNS:-$root/runs}"
 if [ "$preset" = smoke ]; then figures="$out/figures"; else figures="$root/figures"; fi
 mkdir -p "$out" "$figures"
 log="$out/run_all.log"
-echo "[run_all] preset=$preset jobs=$jobs runs=$runs figures=$figures (log: $log)"
+echo "[run_all] preset=$preset jobs=$jobs ray=${ray:-no} runs=$runs figures=$figures (log: $log)"
 
 run_nb() {  # run_nb NOTEBOOK [papermill -p args...]
   local nb="$1"; shift
@@ -51,6 +64,12 @@ run_nb() {  # run_nb NOTEBOOK [papermill -p args...]
 
 run_nb 00_formulation -p PRESET "$preset"
 run_nb 01_environment
+# every table's training runs and evaluations in one grid (cached: the notebooks below reuse them)
+echo "[run_all] $(date +%H:%M:%S) grid (${grid_backend[*]})"
+"$py" -m darom grid --preset "$preset" --tables main,ablation,profiles --jobs "$jobs" --out "$runs" \
+  "${grid_backend[@]}" --json 2> >(tee -a "$log" >&2) | tee "$out/grid.json"
+"$py" -c 'import json, sys; r = json.loads(open(sys.argv[1]).read().strip().splitlines()[-1])
+sys.exit(f"[run_all] {r[\"failed\"]} grid runs failed: {r[\"failed_runs\"]}" if r["failed"] else 0)' "$out/grid.json"
 # the main grid first, trained $jobs at a time; notebook 02 then shows one of its runs in detail (reused)
 run_nb 03_main_results -p PRESET "$preset" -p JOBS "$jobs" -p RUNS_DIR "$runs"
 run_nb 02_training -p METHOD darom-gru -p DIFFICULTY hard -p PRESET "$preset" -p RUNS_DIR "$runs"

@@ -97,6 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--steps", type=int, default=3000)
     s.add_argument("--episodes", type=int, default=3)
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--method", default=None, help="bench evaluate: darom-gru (default) or mpc")
     s.add_argument("--json", action="store_true", help="print the figures as one JSON line (last line)")
     _COMMANDS["bench"] = _cmd_bench
 

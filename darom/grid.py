@@ -23,7 +23,7 @@ submits each task to Ray with ``num_cpus``, fractional ``num_gpus`` (training)
 and ``max_retries``; without ``address`` it starts a local Ray of ``jobs`` CPUs.
 Ray is imported only here, and only for ``backend="ray"``. Every worker sizes
 its thread pools to its share of the cores (:mod:`darom.workers`). The driver
-prints progress lines to stderr and writes ``<out>/grid-<preset>.json``; a
+prints progress lines to stderr and writes ``<out>/grid-<preset>-<tables>.json``; a
 failed task is counted and named, the rest of the grid goes on.
 """
 from __future__ import annotations
@@ -373,7 +373,8 @@ def _result(preset: str, tables: Any, backend: str, out: Any, p: Plan, state: di
               "failed_runs": failed, "runs_dir": str(Path(out).absolute()),
               "summaries": [str(r.out.absolute() / "summary.json") for r in p.rows if row_state[r.id] != "failed"],
               "wall_s": round(time.time() - start, 1)}
-    result["status_file"] = str(atomic_write_json(Path(out) / f"grid-{preset}.json", result).absolute())
+    name = f"grid-{preset}-{'+'.join(result['tables'])}.json"
+    result["status_file"] = str(atomic_write_json(Path(out) / name, result).absolute())
     return result
 
 
