@@ -177,14 +177,26 @@ class _Local:
     """``jobs`` spawn worker processes (:func:`darom.workers.worker_pool`)."""
 
     def __init__(self, jobs: int) -> None:
-        from darom.workers import thread_share, worker_pool
+        from darom.workers import thread_share
 
-        self.threads = thread_share(jobs)
-        self._cm = worker_pool(jobs, self.threads)
+        self.jobs, self.threads = jobs, thread_share(jobs)
+        self._start()
+
+    def _start(self) -> None:
+        from darom.workers import worker_pool
+
+        self._cm = worker_pool(self.jobs, self.threads)
         self.pool = self._cm.__enter__()
 
     def submit(self, task: Task) -> Any:
-        return self.pool.submit(run_task, task.kind, task.job, self.threads)
+        from concurrent.futures.process import BrokenProcessPool
+
+        try:
+            return self.pool.submit(run_task, task.kind, task.job, self.threads)
+        except BrokenProcessPool:  # a worker died (its tasks are failed): go on with a new pool
+            self.close()
+            self._start()
+            return self.pool.submit(run_task, task.kind, task.job, self.threads)
 
     def wait(self, handles: list[Any], timeout: float) -> list[Any]:
         from concurrent.futures import FIRST_COMPLETED, wait

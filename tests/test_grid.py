@@ -118,6 +118,25 @@ def test_a_killed_grid_resumes_with_only_the_missing_work(ray_session, tmp_path)
         assert json.loads((tmp_path / "darom-gru" / "hard" / name / "done.json").read_text())["resumed_from"] >= steps
 
 
+def test_a_failed_run_is_counted_and_named_and_the_grid_goes_on(local_grid):
+    out, _ = local_grid
+    (task,) = plan("profiles", "smoke", [0, 2], out, CUT).trainings  # seed 0 is cached, seed 2 is new
+    bad = Path(task.job["run_dir"])
+    (bad / "checkpoint").mkdir(parents=True)
+    (bad / "checkpoint" / "checkpoint.json").write_text('{"num_timesteps": 100}')
+    (bad / "checkpoint" / "model.zip").write_text("not a model")  # resuming from it fails
+    result = run_grid("profiles", "smoke", [0, 2], out=out, overrides=CUT, jobs=2,
+                      profiles={"delay_profiles": ["uniform"]})
+    assert result["training"] == {"total": 2, "done": 0, "cached": 1, "failed": 1}
+    assert result["evaluation"] == {"total": 1, "done": 0, "cached": 0, "failed": 1}
+    assert set(result["failed_runs"]) == {"train darom-gru/hard/s2", "eval darom-gru/hard/uniform"}
+    assert result["failed_runs"]["train darom-gru/hard/s2"]  # the error, in words
+    assert result["summaries"] == [] and not (bad / "done.json").exists()
+    # the other seed's chunk of the row ran and is kept for the rerun
+    row = plan("profiles", "smoke", [0, 2], out, CUT, profiles={"delay_profiles": ["uniform"]}).rows[0]
+    assert [Path(c.job["path"]).exists() for c in row.chunks] == [True, False]
+
+
 @pytest.mark.parametrize("argv, needle", [
     (["--tables", "main,bogus"], "bogus"), (["--backend", "spark"], "spark"), (["--jobs", "0"], "jobs"),
     (["--seeds", "-1"], "-1"), (["--preset", "huge"], "huge"), (["--address", "auto"], "--backend ray"),
