@@ -227,6 +227,11 @@ class _Ray:
             except Exception as exc:  # ConnectionError, a RuntimeError from ray start, ...
                 raise ValueError(f"cannot start or reach Ray at address {address or 'local'!r}: {exc}") from None
             self.started = True
+            have = ray.cluster_resources()
+            if cpus > have.get("CPU", 0) or gpus > have.get("GPU", 0):  # the tasks could never start
+                ray.shutdown()
+                raise ValueError(f"a task asks for {cpus} CPUs and {gpus} GPUs; this machine's Ray has "
+                                 f"{have.get('CPU', 0)} CPUs and {have.get('GPU', 0)} GPUs")
         self.threads = max(1, int(cpus))
         # a training task gets a fresh worker process (max_calls=1): one libsumo, torch memory freed after
         self.train = ray.remote(max_calls=1)(run_task).options(num_cpus=cpus, num_gpus=gpus, max_retries=retries,

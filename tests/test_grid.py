@@ -2,6 +2,7 @@
 with real SUMO and real SB3 at a cut-down smoke preset; worker thread pools."""
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -51,13 +52,13 @@ def ray_session():
 @pytest.fixture(scope="module")
 def local_grid(tmp_path_factory):
     out = tmp_path_factory.mktemp("local")
-    proc = _darom(*CLI_GRID, "--jobs", "2", "--out", str(out), "--json")
+    proc = _darom(*CLI_GRID, "--jobs", "2", "--out", str(out), "--progress-interval", "1", "--json")
     assert proc.returncode == 0, proc.stderr[-3000:]
-    return out, json.loads(proc.stdout.strip().splitlines()[-1])
+    return out, json.loads(proc.stdout.strip().splitlines()[-1]), proc.stderr
 
 
 def test_local_grid_trains_then_evaluates_and_reports_counts(local_grid):
-    out, result = local_grid
+    out, result, log = local_grid
     assert result["training"] == {"total": 2, "done": 2, "cached": 0, "failed": 0}
     assert result["evaluation"] == {"total": 5, "done": 5, "cached": 0, "failed": 0}
     table = _table(result)
@@ -66,6 +67,18 @@ def test_local_grid_trains_then_evaluates_and_reports_counts(local_grid):
     assert len(list(out.glob("darom-gru/hard/s*/done.json"))) == 2
     # grid runs are the runs train() and evaluate() name: the notebooks find them cached
     assert plan("profiles", "smoke", [0, 1], out, CUT).trainings == []
+
+
+def test_the_grid_reports_each_runs_progress(local_grid):
+    out, _, log = local_grid
+    for path in out.glob("darom-gru/hard/s*/progress.json"):
+        p = json.loads(path.read_text())
+        assert p["state"] == "finished" and p["steps"] == p["total"] == 150 and p["steps_per_s"] > 0
+        assert p["episodes"] >= 1 and 0 <= p["success_last20"] <= 100
+    assert len(list(out.glob("darom-gru/hard/s*/progress.json"))) == 2
+    assert re.search(r"training: \d+ done, \d+ running, \d+ queued, \d+ waiting, \d+ cached, \d+ failed", log)
+    assert re.search(r"darom-gru/hard/s[01] +\[#* *\] +\d+/150 steps +[\d.]+/s ETA", log), log[-2000:]
+    assert "done train darom-gru/hard/s0" in log and "done eval darom-gru/hard/bursty (merged 2 chunks)" in log
 
 
 def test_ray_grid_equals_local_grid_and_a_second_run_does_nothing(local_grid, ray_session, tmp_path):
@@ -79,7 +92,7 @@ def test_ray_grid_equals_local_grid_and_a_second_run_does_nothing(local_grid, ra
 
 
 def test_merged_chunks_equal_a_single_process_evaluation(local_grid, tmp_path):
-    out, _ = local_grid
+    out, _, _ = local_grid
     overrides = {**CUT, "table_episodes": 3}  # new evaluations of the same (cached) runs, 2 chunks per seed
     result = run_grid("profiles", "smoke", [0, 1], out=out, overrides=overrides, chunk_episodes=2, jobs=2,
                       profiles={"delay_profiles": ["bursty"]})
@@ -119,7 +132,7 @@ def test_a_killed_grid_resumes_with_only_the_missing_work(ray_session, tmp_path)
 
 
 def test_a_failed_run_is_counted_and_named_and_the_grid_goes_on(local_grid):
-    out, _ = local_grid
+    out, _, _ = local_grid
     (task,) = plan("profiles", "smoke", [0, 2], out, CUT).trainings  # seed 0 is cached, seed 2 is new
     bad = Path(task.job["run_dir"])
     (bad / "checkpoint").mkdir(parents=True)
@@ -154,6 +167,12 @@ def test_bad_grid_input_is_one_error_line_before_anything_is_written(argv, needl
 def test_an_unwritable_run_folder_is_refused(capsys):
     assert cli.main(["grid", "--preset", "smoke", "--out", "/dev/null/runs"]) == 2
     assert capsys.readouterr().err.startswith("error: run folder '/dev/null/runs'")
+
+
+def test_a_local_ray_without_the_gpus_asked_for_is_refused(tmp_path):
+    proc = _darom(*CLI_GRID, "--backend", "ray", "--jobs", "1", "--gpus-per-run", "64", "--out", str(tmp_path / "r"))
+    assert proc.returncode == 2 and "error: a task asks for 1.0 CPUs and 64.0 GPUs" in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr and not (tmp_path / "r").exists()
 
 
 def test_the_package_never_imports_ray():
