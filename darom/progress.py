@@ -41,8 +41,8 @@ class ProgressFile:
 
     def update(self, steps: int, outcome: str | None = None, state: str = "running", force: bool = False) -> None:
         """Record env steps so far (and a finished episode's outcome); write when due."""
-        if self.start_steps is None:
-            self.start_steps = int(steps)
+        if self.start_steps is None:  # the rate counts from the first step of (resumed) training
+            self.start_steps, self.start_time = int(steps), time.time()
         if outcome is not None:
             self.episodes += 1
             self.successes.append(float(outcome == "success"))
