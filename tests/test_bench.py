@@ -1,5 +1,6 @@
 """The benchmarks run and print their figures as one JSON line (no timing is asserted)."""
 import json
+import os
 import subprocess
 import sys
 
@@ -41,3 +42,6 @@ def test_evaluate_bench_compares_one_and_two_workers():
     out = _bench("evaluate", "--difficulty", "easy", "--episodes", "2", "--steps", "100")
     assert out["episodes"] == 4 and out["episode_limit_s"] == pytest.approx(20.0)
     assert out["speedup_2w"] == pytest.approx(out["episodes_per_s_2w"] / out["episodes_per_s_1w"])
+    # each worker's share of the cores (darom.workers), whatever the caller's OMP_NUM_THREADS
+    cores = len(os.sched_getaffinity(0))
+    assert (out["threads_per_worker_1w"], out["threads_per_worker_2w"]) == (cores, max(1, cores // 2))
