@@ -90,8 +90,17 @@ def make_env(method: str | Method, difficulty: str = "hard", delay_profile: Any 
 
 
 def env_factory(method: str, difficulty: str, delay_profile: Any = "uniform", max_delay: int = 20,
-                env_config: dict[str, Any] | None = None, train_reward: bool = True) -> Callable[[], gym.Env]:
-    """A picklable zero-argument factory for ``SubprocVecEnv`` workers."""
+                env_config: dict[str, Any] | None = None, train_reward: bool = True,
+                threads: int | None = None) -> Callable[[], gym.Env]:
+    """A picklable zero-argument factory for ``SubprocVecEnv`` workers.
+
+    :param threads: when given, the worker that builds the env first sizes its thread
+        pools to it (:func:`darom.workers.limit_threads`; e.g. 1 for a collection worker)
+    """
     def _make() -> gym.Env:
+        if threads is not None:
+            from darom.workers import limit_threads
+
+            limit_threads(threads)
         return make_env(method, difficulty, delay_profile, max_delay, env_config, train_reward)
     return _make

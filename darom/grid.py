@@ -328,7 +328,8 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
                 if state[tid] != "waiting":
                     continue
                 if any(state[d] == "failed" for d in task.deps):
-                    state[tid], errors[tid] = "failed", f"needs {', '.join(d for d in task.deps if state[d] == 'failed')}"
+                    blocked = ", ".join(d for d in task.deps if state[d] == "failed")
+                    state[tid], errors[tid] = "failed", f"needs {blocked}"
                 elif all(state[d] in ("done", "cached") for d in task.deps):
                     in_flight[runner.submit(task)], state[tid] = tid, "queued"
             for handle in runner.wait(list(in_flight), timeout=1.0):
@@ -370,7 +371,8 @@ def _report(say: Any, p: Plan, state: dict[str, str], start: float) -> None:
     say(f"training: {counts['done']} done, {len(running)} running, {counts['queued'] - len(running)} queued, "
         f"{counts['waiting']} waiting, {len(p.cached_trainings)} cached, {counts['failed']} failed; "
         f"evaluation chunks: {sum(state[c.id] == 'done' for c in chunks)}/{len(chunks)} done, "
-        f"{sum(state[c.id] == 'queued' for c in chunks)} in flight, {sum(state[c.id] == 'failed' for c in chunks)} failed")
+        f"{sum(state[c.id] == 'queued' for c in chunks)} in flight, "
+        f"{sum(state[c.id] == 'failed' for c in chunks)} failed")
     for line in running:
         say("  " + line)
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from typing import Any, Iterator
@@ -49,7 +50,8 @@ def thread_share(n_workers: int, cores: int | None = None) -> int:
 
 def limit_threads(n_threads: int) -> int:
     """Size this process's thread pools to ``n_threads``: environment variables,
-    threadpoolctl (BLAS and OpenMP pools already loaded) and torch.
+    threadpoolctl (BLAS and OpenMP pools already loaded) and torch (set now when
+    it is loaded; a later ``import torch`` reads ``OMP_NUM_THREADS``).
 
     :param n_threads: threads for BLAS, OpenMP and torch intra-op work
     :return: ``n_threads``
@@ -60,9 +62,8 @@ def limit_threads(n_threads: int) -> int:
     from threadpoolctl import threadpool_limits
 
     _LIMITS[:] = [threadpool_limits(limits=n)]
-    import torch
-
-    torch.set_num_threads(n)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(n)
     return n
 
 

@@ -17,6 +17,7 @@ from darom.evaluation import evaluate
 from darom.grid import plan, run_grid
 from darom.tables import summaries_frame
 from darom.utils import config_hash
+from darom.workers import THREAD_ENV_VARS
 
 pytestmark = [pytest.mark.sumo, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[1]
@@ -191,7 +192,7 @@ for n in (1, 2):
     with worker_pool(n) as pool:
         print(json.dumps({"n": n, "share": thread_share(n), "reports": [r for r in pool.map(thread_report, [0] * n)]}))
 """
-    env = {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+    env = {k: v for k, v in os.environ.items() if k not in THREAD_ENV_VARS}
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
                           env={**env, "PYTHONPATH": str(ROOT)}, timeout=120)
     assert proc.returncode == 0, proc.stderr
@@ -202,3 +203,21 @@ for n in (1, 2):
             assert report["torch"] == got["share"]
             assert set(report["threadpoolctl"].values()) == {got["share"]}, report
             assert report["env"]["OMP_NUM_THREADS"] == str(got["share"])
+
+
+def test_a_collection_worker_built_by_env_factory_sizes_its_threads():
+    code = """
+import json
+from darom.agents import env_factory
+from darom.workers import thread_report
+env = env_factory("mpc", "easy", threads=1)()
+env.close()
+print(json.dumps(thread_report()))
+"""
+    env = {k: v for k, v in os.environ.items() if k not in THREAD_ENV_VARS}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                          env={**env, "PYTHONPATH": str(ROOT)}, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert report["env"]["OMP_NUM_THREADS"] == "1" and report["torch"] == 1
+    assert set(report["threadpoolctl"].values()) == {1}, report
