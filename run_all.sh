@@ -69,7 +69,7 @@ echo "[run_all] $(date +%H:%M:%S) grid (${grid_backend[*]})"
 "$py" -m darom grid --preset "$preset" --tables main,ablation,profiles --jobs "$jobs" --out "$runs" \
   "${grid_backend[@]}" --json 2> >(tee -a "$log" >&2) | tee "$out/grid.json"
 "$py" -c 'import json, sys; r = json.loads(open(sys.argv[1]).read().strip().splitlines()[-1])
-sys.exit(f"[run_all] {r[\"failed\"]} grid runs failed: {r[\"failed_runs\"]}" if r["failed"] else 0)' "$out/grid.json"
+sys.exit("[run_all] %d grid runs failed: %s" % (r["failed"], r["failed_runs"]) if r["failed"] else 0)' "$out/grid.json"
 # the main grid first, trained $jobs at a time; notebook 02 then shows one of its runs in detail (reused)
 run_nb 03_main_results -p PRESET "$preset" -p JOBS "$jobs" -p RUNS_DIR "$runs"
 run_nb 02_training -p METHOD darom-gru -p DIFFICULTY hard -p PRESET "$preset" -p RUNS_DIR "$runs"
