@@ -96,6 +96,12 @@ def _one_line(exc: BaseException) -> str:
     return text if isinstance(exc, expected) and not isinstance(exc, KeyError) else f"{type(exc).__name__}: {text}"
 
 
+def _cmd_grid(args: argparse.Namespace) -> Any:
+    from darom.grid import grid_from_cli
+
+    return grid_from_cli(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m darom`` (subcommands register their options here)."""
     p = _Parser(prog="python -m darom", description=__doc__.split("\n")[0])
@@ -119,6 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--device", default="cpu", help="train: torch device, cpu or cuda")
     s.add_argument("--ablate", action="store_true", help="train: also time the fast trainer with each idea off")
+    s.add_argument("--method", default=None, help="bench evaluate: darom-gru (default) or mpc")
     s.add_argument("--json", action="store_true", help="print the figures as one JSON line (last line)")
     _COMMANDS["bench"] = _cmd_bench
 
@@ -141,6 +148,11 @@ def build_parser() -> argparse.ArgumentParser:
     from darom.report import register_commands
 
     register_commands(sub, _COMMANDS)  # report, claims, publish-notebooks
+    from darom.grid import add_grid_arguments
+
+    s = sub.add_parser("grid", help="train and evaluate the tables' grid (local processes or a Ray cluster)")
+    add_grid_arguments(s)
+    _COMMANDS["grid"] = _cmd_grid
     return p
 
 

@@ -23,8 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
+from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -118,11 +117,8 @@ def play_episode(env: Any, policy: Any, seed: int) -> dict[str, Any]:
 
 def _worker(job: dict[str, Any], on_rows: Callable[[list[dict[str, Any]]], None] | None = None
             ) -> list[dict[str, Any]]:
-    import torch
-
     from darom.agents import make_env
 
-    torch.set_num_threads(1)
     policy = job["policy"]
     if policy is None and str(job["run"]).endswith(".zip"):  # a bare model file (in-training evaluation)
         from stable_baselines3 import SAC
@@ -151,7 +147,8 @@ def run_episodes(policy: Any, method: str, difficulty: str, delay_profile: Any, 
 
     :param policy: an object with SB3's ``predict``, or ``None`` to load it from ``run``
         (a training run directory, or a bare SB3 ``.zip`` model file)
-    :param workers: worker processes (each builds its own env); 1 runs in this process
+    :param workers: worker processes (each builds its own env and sizes its thread
+        pools to its share of the cores, :mod:`darom.workers`); 1 runs in this process
         unless ``in_subprocess``
     :param on_rows: called with the rows of finished episodes as they finish (to save progress)
     """
@@ -159,6 +156,9 @@ def run_episodes(policy: Any, method: str, difficulty: str, delay_profile: Any, 
             "max_delay": max_delay, "env_config": env_config or {}, "run": run}
     seeds = [int(s) for s in seeds]
     if workers <= 1 and not in_subprocess:
+        import torch
+
+        torch.set_num_threads(1)
         return _worker({**base, "policy": policy, "seeds": seeds}, on_rows)
     n = max(1, min(int(workers), len(seeds)))
     if policy is not None and run is None and get_method(method).learned:
@@ -166,8 +166,10 @@ def run_episodes(policy: Any, method: str, difficulty: str, delay_profile: Any, 
     size = -(-len(seeds) // (4 * n if on_rows is not None else n))  # smaller chunks report progress sooner
     chunks = [seeds[i:i + size] for i in range(0, len(seeds), size)]
     jobs = [{**base, "policy": policy if not get_method(method).learned else None, "seeds": c} for c in chunks]
+    from darom.workers import worker_pool
+
     by_seed = {}
-    with ProcessPoolExecutor(n, mp_context=get_context("spawn")) as pool:
+    with worker_pool(n) as pool:
         for fut in as_completed([pool.submit(_worker, job) for job in jobs]):
             rows = fut.result()
             by_seed.update((r["seed"], r) for r in rows)
@@ -262,20 +264,16 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
     delay_profile = profile_spec(delay_profile, max_delay, saved=out is not None)
     env_config = _overlay(trained["env"] if trained else {}, env_config or {})
     merge_config(env_config)  # checks every key and value
-    key = {"method": method, "difficulty": difficulty, "delay_profile": delay_profile, "episodes": int(episodes),
-           "seeds": [int(s) for s in seeds], "runs": [str(r) if r else None for r in runs],
-           "max_delay": max_delay, "env_config": env_config}
+    key = evaluation_key(method, difficulty, delay_profile, episodes, seeds, runs, max_delay, env_config)
+    cached = cached_summary(out, key)
+    if cached is not None:
+        return cached
     partial_file = Path(out) / "episodes.partial.json" if out is not None else None
     done: dict[tuple[int, int], dict[str, Any]] = {}
-    if out is not None:
-        if (Path(out) / "summary.json").exists():
-            cached = json.loads((Path(out) / "summary.json").read_text())
-            if cached.get("key") == key:
-                return cached
-        if partial_file.exists():
-            saved = json.loads(partial_file.read_text())
-            if saved.get("key") == key:
-                done = {(row["eval_seed"], row["seed"]): row for row in saved["rows"]}
+    if partial_file is not None and partial_file.exists():
+        saved = json.loads(partial_file.read_text())
+        if saved.get("key") == key:
+            done = {(row["eval_seed"], row["seed"]): row for row in saved["rows"]}
     resumed = len(done)
 
     def keep(rows: list[dict[str, Any]], eval_seed: int, r: Any) -> None:
@@ -292,11 +290,50 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
         if todo:
             run_episodes(None, method, difficulty, delay_profile, todo, max_delay, env_config, run=r,
                          workers=workers, on_rows=lambda rows, s=s, r=r: keep(rows, s, r))
-    table = pd.DataFrame([done[k] for k in order])
-    independent = m.learned and len(set(map(str, runs))) > 1
-    summary = {"method": method, "label": m.label, "difficulty": difficulty, "delay_profile": delay_profile,
-               "n_episodes": int(episodes), "n_seeds": len(seeds), "key": key, "key_hash": config_hash(key),
-               "max_delay": max_delay, "resumed_episodes": resumed,
+    summary = write_summary(key, pd.DataFrame([done[k] for k in order]), out, resumed=resumed)
+    if partial_file is not None:
+        partial_file.unlink(missing_ok=True)
+    return summary
+
+
+def evaluation_key(method: str, difficulty: str, delay_profile: Any, episodes: int, seeds: Sequence[int],
+                   runs: Sequence[Any], max_delay: int = 20, env_config: dict[str, Any] | None = None
+                   ) -> dict[str, Any]:
+    """What names an evaluation's result (an ``out`` folder holding it is reused)."""
+    return {"method": method, "difficulty": difficulty, "delay_profile": delay_profile, "episodes": int(episodes),
+            "seeds": [int(s) for s in seeds], "runs": [str(r) if r else None for r in runs],
+            "max_delay": max_delay, "env_config": env_config or {}}
+
+
+def cached_summary(out: str | os.PathLike | None, key: dict[str, Any]) -> dict[str, Any] | None:
+    """The ``summary.json`` in ``out`` when it is the result of ``key``, else ``None``."""
+    if out is None or not (Path(out) / "summary.json").exists():
+        return None
+    cached = json.loads((Path(out) / "summary.json").read_text())
+    return cached if cached.get("key") == key else None
+
+
+def episode_frame(rows: Sequence[dict[str, Any]], eval_seed: int, run: Any) -> pd.DataFrame:
+    """Episode rows of one evaluation seed (:func:`play_episode`) as :func:`write_summary` reads them."""
+    return pd.DataFrame(list(rows)).assign(eval_seed=int(eval_seed), run=str(run) if run else "")
+
+
+def write_summary(key: dict[str, Any], table: pd.DataFrame, out: str | os.PathLike | None = None,
+                  resumed: int = 0) -> dict[str, Any]:
+    """The summary of an evaluation from its episodes (one place: :func:`evaluate`
+    and the grid's merge of episode chunks both end here); writes ``episodes.csv``
+    and ``summary.json`` to ``out`` when given.
+
+    :param key: :func:`evaluation_key`
+    :param table: all episodes, in seed then episode order (:func:`episode_frame`)
+    :param resumed: episodes taken over from an interrupted run of the same evaluation
+    """
+    m = get_method(key["method"])
+    independent = m.learned and len(set(map(str, key["runs"]))) > 1
+    summary = {"method": key["method"], "label": m.label, "difficulty": key["difficulty"],
+               "delay_profile": key["delay_profile"], "n_episodes": int(key["episodes"]),
+               "n_seeds": len(key["seeds"]), "key": key, "key_hash": config_hash(key),
+               "max_delay": key["max_delay"], "resumed_episodes": int(resumed),
                "sim_errors": int((table["outcome"] == "sim_error").sum()),
                "protocol": "independent training seeds" if independent else
                ("re-runs of one model" if m.learned else "deterministic controller, different episodes"),
@@ -304,7 +341,6 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
     if out is not None:
         atomic_write(Path(out) / "episodes.csv", lambda tmp: table.to_csv(tmp, index=False))
         atomic_write_json(Path(out) / "summary.json", summary)
-        partial_file.unlink(missing_ok=True)
     return summary
 
 

@@ -117,7 +117,7 @@ def _clear_failed(run_dir: Path) -> None:
 def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int | None = None,
           preset: str = "quick", out: str | os.PathLike | None = None, delay_profile: str = "uniform",
           max_delay: int = 20, overrides: dict[str, Any] | None = None, progress_bar: bool = True,
-          device: str = "auto") -> Path:
+          device: str = "auto", progress_file: str | os.PathLike | None = None) -> Path:
     """Train (or resume, or reuse) one agent and return its run directory.
 
     Parameters as :func:`resolve_config`, plus:
@@ -132,6 +132,7 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
     :class:`darom.fast_sac.FastSAC` (``"fast"``, the presets' default: same
     math, faster); ``n_envs`` > 1 collects experience in that many env worker
     processes (see :func:`darom._sac.run_training`).
+    :param progress_file: keep a :mod:`darom.progress` file (steps, steps/s, ETA) here
     """
     from darom.fast_sac import check_device
 
@@ -147,8 +148,13 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
     atomic_write_json(run_dir / "config.json", config)
     from darom._sac import run_training
 
+    callbacks = []
+    if progress_file is not None:
+        from darom.progress import sb3_callback
+
+        callbacks.append(sb3_callback(progress_file, config["timesteps"]))
     try:
-        info = run_training(config, run_dir, progress_bar=progress_bar, device=device)
+        info = run_training(config, run_dir, progress_bar=progress_bar, device=device, callbacks=callbacks)
     except Exception as exc:  # an interruption (KeyboardInterrupt, a kill) stays resumable instead
         _mark_failed(run_dir, exc)
         raise
