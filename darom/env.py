@@ -42,8 +42,8 @@ import gymnasium as gym
 import numpy as np
 
 from darom._sumo import require_libsumo, sumo_binary
-from darom.scenario import demand as dm
-from darom.scenario.config import default_config as _default_config, merge_config
+from darom.scenario import demand as dm, warmstate as ws
+from darom.scenario.config import RELEASE_WARMUP_S, default_config as _default_config, merge_config
 from darom.scenario.network import DOWNSTREAM_EDGE, MERGE_EDGE, MERGE_END_JUNCTION, RAMP_EDGE, net_file
 from darom.scenario.observation import linear_predictor as _linear_predictor, observe_states, same_lane_gaps
 from darom.scenario.reward import reward_components, select_event, total_reward
@@ -58,7 +58,9 @@ _LS = require_libsumo()
 _VAR_POSITION, _VAR_SPEED = _LS.VAR_POSITION, _LS.VAR_SPEED
 _CONTEXT_MARGIN = 1.0  # m added to the subscription radius (SUMO's set is a superset); exact radius in numpy
 _MERGE_END_PREFIX = f":{MERGE_END_JUNCTION}_"
-_INSERT_GRACE_S = 60.0  # s after the warm-up within which the ego must have been inserted
+_INSERT_GRACE_S = 60.0  # s after vehicle.add within which the ego must have been inserted
+# every load can save its state exactly (RNG streams included, full precision)
+_SAVE_STATE_OPTIONS = ("--save-state.rng", "true", "--save-state.precision", "17", "--precision", "17")
 _LOW, _HIGH = tuple(float(v) for v in ACTION_LOW), tuple(float(v) for v in ACTION_HIGH)
 
 
@@ -94,9 +96,8 @@ class OnRampMergeEnv(gym.Env):
         self._closed = True  # until the libsumo claim below succeeds
         data = dm.load_demand_data(cfg["data_file"])
         self.lane_vph = [float(v) for v in (cfg["demand_vph"] or dm.lane_demand(difficulty, data))]
-        route = dm.route_xml(self.lane_vph, cfg["warmup_s"], depart_speed=cfg["depart_speed"],
-                             ego_depart_speed=cfg["ego_depart_speed"], ego_max_speed=cfg["ego_max_speed"],
-                             ego_accel=cfg["ego_max_accel"])
+        self._route_xml = route = dm.route_xml(self.lane_vph, None, depart_speed=cfg["depart_speed"],
+                                               ego_max_speed=cfg["ego_max_speed"], ego_accel=cfg["ego_max_accel"])
         self._flow_profile = dm.flow_profiles(cfg["profile_lanes"], dm.driver_profiles(data))
         self.net_file = str(net_file())
         self._claim_libsumo()  # after every check, so a bad argument never holds the claim
@@ -111,6 +112,9 @@ class OnRampMergeEnv(gym.Env):
         self._obs = np.zeros(OBS_SHAPE, dtype=np.float32)
         self._done = True
         self.sumo_seed: int | None = None
+        self.warm_bucket: int | None = None
+        self.settle_s = 0.0
+        self._warm_cache = ws.WarmStateCache(cfg["warm_state_dir"] or ws.default_cache_dir())
 
     # ------------------------------------------------------------------ libsumo ownership
     def _claim_libsumo(self) -> None:
@@ -154,9 +158,9 @@ class OnRampMergeEnv(gym.Env):
             *self.config["sumo_options"],
         ]
 
-    def _apply_profiles(self, departed: tuple[str, ...]) -> None:
-        """Sample and set the driver profile of every vehicle that departed this step."""
-        ls, rng = self._ls, self.np_random
+    def _apply_profiles(self, departed: tuple[str, ...], rng: np.random.Generator) -> None:
+        """Sample (from ``rng``) and set the driver profile of every vehicle that departed this step."""
+        ls = self._ls
         for vid in departed:
             profile = self._flow_profile.get(vid.split(".", 1)[0])
             if profile is None:
@@ -165,6 +169,75 @@ class OnRampMergeEnv(gym.Env):
             ls.vehicle.setTau(vid, tau)
             ls.vehicle.setMaxSpeed(vid, max_speed)
             if profile.speed_mode is not None:
+                ls.vehicle.setSpeedMode(vid, profile.speed_mode)
+
+    def _load(self, args: list[str]) -> None:
+        """Start libsumo with ``args``, or reload it if this env started it already."""
+        ls = self._ls
+        if self._sumo["started"]:
+            ls.simulation.load(args)
+        else:
+            if ls.simulation.isLoaded():  # left over by other code or an env that was never closed
+                ls.close()
+            ls.start([sumo_binary("sumo"), *args])
+            self._sumo["started"] = True
+        if self.config["speed_limit"] is not None:
+            for lane in ls.lane.getIDList():
+                ls.lane.setMaxSpeed(lane, float(self.config["speed_limit"]))
+
+    def _start_traffic(self, sumo_seed: int, state_file: str | None = None) -> None:
+        """Load an empty road with SUMO seed ``sumo_seed``, or the saved state ``state_file``."""
+        self.sumo_seed = int(sumo_seed)
+        extra = ["--load-state", state_file] if state_file else []
+        self._load([*self.sumo_args(self.sumo_seed), *_SAVE_STATE_OPTIONS, *extra])
+
+    def _traffic_step(self, rng: np.random.Generator | None = None) -> tuple[str, ...]:
+        """One SUMO step; profiles of the departed vehicles from ``rng`` (default: the episode's)."""
+        self._ls.simulationStep()
+        departed = self._ls.simulation.getDepartedIDList()
+        self._apply_profiles(departed, self.np_random if rng is None else rng)
+        return departed
+
+    def warm_state_key(self, bucket: int) -> str:
+        """Cache key of bucket b's warm state (see :mod:`darom.scenario.warmstate`)."""
+        cfg = self.config
+        profiles = {flow: [p.name, p.tau_s, p.max_speed_mps, p.speed_mode] for flow, p in self._flow_profile.items()}
+        options = [a for a in self.sumo_args(0) if a not in (self.net_file, self.route_file)]
+        return ws.warm_key(sumo=self._ls.getVersion(), net=ws.file_digest(self.net_file), route=self._route_xml,
+                           profiles=profiles, options=options, speed_limit=cfg["speed_limit"],
+                           warmup_s=float(cfg["warmup_s"]), bucket=int(bucket), step=DT)
+
+    def _replay_warmup(self, bucket: int) -> None:
+        """Bucket b's warm-up from an empty road (what a saved warm state holds)."""
+        self._start_traffic(ws.bucket_sumo_seed(bucket))
+        rng = ws.bucket_rng(bucket)
+        for _ in range(int(round(self.config["warmup_s"] / DT))):
+            self._traffic_step(rng)
+
+    def _bring_to_warm_state(self, bucket: int) -> None:
+        """Bring SUMO to bucket b's road at t = warmup_s, always by loading its saved state: from the
+        cache (built on a miss), or, with ``warm_state_cache`` off, built afresh into a private file.
+        States are built in a fresh Python process (:func:`darom.scenario.warmstate.build_in_subprocess`):
+        libsumo's random-stream draw counters, which the state records, survive a restart inside
+        one process, so only a fresh process writes the same state whoever builds it.
+        Loading in both cases makes the episode the same whether the cache is on or off: SUMO's
+        state omits the lane-change models' memory (SUMO issue #2380), so a restored road matches
+        the uninterrupted warm-up exactly at the restore instant and for some seconds, then only
+        statistically (tests/test_warmstate.py)."""
+
+        def build(path: str) -> None:
+            ws.build_in_subprocess(self.difficulty, self.config, bucket, path)
+
+        if self.config["warm_state_cache"]:
+            state = str(self._warm_cache.get(self.warm_state_key(bucket), build))
+        else:
+            state = os.path.join(self._tmpdir, "warm.xml")
+            build(state)
+        self._start_traffic(ws.bucket_sumo_seed(bucket), state)
+        ls = self._ls
+        for vid in ls.vehicle.getIDList():  # tau and maxSpeed are in the state, speedMode is not
+            profile = self._flow_profile.get(vid.split(".", 1)[0])
+            if profile is not None and profile.speed_mode is not None:
                 ls.vehicle.setSpeedMode(vid, profile.speed_mode)
 
     # ------------------------------------------------------------------ gym API
@@ -178,25 +251,21 @@ class OnRampMergeEnv(gym.Env):
         if self._closed:
             raise RuntimeError("this OnRampMergeEnv is closed; create a new one")
         super().reset(seed=seed)
-        ls = self._ls
-        self.sumo_seed = int(self.np_random.integers(0, 2**31 - 1))
-        args = self.sumo_args(self.sumo_seed)
-        if self._sumo["started"]:
-            ls.simulation.load(args)
-        else:
-            if ls.simulation.isLoaded():  # left over by other code or an env that was never closed
-                ls.close()
-            ls.start([sumo_binary("sumo"), *args])
-            self._sumo["started"] = True
-        deadline = self.config["warmup_s"] + _INSERT_GRACE_S
-        while True:
-            ls.simulationStep()
-            departed = ls.simulation.getDepartedIDList()
-            self._apply_profiles(departed)
-            if EGO in departed:
-                break
+        ls, cfg, rng = self._ls, self.config, self.np_random
+        bucket = int(rng.integers(0, cfg["warm_state_buckets"]))
+        settle_steps = int(rng.integers(0, int(round(cfg["settle_max_s"] / DT)) + 1))
+        self._bring_to_warm_state(bucket)
+        for _ in range(settle_steps):  # seed-dependent settling: different seeds of a bucket differ
+            self._traffic_step()
+        self._t_entry = ls.simulation.getTime()
+        self._deadline = self._t_entry + cfg["episode_limit_s"] - RELEASE_WARMUP_S
+        ls.vehicle.add(EGO, dm.EGO_ROUTE_ID, typeID=dm.EGO_TYPE, depart="now", departLane="0",
+                       departSpeed=str(cfg["ego_depart_speed"]))
+        deadline = self._t_entry + _INSERT_GRACE_S
+        while EGO not in self._traffic_step():
             if ls.simulation.getTime() > deadline:
-                raise RuntimeError(f"the ego could not be inserted within {deadline} s")
+                raise RuntimeError(f"the ego could not be inserted within {_INSERT_GRACE_S} s")
+        self.warm_bucket, self.settle_s = bucket, round(settle_steps * DT, 1)
         ls.vehicle.setSpeedMode(EGO, 32)
         ls.vehicle.setLaneChangeMode(EGO, 0)
         radius = float(self.config["obs_radius"])
@@ -214,7 +283,8 @@ class OnRampMergeEnv(gym.Env):
         self._obs = obs
         self._road, self._lane_index = ls.vehicle.getRoadID(EGO), ls.vehicle.getLaneIndex(EGO)
         info = {"speed": float(self._ego[2]), "lane": self._lane_label(), "merged": False,
-                "time": self._time, "x": float(self._ego[0]), "sumo_seed": self.sumo_seed}
+                "time": self._time, "x": float(self._ego[0]), "sumo_seed": self.sumo_seed,
+                "warm_bucket": bucket, "settle_s": self.settle_s, "entry_time": self._t_entry}
         return obs.copy(), info
 
     def _observe(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -279,7 +349,7 @@ class OnRampMergeEnv(gym.Env):
         ls.simulationStep()
         self._steps += 1
         self._time = ls.simulation.getTime()
-        self._apply_profiles(ls.simulation.getDepartedIDList())
+        self._apply_profiles(ls.simulation.getDepartedIDList(), self.np_random)
         collided = EGO in ls.simulation.getCollidingVehiclesIDList()
         arrived = EGO in ls.simulation.getArrivedIDList()
         observed = None if arrived else self._observe()
@@ -296,8 +366,8 @@ class OnRampMergeEnv(gym.Env):
         if not self._merged and (arrived or (self._road == MERGE_EDGE and self._lane_index >= 1)
                                  or self._road == DOWNSTREAM_EDGE or self._road.startswith(_MERGE_END_PREFIX)):
             self._merged = first_merge = True
-        terminated = collided or arrived
-        truncated = (not terminated) and self._time >= cfg["episode_limit_s"] - 1e-6
+        terminated = collided or arrived or (emergency and cfg["emergency_stop_terminates"])
+        truncated = (not terminated) and self._time >= self._deadline - 1e-6
         event = select_event({"collision": collided, "goal": arrived and not collided,
                               "emergency_stop": emergency, "merge": first_merge,
                               "timeout": truncated, "lane_change": command != KEEP})

@@ -169,3 +169,33 @@ def fig_reward_components(steps: pd.DataFrame, weights: Mapping[str, float], pat
     axes[1].set_xlabel("simulated time (s)")
     fig.tight_layout()
     return save_figure(fig, paths)
+
+
+def fig_warmup_convergence(table: pd.DataFrame, warmup_s: float | Mapping[str, float],
+                           paths: Iterable[str | os.PathLike]) -> list[Path]:
+    """The merge section filling from empty: vehicles (all mainline lanes), flow and mean speed against
+    time, one colour per difficulty (mean over seeds, band = min..max), the ego's entry marked.
+
+    :param table: rows of :func:`darom.scenario.warmup.convergence_table`
+    :param warmup_s: the warm-up (s) where the ego enters, one value or one per difficulty
+    """
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6), sharex=True)
+    per_t = table.groupby(["difficulty", "seed", "t_s"], sort=False).agg(
+        vehicles=("vehicles", "sum"), flow_vph=("flow_vph", "sum"), speed_mps=("speed_mps", "mean")).reset_index()
+    labels = {"vehicles": "vehicles in the merge section", "flow_vph": "flow, all lanes (veh/h)",
+              "speed_mps": "mean speed (m/s)"}
+    for i, (difficulty, g) in enumerate(per_t.groupby("difficulty", sort=False)):
+        colour = f"C{i}"
+        for ax, col in zip(axes, labels):
+            stats = g.groupby("t_s")[col].agg(["mean", "min", "max"])
+            ax.plot(stats.index, stats["mean"], color=colour, label=difficulty.title())
+            ax.fill_between(stats.index, stats["min"], stats["max"], color=colour, alpha=0.15, lw=0)
+        t_in = warmup_s[difficulty] if isinstance(warmup_s, Mapping) else warmup_s
+        for ax in axes:
+            ax.axvline(t_in, color=colour, ls="--", lw=1)
+    for ax, (col, label) in zip(axes, labels.items()):
+        ax.set_xlabel("simulated time from an empty road (s)")
+        ax.set_ylabel(label)
+    axes[0].legend(title="dashed: ego entry")
+    fig.tight_layout()
+    return save_figure(fig, paths)

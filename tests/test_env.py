@@ -52,7 +52,8 @@ def run_episode(env, policy, seed: int, max_steps: int = 5000):
 # ----------------------------------------------------------------------------- API
 def test_config_and_bad_arguments(make_env) -> None:
     cfg = OnRampMergeEnv.default_config()
-    assert cfg["warmup_s"] == 10.0 and cfg["episode_limit_s"] == 200.0 and cfg["ego_max_speed"] == 32.0
+    assert cfg["warmup_s"] == 120.0 and cfg["episode_limit_s"] == 200.0 and cfg["ego_max_speed"] == 32.0
+    assert cfg["speed_limit"] == 60.0 and cfg["emergency_stop_terminates"] is True
     assert cfg["reward"]["events"]["collision"] == -1000.0 and cfg["reward_weights"]["event"] == 0.1
     with pytest.raises(ValueError, match="allowed: easy, medium, hard"):
         make_env("extreme")
@@ -60,6 +61,10 @@ def test_config_and_bad_arguments(make_env) -> None:
         make_env("easy", config={"warmup": 5})
     with pytest.raises(ValueError, match=r"unknown config key reward\.'gain'"):
         make_env("easy", config={"reward": {"gain": 1.0}})
+    with pytest.raises(ValueError, match="must exceed the release's warm-up"):
+        make_env("easy", config={"episode_limit_s": 10.0})
+    with pytest.raises(ValueError, match="warm_state_buckets"):
+        make_env("easy", config={"warm_state_buckets": 0})
     env = make_env("hard", config={"warmup_s": 20.0, "reward": {"events": {"merge": 100.0}}})
     base = env.unwrapped
     assert base.config["warmup_s"] == 20.0 and base.config["reward"]["events"]["merge"] == 100.0
@@ -102,7 +107,8 @@ def test_reset_step_info_and_observation_is_exact(make_env) -> None:
     env = make_env("hard")
     obs, info = env.reset(seed=3)
     assert obs.dtype == np.float32 and env.observation_space.contains(obs)
-    assert info["time"] == pytest.approx(10.1) and info["lane"] == -1 and not info["merged"]
+    assert info["entry_time"] == pytest.approx(120.0 + info["settle_s"]) and 0.0 <= info["settle_s"] <= 10.0
+    assert info["time"] == pytest.approx(info["entry_time"] + 0.1) and info["lane"] == -1 and not info["merged"]
     assert obs[0, 2] == pytest.approx(10.0) and obs[0, 1] < 0  # ego on the ramp at 10 m/s
     policy = GapMergePolicy()
 
@@ -147,7 +153,7 @@ def test_lane_centres_from_libsumo(make_env) -> None:
         np.testing.assert_allclose(np.array(ls.lane.getShape(f"upstream_{j}"))[:, 1], 3.2 * (j + 1), atol=1e-6)
         np.testing.assert_allclose(np.array(ls.lane.getShape(f"downstream_{j}"))[:, 1], 3.2 * (j + 1), atol=1e-6)
     assert [link[0] for link in ls.lane.getLinks("merge_0")] == []  # dead end
-    assert ls.lane.getMaxSpeed("merge_3") == 30.0
+    assert ls.lane.getMaxSpeed("merge_3") == 60.0  # config speed_limit (the release's), over the file's 30
 
 
 # ----------------------------------------------------------------------------- seeding
@@ -173,6 +179,7 @@ def test_same_seed_same_episode_different_seed_different_traffic(make_env) -> No
         np.testing.assert_array_equal(x, y)
     c_obs, _ = _rollout(env, 12, actions)
     assert not np.array_equal(a_obs[0], c_obs[0])
+    assert env.unwrapped.warm_bucket is not None
     # reset without a seed continues the stream: reproducible from the first seed, yet a new episode
     first, _ = env.reset(seed=11)
     nxt, _ = env.reset()
@@ -249,11 +256,20 @@ def test_lane_change_mapping(make_env) -> None:
     assert info["lane"] == 4
 
 
-def test_keep_lane_hits_dead_end_and_times_out(make_env) -> None:
+def test_keep_lane_hits_dead_end_and_the_emergency_stop_ends_it(make_env) -> None:
     env = make_env("easy", config={"episode_limit_s": 40.0})
     infos, rewards, terminated, truncated = run_episode(env, KeepLanePolicy(target_speed=20.0), seed=2)
+    assert terminated and not truncated and infos[-1]["outcome"] == "no_merge"  # the release's rule
+    assert infos[-1]["event"] == "emergency_stop" and infos[-1]["x"] == pytest.approx(spec.MERGE_END_X)
+
+
+def test_keep_lane_hits_dead_end_and_times_out(make_env) -> None:
+    env = make_env("easy", config={"episode_limit_s": 40.0, "emergency_stop_terminates": False})
+    entry = env.reset(seed=2)[1]["entry_time"]
+    infos, rewards, terminated, truncated = run_episode(env, KeepLanePolicy(target_speed=20.0), seed=2)
     assert truncated and not terminated and infos[-1]["outcome"] == "no_merge"
-    assert infos[-1]["time"] == pytest.approx(40.0) and infos[-1]["event"] == "timeout"
+    # the ego gets episode_limit_s minus the release's 10 s warm-up, counted from its entry
+    assert infos[-1]["time"] == pytest.approx(entry + 30.0) and infos[-1]["event"] == "timeout"
     events = [i["event"] for i in infos]
     stop = events.index("emergency_stop")  # 20 m/s -> 0 at the dead end, without terminating
     assert infos[stop]["x"] == pytest.approx(spec.MERGE_END_X) and infos[stop]["speed"] == 0.0

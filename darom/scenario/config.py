@@ -13,14 +13,21 @@ from typing import Any, Mapping
 from darom.scenario.reward import DEFAULT_REWARD_PARAMS, DEFAULT_WEIGHTS
 
 COLLISION_ACTIONS: tuple[str, ...] = ("remove", "warn")
+RELEASE_WARMUP_S: float = 10.0  # s, the release's warm-up, counted in its 200 s episode limit
 _REPLACED_WHOLE = frozenset({"profile_lanes", "demand_vph", "sumo_options"})
 
 
 def default_config() -> dict[str, Any]:
     """A fresh copy of the default configuration (units in the comments)."""
     return {
-        "warmup_s": 10.0,              # s, simulated time before the ego departs (release: 10 s)
-        "episode_limit_s": 200.0,      # s, simulated time incl. warm-up; reaching it truncates ("no_merge")
+        "warmup_s": 120.0,             # s, traffic from an empty road before the ego may enter (release: 10 s)
+        "settle_max_s": 10.0,          # s, extra settling after the warm state, drawn U{0, Δt, ..} per episode
+        "warm_state_buckets": 64,      # distinct warm states per scenario; the episode seed picks one
+        "warm_state_cache": True,      # restore warm states from disk (False: replay the warm-up every reset)
+        "warm_state_dir": None,        # None: $DAROM_WARM_STATE_DIR or ~/.cache/darom/warm-states
+        "episode_limit_s": 200.0,      # s, the release's limit incl. its 10 s warm-up: the ego gets 190 s
+        "speed_limit": 60.0,           # m/s on every lane (the release's network); None: the network file's 30
+        "emergency_stop_terminates": True,  # an emergency stop ends the episode ("no_merge"), as the release
         "obs_radius": 50.0,            # m, observation radius around the ego's front bumper
         "ego_depart_speed": 10.0,      # m/s, ego speed when it enters the ramp
         "ego_max_speed": 32.0,         # m/s, cap on the ego's commanded speed
@@ -74,8 +81,15 @@ def _check(cfg: dict[str, Any]) -> None:
     for key in ("warmup_s", "episode_limit_s", "obs_radius", "ego_max_speed", "ego_max_accel", "lane_change_duration"):
         if not float(cfg[key]) > 0:
             raise ValueError(f"config {key!r} must be > 0, got {cfg[key]!r}")
-    if not cfg["episode_limit_s"] > cfg["warmup_s"]:
-        raise ValueError(f"episode_limit_s ({cfg['episode_limit_s']}) must exceed warmup_s ({cfg['warmup_s']})")
+    if not cfg["episode_limit_s"] > RELEASE_WARMUP_S:
+        raise ValueError(f"episode_limit_s ({cfg['episode_limit_s']}) must exceed the release's warm-up "
+                         f"({RELEASE_WARMUP_S} s): the ego gets episode_limit_s - {RELEASE_WARMUP_S} s")
+    if not float(cfg["settle_max_s"]) >= 0:
+        raise ValueError(f"config 'settle_max_s' must be >= 0, got {cfg['settle_max_s']!r}")
+    if not (isinstance(cfg["warm_state_buckets"], int) and cfg["warm_state_buckets"] >= 1):
+        raise ValueError(f"config 'warm_state_buckets' must be an int >= 1, got {cfg['warm_state_buckets']!r}")
+    if cfg["speed_limit"] is not None and not float(cfg["speed_limit"]) > 0:
+        raise ValueError(f"config 'speed_limit' must be > 0 m/s or None, got {cfg['speed_limit']!r}")
     if cfg["demand_vph"] is not None and len(cfg["demand_vph"]) != 5:
         raise ValueError(f"demand_vph needs 5 values (vph per mainline lane), got {cfg['demand_vph']!r}")
     if not isinstance(cfg["sumo_options"], (list, tuple)) or not all(isinstance(o, str) for o in cfg["sumo_options"]):

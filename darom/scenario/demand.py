@@ -5,7 +5,7 @@ from ``data/ngsim_us101_demand.json`` at the repository root (the paper's
 NGSIM US-101 derived figures, with their provenance). Each mainline lane i gets
 one ``probability`` flow ``f_i`` (insertion chance vph / 3600 per second,
 departSpeed 8.83 m/s) of the vType ``mainline``; the ego is one vehicle of vType
-``ego`` departing on the ramp at the end of the warm-up. All randomness of SUMO
+``ego`` on route ``r_ego``, which the env adds through TraCI once the road is warm. All randomness of SUMO
 (insertion, speed factors) comes from its ``--seed``; the driver profiles are
 sampled per vehicle at departure from the environment's numpy Generator.
 
@@ -36,6 +36,7 @@ EGO_ID: str = "ego"
 FLOW_PREFIX: str = "f_"
 MAINLINE_TYPE: str = "mainline"
 EGO_TYPE: str = "ego"
+EGO_ROUTE_ID: str = "r_ego"
 FLOW_END_S: float = 36000.0  # s, flows never run out within an episode
 
 
@@ -119,13 +120,14 @@ def flow_profiles(profile_lanes: Mapping[str, Sequence[int]],
     return out
 
 
-def route_xml(lane_vph: Sequence[float], warmup_s: float, depart_speed: float = 8.83,
+def route_xml(lane_vph: Sequence[float], warmup_s: float | None, depart_speed: float = 8.83,
               ego_depart_speed: float = 10.0, ego_max_speed: float = 32.0,
               ego_accel: float = 5.0) -> str:
     """The SUMO route file: vTypes, the five mainline flows and the ego.
 
     :param lane_vph: demand of mainline lanes 0..4 (vph)
-    :param warmup_s: ego departure time (s)
+    :param warmup_s: ego departure time (s); None: no ego vehicle in the file (the env adds it
+        through TraCI once the road is warm; its vType and route ``r_ego`` are still defined)
     :param depart_speed: mainline departSpeed (m/s)
     :param ego_depart_speed: ego departSpeed (m/s)
     :param ego_max_speed: ego vType maxSpeed (m/s; the env also caps the commanded speed)
@@ -145,7 +147,7 @@ def route_xml(lane_vph: Sequence[float], warmup_s: float, depart_speed: float = 
         f'    <vType id="{EGO_TYPE}" length="{VEHICLE_LENGTH}" accel="{ego_accel}" decel="{ego_accel}" sigma="0"'
         f' maxSpeed="{ego_max_speed}" speedFactor="1" color="1,0,0"/>',
         f'    <route id="r_main" edges="{" ".join(MAINLINE_ROUTE)}"/>',
-        f'    <route id="r_ego" edges="{" ".join(EGO_ROUTE)}"/>',
+        f'    <route id="{EGO_ROUTE_ID}" edges="{" ".join(EGO_ROUTE)}"/>',
     ]
     for lane, vph in enumerate(lane_vph):
         if vph <= 0:
@@ -154,10 +156,11 @@ def route_xml(lane_vph: Sequence[float], warmup_s: float, depart_speed: float = 
             f'    <flow id="{FLOW_PREFIX}{lane}" type="{MAINLINE_TYPE}" route="r_main" begin="0" end="{FLOW_END_S}"'
             f' probability="{vph / 3600.0:.6f}" departLane="{lane}" departSpeed="{depart_speed}"/>'
         )
-    lines.append(
-        f'    <vehicle id="{EGO_ID}" type="{EGO_TYPE}" route="r_ego" depart="{warmup_s}" departLane="0"'
-        f' departSpeed="{ego_depart_speed}"/>'
-    )
+    if warmup_s is not None:
+        lines.append(
+            f'    <vehicle id="{EGO_ID}" type="{EGO_TYPE}" route="{EGO_ROUTE_ID}" depart="{warmup_s}" departLane="0"'
+            f' departSpeed="{ego_depart_speed}"/>'
+        )
     lines.append("</routes>")
     return "\n".join(lines) + "\n"
 

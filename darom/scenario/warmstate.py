@@ -1,0 +1,138 @@
+"""A small on-disk cache of warmed-up roads (SUMO saved states), so a steady-state reset is cheap.
+
+Design (see README "Deviations", scenario):
+
+* It is built in a fresh Python process (:func:`build_in_subprocess`), see there why.
+* A *warm state* is the road after ``warmup_s`` seconds of traffic from empty, with no ego, for one
+  (scenario, bucket b): SUMO runs with ``--seed`` :func:`bucket_sumo_seed` (b) and the driver profiles
+  of the vehicles departing during the warm-up are drawn from :func:`bucket_rng` (b), so the state is a
+  pure function of the scenario and b, whoever builds it.
+* It is saved with ``simulation.saveState`` under ``--save-state.rng`` (SUMO's random streams too) and
+  ``--save-state.precision 17`` (the default 2 decimals change the trajectories), and restored by
+  loading SUMO with ``--load-state``: the restored road then evolves exactly as the replayed warm-up
+  would (tests/test_warmstate.py). tau and maxSpeed set through TraCI are part of the state; the
+  speedMode is not, so :meth:`darom.env.OnRampMergeEnv._bring_to_warm_state` sets it again.
+* The file name is a SHA-256 of everything that shapes the state (:func:`warm_key`): SUMO's version,
+  the network file's bytes, the route file (demand, vTypes), the driver profiles per flow, the SUMO
+  options, the speed limit, ``warmup_s`` and b. Writes are atomic (a temp file beside the target, then
+  ``os.replace``), so several worker processes may build the same state at once: they write the same
+  bytes and a reader never sees half a file.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+_BUCKET_TAG = 0x5EED_D4  # mixes the bucket index into its own seed streams
+CACHE_ENV_VAR = "DAROM_WARM_STATE_DIR"
+WARM_STATE_FORMAT = 2  # part of every key: bump it when the way a warm state is built changes
+
+
+def default_cache_dir() -> Path:
+    """``$DAROM_WARM_STATE_DIR``, else ``$XDG_CACHE_HOME/darom/warm-states`` (``~/.cache`` by default)."""
+    if os.environ.get(CACHE_ENV_VAR):
+        return Path(os.environ[CACHE_ENV_VAR])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "darom" / "warm-states"
+
+
+def bucket_sumo_seed(bucket: int) -> int:
+    """SUMO ``--seed`` of warm-state bucket b (a fixed function of b)."""
+    return int(np.random.default_rng([_BUCKET_TAG, int(bucket)]).integers(0, 2**31 - 1))
+
+
+def bucket_rng(bucket: int) -> np.random.Generator:
+    """The Generator that draws the driver profiles during bucket b's warm-up."""
+    return np.random.default_rng([_BUCKET_TAG, int(bucket), 1])
+
+
+def file_digest(path: str | os.PathLike) -> str:
+    """SHA-256 of a file's bytes."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def warm_key(**parts: Any) -> str:
+    """Cache key: SHA-256 of the JSON of ``parts`` (key order does not matter).
+
+    :param parts: everything that affects the warm state (see the module docstring)
+    """
+    blob = json.dumps({**parts, "format": WARM_STATE_FORMAT}, sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:32]
+
+
+def build_in_subprocess(difficulty: str, config: dict[str, Any], bucket: int, path: str) -> None:
+    """Write bucket b's warm state to ``path`` from a fresh Python process (its own libsumo).
+
+    libsumo keeps its random streams' draw counters across ``close``/``start`` in one process and
+    the saved state records them, so a state built in a process that ran SUMO before would restore
+    its streams elsewhere; a fresh process always writes the same state.
+    """
+    import darom
+
+    job = json.dumps({"difficulty": difficulty, "config": config, "bucket": int(bucket), "path": str(path)})
+    root = str(Path(darom.__file__).resolve().parents[1])
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([root, *filter(None, [os.environ.get("PYTHONPATH")])]))
+    proc = subprocess.run([sys.executable, "-m", "darom.scenario.warmstate"], input=job, text=True,
+                          capture_output=True, env=env, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"building warm state {bucket} failed: {proc.stderr.strip()[-2000:]}")
+
+
+def _build_main() -> None:
+    """Child side of :func:`build_in_subprocess`: read the job (JSON) from stdin."""
+    from darom.env import OnRampMergeEnv
+
+    job = json.loads(sys.stdin.read())
+    env = OnRampMergeEnv(job["difficulty"], config=job["config"])
+    try:
+        env._replay_warmup(job["bucket"])
+        env._ls.simulation.saveState(job["path"])
+    finally:
+        env.close()
+
+
+class WarmStateCache:
+    """Warm states on disk, one XML file per key.
+
+    :param directory: the cache folder (created when first written)
+    """
+
+    def __init__(self, directory: str | os.PathLike) -> None:
+        self.directory = Path(directory)
+
+    def path(self, key: str) -> Path:
+        """Where the state of ``key`` lives (it may not exist yet)."""
+        return self.directory / f"warm-{key}.xml"
+
+    def get(self, key: str, build: Callable[[str], None]) -> Path:
+        """The state file of ``key``, calling ``build(tmp_path)`` to write it first if missing.
+
+        :param key: from :func:`warm_key`
+        :param build: writes the state (``simulation.saveState``) to the path it is given
+        """
+        target = self.path(key)
+        if target.is_file():
+            return target
+        self.directory.mkdir(parents=True, exist_ok=True)
+        # SUMO picks the format from the suffix: keep ".xml" at the end of the temp name
+        tmp = self.directory / f".{target.stem}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp.xml"
+        try:
+            build(str(tmp))
+            os.chmod(tmp, 0o644)
+            os.replace(tmp, target)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+        return target
+
+
+if __name__ == "__main__":
+    _build_main()
