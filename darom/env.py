@@ -174,7 +174,7 @@ class OnRampMergeEnv(gym.Env):
     def _load(self, args: list[str]) -> None:
         """Start libsumo with ``args``, or reload it if this env started it already."""
         ls = self._ls
-        if self._sumo["started"]:
+        if self._sumo["started"] and ls.simulation.isLoaded():
             ls.simulation.load(args)
         else:
             if ls.simulation.isLoaded():  # left over by other code or an env that was never closed
@@ -198,25 +198,54 @@ class OnRampMergeEnv(gym.Env):
         self._apply_profiles(departed, self.np_random if rng is None else rng)
         return departed
 
-    def warm_state_key(self, bucket: int) -> str:
-        """Cache key of bucket b's warm state (see :mod:`darom.scenario.warmstate`)."""
+    def _state_every_steps(self) -> int:
+        """Steps between the saved states of one bucket (``settle_state_every_s``)."""
+        return max(1, int(round(self.config["settle_state_every_s"] / DT)))
+
+    def warm_offsets(self) -> int:
+        """How many states one bucket saves: t = warmup_s + j·settle_state_every_s, j = 0, 1, ..."""
+        return int(round(self.config["settle_max_s"] / DT)) // self._state_every_steps() + 1
+
+    def warm_state_key(self, bucket: int, offset: int = 0) -> str:
+        """Cache key of bucket b's state number ``offset`` (see :mod:`darom.scenario.warmstate`)."""
         cfg = self.config
         profiles = {flow: [p.name, p.tau_s, p.max_speed_mps, p.speed_mode] for flow, p in self._flow_profile.items()}
         options = [a for a in self.sumo_args(0) if a not in (self.net_file, self.route_file)]
         return ws.warm_key(sumo=self._ls.getVersion(), net=ws.file_digest(self.net_file), route=self._route_xml,
                            profiles=profiles, options=options, speed_limit=cfg["speed_limit"],
-                           warmup_s=float(cfg["warmup_s"]), bucket=int(bucket), step=DT)
+                           warmup_s=float(cfg["warmup_s"]), bucket=int(bucket), step=DT,
+                           offset_steps=int(offset) * self._state_every_steps())
 
-    def _replay_warmup(self, bucket: int) -> None:
-        """Bucket b's warm-up from an empty road (what a saved warm state holds)."""
+    def _replay_warmup(self, bucket: int, save_to: list[str] | None = None) -> None:
+        """Bucket b's warm-up from an empty road (what a saved warm state holds), one continuous run.
+
+        :param save_to: paths of the states to save: number j at t = warmup_s + j·settle_state_every_s
+        """
         self._start_traffic(ws.bucket_sumo_seed(bucket))
         rng = ws.bucket_rng(bucket)
         for _ in range(int(round(self.config["warmup_s"] / DT))):
             self._traffic_step(rng)
+        for j, path in enumerate(save_to or []):
+            if j:
+                for _ in range(self._state_every_steps()):
+                    self._traffic_step(rng)
+            self._ls.simulation.saveState(path)
 
-    def _bring_to_warm_state(self, bucket: int) -> None:
-        """Bring SUMO to bucket b's road at t = warmup_s, always by loading its saved state: from the
-        cache (built on a miss), or, with ``warm_state_cache`` off, built afresh into a private file.
+    def prepare_warm_states(self, buckets: int | None = None) -> int:
+        """Build the missing warm states of buckets 0..``buckets``-1 (default: all); returns how many
+        buckets were built. Resets build on demand anyway: this moves the cost up front."""
+        n = self.config["warm_state_buckets"] if buckets is None else int(buckets)
+        built = 0
+        for b in range(n):
+            if not self._warm_cache.path(self.warm_state_key(b, self.warm_offsets() - 1)).is_file():
+                self._bring_to_warm_state(b, self.warm_offsets() - 1)
+                built += 1
+        return built
+
+    def _bring_to_warm_state(self, bucket: int, offset: int = 0) -> None:
+        """Bring SUMO to bucket b's road at t = warmup_s + offset·settle_state_every_s, always by loading
+        a saved state: from the cache (a miss builds all of the bucket's states), or, with
+        ``warm_state_cache`` off, built afresh into private files.
         States are built in a fresh Python process (:func:`darom.scenario.warmstate.build_in_subprocess`):
         libsumo's random-stream draw counters, which the state records, survive a restart inside
         one process, so only a fresh process writes the same state whoever builds it.
@@ -224,16 +253,17 @@ class OnRampMergeEnv(gym.Env):
         state omits the lane-change models' memory (SUMO issue #2380), so a restored road matches
         the uninterrupted warm-up exactly at the restore instant and for some seconds, then only
         statistically (tests/test_warmstate.py)."""
-
-        def build(path: str) -> None:
-            ws.build_in_subprocess(self.difficulty, self.config, bucket, path)
-
+        offsets = range(self.warm_offsets())
         if self.config["warm_state_cache"]:
-            state = str(self._warm_cache.get(self.warm_state_key(bucket), build))
+            cache = self._warm_cache
+            paths = [cache.path(self.warm_state_key(bucket, j)) for j in offsets]
+            if not paths[offset].is_file():
+                ws.build_states(cache, paths, lambda tmps: ws.build_in_subprocess(
+                    self.difficulty, self.config, bucket, tmps))
         else:
-            state = os.path.join(self._tmpdir, "warm.xml")
-            build(state)
-        self._start_traffic(ws.bucket_sumo_seed(bucket), state)
+            paths = [os.path.join(self._tmpdir, f"warm-{j}.xml") for j in offsets]
+            ws.build_in_subprocess(self.difficulty, self.config, bucket, paths)
+        self._start_traffic(ws.bucket_sumo_seed(bucket), str(paths[offset]))
         ls = self._ls
         for vid in ls.vehicle.getIDList():  # tau and maxSpeed are in the state, speedMode is not
             profile = self._flow_profile.get(vid.split(".", 1)[0])
@@ -254,8 +284,9 @@ class OnRampMergeEnv(gym.Env):
         ls, cfg, rng = self._ls, self.config, self.np_random
         bucket = int(rng.integers(0, cfg["warm_state_buckets"]))
         settle_steps = int(rng.integers(0, int(round(cfg["settle_max_s"] / DT)) + 1))
-        self._bring_to_warm_state(bucket)
-        for _ in range(settle_steps):  # seed-dependent settling: different seeds of a bucket differ
+        every = self._state_every_steps()
+        self._bring_to_warm_state(bucket, settle_steps // every)  # the saved state nearest below
+        for _ in range(settle_steps % every):  # seed-dependent settling: different seeds of a bucket differ
             self._traffic_step()
         self._t_entry = ls.simulation.getTime()
         self._deadline = self._t_entry + cfg["episode_limit_s"] - RELEASE_WARMUP_S

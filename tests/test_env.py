@@ -81,7 +81,8 @@ def test_checkers_pass() -> None:
 
     # constructed directly (no spec): gymnasium's checker would otherwise build a second env from the
     # spec while this one is live, which one-libsumo-per-process forbids; render is tested below
-    env = OnRampMergeEnv(difficulty="easy", config={"episode_limit_s": 20.0}, render_mode="rgb_array")
+    env = OnRampMergeEnv(difficulty="easy", config={"episode_limit_s": 20.0, "warmup_s": 30.0, "warm_state_buckets": 2},
+                         render_mode="rgb_array")
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -298,7 +299,9 @@ def test_gap_merge_succeeds_in_easy(make_env) -> None:
             assert terminated and infos[-1]["event"] == "goal" and infos[-1]["x"] >= spec.ROAD_END_X - 1.0
             assert [i["event"] for i in infos].count("merge") == 1
     assert outcomes.count("success") >= 8, outcomes
-    assert max(returns) == pytest.approx(180, abs=15)  # the paper's clean-success return
+    # merge and goal events (+100 after scaling) dominate; on the filled road the gap penalty costs more
+    # than on the release's filling one, so the clean success of test_scenario (about 180) is an upper end
+    assert 140 < max(returns) < 200
 
 
 def test_cut_in_collides_in_hard(make_env) -> None:

@@ -56,7 +56,7 @@ def test_restored_state_equals_replayed_warmup(tmp_path) -> None:
     try:
         replayed = _traffic(base, lambda: base._replay_warmup(2), steps=600)
         built = _traffic(base, lambda: base._bring_to_warm_state(2), steps=600)  # cache miss: build, save, load
-        assert len(list(tmp_path.glob("warm-*.xml"))) == 1
+        assert len(list(tmp_path.glob("warm-*.xml"))) == base.warm_offsets() == 2  # t = 30 s and 32 s
         restored = _traffic(base, lambda: base._bring_to_warm_state(2), steps=600)  # cache hit
         assert built == restored  # a restored state is deterministic
         assert len(replayed[0]) > 20  # a filled road, not an empty one
@@ -67,6 +67,13 @@ def test_restored_state_equals_replayed_warmup(tmp_path) -> None:
         n_rep, n_res = (np.mean([len(s) for s in run]) for run in (replayed, restored))
         v_rep, v_res = (np.mean([np.mean([v[2] for v in s]) for s in run]) for run in (replayed, restored))
         assert n_res == pytest.approx(n_rep, rel=0.05) and v_res == pytest.approx(v_rep, rel=0.05)
+        # the state at offset 1 is the same continuous warm-up 2 s later
+        base._start_traffic(ws.bucket_sumo_seed(2))
+        rng = ws.bucket_rng(2)
+        for _ in range(320):
+            base._traffic_step(rng)
+        later = _snapshot()
+        assert _traffic(base, lambda: base._bring_to_warm_state(2, 1), steps=0)[0] == later != replayed[0]
         other = _traffic(base, lambda: base._bring_to_warm_state(3), steps=0)
         assert other[0] != replayed[0] and base.warm_state_key(2) != base.warm_state_key(3)
     finally:

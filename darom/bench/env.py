@@ -7,8 +7,8 @@ Measured in one process (one libsumo at a time), wall clock and process CPU time
   timed), resetting whenever an episode ends; every reset (SUMO reload, warm-up,
   ego insertion) is inside the timed span.
 * ``sumo_steps_per_s``: bare ``libsumo.simulationStep()`` per second on the same
-  network and route file (same demand, ego included, no control, no
-  observation), continuous from a fresh load. Half of the bare steps run before
+  network and route file (same demand, no ego, no control, no observation),
+  continuous from a load of the same steady-state road (a warm state). Half of the bare steps run before
   the env and half after, so drift in machine load hits both sides alike.
 * ``ratio = env_steps_per_s / sumo_steps_per_s`` (target >= 0.6), and the same
   from CPU time (``cpu_ratio``), which is steadier on a shared machine.
@@ -16,6 +16,16 @@ Measured in one process (one libsumo at a time), wall clock and process CPU time
   env run's structure (one load, warm-up and the same number of steps per
   episode, no Python env layer), i.e. what the env costs over SUMO doing the
   same simulated work.
+* ``scripted_*``: ``--episodes`` real-length episodes of
+  :class:`darom.policies.GapMergePolicy` (merges when the gap is free), only
+  ``env.step``/``env.reset`` timed: steps per second, mean episode length, outcomes.
+* Reset cost, both in this run, :data:`RESETS` resets each, ms per reset:
+  ``reset_ms_before``: the reset as it was before warm states (reload SUMO,
+  replay the release's 10 s warm-up from an empty road with the driver
+  profiles, insert the ego, subscribe); ``reset_ms_after``: ``env.reset`` of
+  the steady-state road (restore the cached warm state, settle 0..10 s, insert
+  the ego), the cache filled beforehand (``reset_ms_cold``: the first resets,
+  which build the states, reported apart); ``reset_ratio = after / before``.
 """
 from __future__ import annotations
 
@@ -28,6 +38,8 @@ from collections import Counter
 from typing import Any
 
 import numpy as np
+
+RESETS = 20  # resets timed per reset variant
 
 
 class _Clock:
@@ -58,6 +70,89 @@ def _bare(ls: Any, args: list[str], steps: int, clock: _Clock, started: bool) ->
             ls.simulationStep()
 
 
+def _random_run(env: Any, actions: np.ndarray, seed: int, clock: _Clock) -> tuple[Counter, list[int], int]:
+    """The random-action run (timed by ``clock``, resets included): outcomes, episode lengths, steps left."""
+    outcomes, lengths, n = Counter(), [], 0
+    with clock:
+        env.reset(seed=seed)
+        for a in actions:
+            _, _, terminated, truncated, info = env.step(a)
+            n += 1
+            if terminated or truncated:
+                outcomes[info["outcome"]] += 1
+                lengths.append(n)
+                n = 0
+                env.reset()
+    return outcomes, lengths, n
+
+
+def _reset_before(ls: Any, base: Any, route_file: str, seed: int) -> None:
+    """The reset as it was before warm states: reload, 10 s warm-up with profiles, ego insertion."""
+    from darom.scenario.demand import EGO_ID
+
+    args = [route_file if a == base.route_file else a for a in base.sumo_args(seed)]
+    ls.simulation.load(args)
+    rng = np.random.default_rng(seed)
+    while True:
+        ls.simulationStep()
+        departed = ls.simulation.getDepartedIDList()
+        base._apply_profiles(departed, rng)
+        if EGO_ID in departed:
+            break
+    ls.vehicle.setSpeedMode(EGO_ID, 32)
+    ls.vehicle.setLaneChangeMode(EGO_ID, 0)
+    ls.vehicle.subscribeContext(EGO_ID, ls.CMD_GET_VEHICLE_VARIABLE, 51.0, [ls.VAR_POSITION, ls.VAR_SPEED])
+
+
+def _reset_costs(env: Any, keep_dir: str, seed: int) -> dict[str, float]:
+    """Milliseconds per reset before (replayed 10 s warm-up) and after (restored steady state)."""
+    from darom.scenario import demand as dm
+
+    base = env.unwrapped
+    old_route = os.path.join(keep_dir, "release.rou.xml")
+    dm.write_route_file(old_route, base.lane_vph, 10.0, depart_speed=base.config["depart_speed"])
+    seeds = [seed + 1000 + i for i in range(RESETS)]
+    cold = _Clock()
+    with cold:
+        for s in seeds:  # fills the cache (some buckets may be there already)
+            env.reset(seed=s)
+    after = _Clock()
+    with after:
+        for s in seeds:
+            env.reset(seed=s)
+    before = _Clock()
+    with before:
+        for s in seeds:
+            _reset_before(base._ls, base, old_route, s)
+    ms = 1000.0 / RESETS
+    return {"reset_ms_before": before.wall * ms, "reset_ms_after": after.wall * ms,
+            "reset_ms_cold": cold.wall * ms, "reset_ratio": after.wall / before.wall, "resets": RESETS}
+
+
+def _scripted(env: Any, episodes: int, seed: int) -> dict[str, Any]:
+    """Real-length episodes of GapMergePolicy; only env.reset/env.step are timed."""
+    from darom.policies import GapMergePolicy
+
+    policy, clock, steps, outcomes = GapMergePolicy(), _Clock(), [], Counter()
+    for k in range(episodes):  # untimed: build the warm states these episodes meet
+        env.reset(seed=seed + k)
+    for k in range(episodes):
+        with clock:
+            obs, _ = env.reset(seed=seed + k)
+        n = 0
+        while True:
+            action, _ = policy.predict(obs)
+            with clock:
+                obs, _, terminated, truncated, info = env.step(action)
+            n += 1
+            if terminated or truncated:
+                break
+        steps.append(n)
+        outcomes[info["outcome"]] += 1
+    return {"scripted_episodes": episodes, "scripted_mean_episode_steps": float(np.mean(steps)),
+            "scripted_outcomes": dict(outcomes), "scripted_steps_per_s": sum(steps) / clock.wall}
+
+
 def bench(args: argparse.Namespace) -> dict[str, Any]:
     """Measure env and bare-SUMO step rates; returns the figures (see module docstring).
 
@@ -67,6 +162,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
 
     import darom
     from darom._sumo import require_libsumo
+    from darom.scenario import warmstate as ws
 
     steps, seed = int(args.steps), int(args.seed)
     if steps <= 0:
@@ -78,22 +174,21 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     keep_dir = tempfile.mkdtemp(prefix="darom-bench-")
     try:
         route = shutil.copy(base.route_file, os.path.join(keep_dir, "onramp.rou.xml"))
-        sumo_args = [route if a == base.route_file else a for a in base.sumo_args(seed)]
+        # bare SUMO runs on the same steady-state road: bucket 0's warm state
+        base.prepare_warm_states(1)
+        ls.close()
+        state = str(base._warm_cache.path(base.warm_state_key(0)))
+        sumo_args = [route if a == base.route_file else a for a in base.sumo_args(ws.bucket_sumo_seed(0))]
+        sumo_args += ["--load-state", state]
         bare = _Clock()
         _bare(ls, sumo_args, steps // 2, bare, started=False)
         ls.close()
-        clock, outcomes, lengths, n = _Clock(), Counter(), [], 0
-        with clock:
-            env.reset(seed=seed)
-            for i in range(steps):
-                _, _, terminated, truncated, info = env.step(actions[i])
-                n += 1
-                if terminated or truncated:
-                    outcomes[info["outcome"]] += 1
-                    lengths.append(n)
-                    n = 0
-                    env.reset()
-        warmup_steps = int(round(base.config["warmup_s"] / 0.1)) + 1
+        _random_run(env, actions, seed, _Clock())  # untimed: builds the warm states the timed run meets
+        clock = _Clock()
+        outcomes, lengths, n = _random_run(env, actions, seed, clock)
+        scripted = _scripted(env, int(args.episodes), seed)
+        resets = _reset_costs(env, keep_dir, seed)
+        warmup_steps = base._state_every_steps() // 2 + 1  # mean settling after a saved state + insertion
         env.close()
         _bare(ls, sumo_args, steps - steps // 2, bare, started=False)
         same = _Clock()  # bare replay of the env run's episode structure
@@ -112,4 +207,5 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         "env_cpu_steps_per_s": steps / clock.cpu, "sumo_cpu_steps_per_s": steps / bare.cpu,
         "cpu_ratio": bare.cpu / clock.cpu,
         "sumo_same_work_steps_per_s": steps / same.wall, "same_work_ratio": same.wall / clock.wall,
+        **scripted, **resets,
     }

@@ -21,7 +21,8 @@ def default_config() -> dict[str, Any]:
     """A fresh copy of the default configuration (units in the comments)."""
     return {
         "warmup_s": 120.0,             # s, traffic from an empty road before the ego may enter (release: 10 s)
-        "settle_max_s": 10.0,          # s, extra settling after the warm state, drawn U{0, Δt, ..} per episode
+        "settle_max_s": 10.0,          # s, extra settling after warmup_s, drawn U{0, Δt, .., settle_max_s} per episode
+        "settle_state_every_s": 2.0,   # s, a saved state every this much settling: a reset replays < this
         "warm_state_buckets": 64,      # distinct warm states per scenario; the episode seed picks one
         "warm_state_cache": True,      # restore warm states from disk (False: replay the warm-up every reset)
         "warm_state_dir": None,        # None: $DAROM_WARM_STATE_DIR or ~/.cache/darom/warm-states
@@ -86,6 +87,8 @@ def _check(cfg: dict[str, Any]) -> None:
                          f"({RELEASE_WARMUP_S} s): the ego gets episode_limit_s - {RELEASE_WARMUP_S} s")
     if not float(cfg["settle_max_s"]) >= 0:
         raise ValueError(f"config 'settle_max_s' must be >= 0, got {cfg['settle_max_s']!r}")
+    if not float(cfg["settle_state_every_s"]) > 0:
+        raise ValueError(f"config 'settle_state_every_s' must be > 0, got {cfg['settle_state_every_s']!r}")
     if not (isinstance(cfg["warm_state_buckets"], int) and cfg["warm_state_buckets"] >= 1):
         raise ValueError(f"config 'warm_state_buckets' must be an int >= 1, got {cfg['warm_state_buckets']!r}")
     if cfg["speed_limit"] is not None and not float(cfg["speed_limit"]) > 0:

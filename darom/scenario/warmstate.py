@@ -3,8 +3,8 @@
 Design (see README "Deviations", scenario):
 
 * It is built in a fresh Python process (:func:`build_in_subprocess`), see there why.
-* A *warm state* is the road after ``warmup_s`` seconds of traffic from empty, with no ego, for one
-  (scenario, bucket b): SUMO runs with ``--seed`` :func:`bucket_sumo_seed` (b) and the driver profiles
+* A *warm state* is the road after ``warmup_s`` (+ j·``settle_state_every_s``, j = 0, 1, ..: one
+  continuous run saves them all) seconds of traffic from empty, with no ego, for one (scenario, bucket b): SUMO runs with ``--seed`` :func:`bucket_sumo_seed` (b) and the driver profiles
   of the vehicles departing during the warm-up are drawn from :func:`bucket_rng` (b), so the state is a
   pure function of the scenario and b, whoever builds it.
 * It is saved with ``simulation.saveState`` under ``--save-state.rng`` (SUMO's random streams too) and
@@ -68,8 +68,9 @@ def warm_key(**parts: Any) -> str:
     return hashlib.sha256(blob).hexdigest()[:32]
 
 
-def build_in_subprocess(difficulty: str, config: dict[str, Any], bucket: int, path: str) -> None:
-    """Write bucket b's warm state to ``path`` from a fresh Python process (its own libsumo).
+def build_in_subprocess(difficulty: str, config: dict[str, Any], bucket: int, paths: list[str]) -> None:
+    """Write bucket b's warm states to ``paths`` (number j at warmup_s + j·settle_state_every_s)
+    from a fresh Python process (its own libsumo).
 
     libsumo keeps its random streams' draw counters across ``close``/``start`` in one process and
     the saved state records them, so a state built in a process that ran SUMO before would restore
@@ -77,7 +78,8 @@ def build_in_subprocess(difficulty: str, config: dict[str, Any], bucket: int, pa
     """
     import darom
 
-    job = json.dumps({"difficulty": difficulty, "config": config, "bucket": int(bucket), "path": str(path)})
+    job = json.dumps({"difficulty": difficulty, "config": config, "bucket": int(bucket),
+                      "paths": [str(p) for p in paths]})
     root = str(Path(darom.__file__).resolve().parents[1])
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([root, *filter(None, [os.environ.get("PYTHONPATH")])]))
     proc = subprocess.run([sys.executable, "-m", "darom.scenario.warmstate"], input=job, text=True,
@@ -93,10 +95,31 @@ def _build_main() -> None:
     job = json.loads(sys.stdin.read())
     env = OnRampMergeEnv(job["difficulty"], config=job["config"])
     try:
-        env._replay_warmup(job["bucket"])
-        env._ls.simulation.saveState(job["path"])
+        env._replay_warmup(job["bucket"], save_to=job["paths"])
     finally:
         env.close()
+
+
+def build_states(cache: "WarmStateCache", targets: list[Path], build: Callable[[list[str]], None]) -> None:
+    """Write several states of the cache at once: ``build(tmp_paths)`` fills temp files beside the
+    targets, which are then renamed over them one by one (each atomic; a reader needs only its own).
+
+    :param cache: the cache (its folder is created)
+    :param targets: the final paths
+    :param build: writes every state to the temp path at the same index
+    """
+    cache.directory.mkdir(parents=True, exist_ok=True)
+    tag = f"{os.getpid()}.{uuid.uuid4().hex[:8]}"
+    tmps = [t.parent / f".{t.stem}.{tag}.tmp.xml" for t in targets]  # SUMO picks the format by suffix
+    try:
+        build([str(t) for t in tmps])
+        for tmp, target in zip(tmps, targets):
+            os.chmod(tmp, 0o644)
+            os.replace(tmp, target)
+    finally:
+        for tmp in tmps:
+            if tmp.exists():
+                tmp.unlink()
 
 
 class WarmStateCache:
@@ -119,18 +142,8 @@ class WarmStateCache:
         :param build: writes the state (``simulation.saveState``) to the path it is given
         """
         target = self.path(key)
-        if target.is_file():
-            return target
-        self.directory.mkdir(parents=True, exist_ok=True)
-        # SUMO picks the format from the suffix: keep ".xml" at the end of the temp name
-        tmp = self.directory / f".{target.stem}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp.xml"
-        try:
-            build(str(tmp))
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, target)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
+        if not target.is_file():
+            build_states(self, [target], lambda tmps: build(tmps[0]))
         return target
 
 
