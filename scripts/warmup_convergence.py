@@ -1,7 +1,7 @@
 """Measure how the merge section fills from an empty road (Easy/Medium/Hard, several seeds).
 
-Writes ``figures/warmup_convergence.csv`` (one row per time, lane, difficulty, seed; see
-:func:`darom.scenario.warmup.fill_series`), ``figures/warmup_convergence_summary.csv`` (the converged
+Writes ``figures/warmup_convergence.csv`` (every 2 s, per difficulty and merge-section lane, the mean
+over seeds of :func:`darom.scenario.warmup.fill_series`), ``figures/warmup_convergence_summary.csv`` (the converged
 time per difficulty) and ``figures/fig_warmup_convergence.png``.
 
     python scripts/warmup_convergence.py --seeds 0 1 2 3 4 --duration 400
@@ -15,7 +15,7 @@ import pandas as pd
 
 from darom.plots import fig_warmup_convergence
 from darom.scenario.config import default_config
-from darom.scenario.warmup import convergence_table, converged_time
+from darom.scenario.warmup import convergence_table, converged_time, lane_means
 from darom.utils import atomic_write_text
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,7 +29,8 @@ def main() -> None:
     args = p.parse_args()
     out = Path(args.out)
     table = convergence_table(["easy", "medium", "hard"], args.seeds, args.duration)
-    atomic_write_text(out / "warmup_convergence.csv", table.to_csv(index=False, float_format="%.3f"))
+    small = lane_means(table[(table["t_s"] % 2.0).abs() < 1e-6])  # every 2 s, mean over seeds
+    atomic_write_text(out / "warmup_convergence.csv", small.to_csv(index=False, float_format="%.2f"))
     rows = []
     for difficulty, g in table.groupby("difficulty", sort=False):
         steady = g[g["t_s"] >= args.duration / 2]

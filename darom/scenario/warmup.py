@@ -94,3 +94,31 @@ def converged_time(series: pd.DataFrame, tol: float = 0.05, window_s: float = 10
     windows = curve.groupby(np.ceil(curve.index / window_s - 1e-9) * window_s).mean()
     reached = windows.index[windows.values >= (1.0 - tol) * level]
     return float(reached.min()) if len(reached) else float("nan")
+
+
+def lane_means(table: pd.DataFrame) -> pd.DataFrame:
+    """Mean over seeds per (difficulty, time, lane) of :func:`convergence_table` rows (the committed CSV)."""
+    return (table.groupby(["difficulty", "t_s", "lane"], sort=False)[["vehicles", "speed_mps", "flow_vph"]]
+            .mean().reset_index())
+
+
+def entry_table(table: pd.DataFrame, entry_s: float, demand_vph: dict[str, Sequence[float]],
+                window_s: float = 20.0) -> pd.DataFrame:
+    """Traffic per mainline lane around the ego's entry against the demand table.
+
+    :param table: rows of :func:`convergence_table` (or :func:`lane_means`)
+    :param entry_s: the ego's entry time (s), e.g. ``warmup_s``
+    :param demand_vph: difficulty -> demand of paper lanes 1..5 (vph)
+    :param window_s: averaging window centred on ``entry_s`` (s)
+    :returns: one row per (difficulty, paper lane): demand, flow and density (veh/km) at entry, speed
+    """
+    from darom.spec import MERGE_END_X, MERGE_START_X
+
+    length_km = (MERGE_END_X - MERGE_START_X) / 1000.0
+    near = table[(table["t_s"] - entry_s).abs() <= window_s / 2]
+    rows = []
+    for (difficulty, lane), g in near.groupby(["difficulty", "lane"], sort=False):
+        rows.append({"difficulty": difficulty, "paper_lane": int(lane), "demand_vph": float(demand_vph[difficulty][lane - 1]),
+                     "flow_vph": float(g["flow_vph"].mean()), "density_veh_per_km": float(g["vehicles"].mean()) / length_km,
+                     "speed_mps": float(g["speed_mps"].mean())})
+    return pd.DataFrame(rows)
