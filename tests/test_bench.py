@@ -30,9 +30,14 @@ def test_memory_bench_reports_the_paper_buffer():
 
 @pytest.mark.sumo
 def test_env_bench_reports_env_and_sumo_speed():
-    out = _bench("env", "--difficulty", "easy", "--steps", "300")
+    out = _bench("env", "--difficulty", "easy", "--steps", "300", "--episodes", "1")
     assert out["env_steps_per_s"] > 0 and out["sumo_steps_per_s"] > 0
     assert out["ratio"] == pytest.approx(out["env_steps_per_s"] / out["sumo_steps_per_s"], rel=1e-6)
+    # reset cost before (replayed 10 s warm-up) and after (restored steady state), and a scripted run
+    assert out["reset_ms_before"] > 0 and out["reset_ms_after"] > 0 and out["resets"] == 20
+    assert out["reset_ratio"] == pytest.approx(out["reset_ms_after"] / out["reset_ms_before"], rel=1e-6)
+    assert out["scripted_episodes"] == 1 and sum(out["scripted_outcomes"].values()) == 1
+    assert out["scripted_mean_episode_steps"] > 50  # a real-length episode: ramp, merge, downstream
 
 
 @pytest.mark.sumo

@@ -25,7 +25,8 @@ Measured in one process (one libsumo at a time), wall clock and process CPU time
   profiles, insert the ego, subscribe); ``reset_ms_after``: ``env.reset`` of
   the steady-state road (restore the cached warm state, settle 0..10 s, insert
   the ego), the cache filled beforehand (``reset_ms_cold``: the first resets,
-  which build the states, reported apart); ``reset_ratio = after / before``.
+  which build the states, reported apart); ``reset_ratio = after / before``,
+  and the same from process CPU time (``reset_cpu_*``).
 """
 from __future__ import annotations
 
@@ -126,7 +127,9 @@ def _reset_costs(env: Any, keep_dir: str, seed: int) -> dict[str, float]:
             _reset_before(base._ls, base, old_route, s)
     ms = 1000.0 / RESETS
     return {"reset_ms_before": before.wall * ms, "reset_ms_after": after.wall * ms,
-            "reset_ms_cold": cold.wall * ms, "reset_ratio": after.wall / before.wall, "resets": RESETS}
+            "reset_ms_cold": cold.wall * ms, "reset_ratio": after.wall / before.wall, "resets": RESETS,
+            "reset_cpu_ms_before": before.cpu * ms, "reset_cpu_ms_after": after.cpu * ms,
+            "reset_cpu_ratio": after.cpu / before.cpu}
 
 
 def _scripted(env: Any, episodes: int, seed: int) -> dict[str, Any]:
