@@ -155,6 +155,10 @@ def test_lane_centres_from_libsumo(make_env) -> None:
         np.testing.assert_allclose(np.array(ls.lane.getShape(f"downstream_{j}"))[:, 1], 3.2 * (j + 1), atol=1e-6)
     assert [link[0] for link in ls.lane.getLinks("merge_0")] == []  # dead end
     assert ls.lane.getMaxSpeed("merge_3") == 60.0  # config speed_limit (the release's), over the file's 30
+    env.close()
+    env = make_env("easy", config={"speed_limit": None, "warmup_s": 20.0, "warm_state_buckets": 1})
+    env.reset(seed=0)
+    assert ls.lane.getMaxSpeed("merge_3") == 30.0 and ls.lane.getMaxSpeed("downstream_0") == 30.0
 
 
 # ----------------------------------------------------------------------------- seeding

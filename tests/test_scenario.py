@@ -101,6 +101,12 @@ def test_route_file_has_one_probability_flow_per_lane() -> None:
         dm.route_xml([100, 100], warmup_s=10.0)
 
 
+def test_route_file_without_ego_keeps_its_type_and_route() -> None:
+    root = ET.fromstring(dm.route_xml([360] * 5, warmup_s=None))
+    assert root.find("vehicle") is None  # the env adds the ego through TraCI once the road is warm
+    assert root.find(f"route[@id='{dm.EGO_ROUTE_ID}']") is not None and root.find("vType[@id='ego']") is not None
+
+
 def test_profile_sampling_is_seeded_and_in_range() -> None:
     prof = dm.driver_profiles()["aggressive"]
     a = [prof.sample(np.random.default_rng(7)) for _ in range(3)]
