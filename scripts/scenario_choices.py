@@ -6,7 +6,9 @@ For each variant (the default scenario, then one choice flipped at a time) and d
 fresh episode seeds (evaluation seed 21). Every row is cached under ``outputs/scenario_choices/`` (a
 rerun resumes) and the table is written to ``figures/scenario_choices.csv``.
 
-    nice python scripts/scenario_choices.py --episodes 100 --workers 2
+    nice python scripts/scenario_choices.py --episodes 100 --workers 2 --variants default
+    nice python scripts/scenario_choices.py --episodes 30 --workers 2 --variants estop_continues \
+        speed_limit_30 aggressive_on_target_lane release_departure_10s
 """
 from __future__ import annotations
 
@@ -27,8 +29,8 @@ EVAL_SEED = 21
 # variant name -> (env overrides, difficulties)
 VARIANTS: dict[str, tuple[dict[str, Any], tuple[str, ...]]] = {
     "default": ({}, ("hard", "medium", "easy")),
-    "speed_limit_30": ({"speed_limit": None}, ("hard",)),
     "estop_continues": ({"emergency_stop_terminates": False}, ("hard",)),
+    "speed_limit_30": ({"speed_limit": None}, ("hard",)),
     "aggressive_on_target_lane": ({"profile_lanes": {"aggressive": [0], "cooperative": [1]}}, ("hard",)),
     "release_departure_10s": ({"warmup_s": 10.0, "settle_max_s": 0.0}, ("hard",)),
 }
@@ -90,7 +92,12 @@ def main() -> None:
                     atomic_write_json(f, row)
                 rows.append(row)
                 print(json.dumps(row), flush=True)
-    atomic_write_text(args.out, pd.DataFrame(rows).to_csv(index=False, float_format="%.2f"))
+    # the table holds every cached row (several invocations, e.g. 100 episodes for the default, fewer for variants)
+    every = [json.loads(f.read_text()) for f in sorted(cache.glob("*.json"))]
+    order = {name: i for i, name in enumerate(VARIANTS)}
+    table = pd.DataFrame(every).sort_values(["variant", "difficulty", "policy"], key=lambda c: c.map(order)
+                                            if c.name == "variant" else c)
+    atomic_write_text(args.out, table.to_csv(index=False, float_format="%.2f"))
 
 
 if __name__ == "__main__":
