@@ -17,12 +17,16 @@ mainline and reach the end of the downstream edge (x = 629 m).
 * Reward: :mod:`darom.scenario.reward`; components in ``info["rewards"]``.
 * Events: collision (ego in ``getCollidingVehiclesIDList``), goal (ego arrived),
   emergency stop (the ego's speed fell by more than ego_max_accel·Δt + tolerance
-  in one step, as when it hits the dead end; does not terminate), first merge
+  in one step, as when it hits the dead end; ends the episode as "no_merge" when
+  ``emergency_stop_terminates``, the release's rule), first merge
   ("merged" = on the merge section in a lane other than 0, or beyond).
-* terminated on success or collision; truncated at ``episode_limit_s`` of
-  simulated time (warm-up included) -> outcome "no_merge".
-* Seeding: ``reset(seed=s)`` seeds the env's numpy Generator, which draws SUMO's
-  ``--seed`` and every driver profile; reset without a seed continues that stream.
+* terminated on success, collision (or emergency stop, above); truncated when the ego
+  has driven ``episode_limit_s`` − 10 s since its entry (the release's 200 s limit
+  counted its 10 s warm-up) -> outcome "no_merge".
+* Seeding: ``reset(seed=s)`` seeds the env's numpy Generator, which draws the warm-state
+  bucket, the settling time U{0, Δt, .., settle_max_s} and every driver profile
+  after the restore; reset without a seed continues that stream. ``info`` reports
+  ``warm_bucket``, ``settle_s`` and ``entry_time`` (when the ego was added).
 * One libsumo per process: a second live env raises ``RuntimeError``; use one
   process per env (stable_baselines3 ``SubprocVecEnv``).
 When the ego leaves the simulation (collision with ``remove``, or arrival) the
