@@ -7,7 +7,7 @@ fresh episode seeds (evaluation seed 21). Every row is cached under ``outputs/sc
 rerun resumes) and the table is written to ``figures/scenario_choices.csv``.
 
     nice python scripts/scenario_choices.py --episodes 100 --workers 2 --variants default
-    nice python scripts/scenario_choices.py --episodes 30 --workers 2 --variants estop_continues \
+    nice python scripts/scenario_choices.py --episodes 50 --workers 2 --variants estop_continues \
         speed_limit_30 aggressive_on_target_lane release_departure_10s
 """
 from __future__ import annotations
