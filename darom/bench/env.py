@@ -13,9 +13,11 @@ Measured in one process (one libsumo at a time), wall clock and process CPU time
 * ``ratio = env_steps_per_s / sumo_steps_per_s`` (target >= 0.6), and the same
   from CPU time (``cpu_ratio``), which is steadier on a shared machine.
 * ``sumo_same_work_steps_per_s`` and ``same_work_ratio``: bare SUMO replaying the
-  env run's structure (one load, warm-up and the same number of steps per
-  episode, no Python env layer), i.e. what the env costs over SUMO doing the
-  same simulated work.
+  env run's structure (per episode one load of a warm state, the mean settling
+  after it and the same number of steps, no Python env layer), i.e. what the env
+  costs over SUMO doing the same simulated work.
+* Warm states met by the timed runs are built in an untimed pass first (the
+  same seeds), so the rates are those of a filled cache.
 * ``scripted_*``: ``--episodes`` real-length episodes of
   :class:`darom.policies.GapMergePolicy` (merges when the gap is free), only
   ``env.step``/``env.reset`` timed: steps per second, mean episode length, outcomes.
