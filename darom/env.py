@@ -17,12 +17,20 @@ mainline and reach the end of the downstream edge (x = 629 m).
 * Reward: :mod:`darom.scenario.reward`; components in ``info["rewards"]``.
 * Events: collision (ego in ``getCollidingVehiclesIDList``), goal (ego arrived),
   emergency stop (the ego's speed fell by more than ego_max_accel·Δt + tolerance
-  in one step, as when it hits the dead end; does not terminate), first merge
+  in one step, as when it hits the dead end; ends the episode as "no_merge" when
+  ``emergency_stop_terminates``, the release's rule), first merge
   ("merged" = on the merge section in a lane other than 0, or beyond).
-* terminated on success or collision; truncated at ``episode_limit_s`` of
-  simulated time (warm-up included) -> outcome "no_merge".
-* Seeding: ``reset(seed=s)`` seeds the env's numpy Generator, which draws SUMO's
-  ``--seed`` and every driver profile; reset without a seed continues that stream.
+* terminated on success, collision (or emergency stop, above); truncated when the ego
+  has driven ``episode_limit_s`` − 10 s since its entry (the release's 200 s limit
+  counted its 10 s warm-up) -> outcome "no_merge". Options beyond the paper (off by
+  default; the learnability study of ``docs/learnability.md`` uses them in training):
+  ``timeout_terminates`` makes that limit terminal instead of truncated, and
+  ``idle_limit_s`` > 0 ends the episode as a timeout (terminal, "no_merge",
+  ``info["idle_end"]``) once the ego has stood still (v < 0.1 m/s) that long.
+* Seeding: ``reset(seed=s)`` seeds the env's numpy Generator, which draws the warm-state
+  bucket, the settling time U{0, Δt, .., settle_max_s} and every driver profile
+  after the restore; reset without a seed continues that stream. ``info`` reports
+  ``warm_bucket``, ``settle_s`` and ``entry_time`` (when the ego was added).
 * Backends (config ``backend``): ``libsumo`` runs SUMO in this process (fast, one
   simulation per process: a second live libsumo env raises ``RuntimeError``);
   ``traci`` runs it as a subprocess over a socket with its own connection label
@@ -40,6 +48,7 @@ neighbour rows are those of the previous step.
 from __future__ import annotations
 
 import contextlib
+import importlib.metadata
 import io
 import itertools
 import math
@@ -54,8 +63,8 @@ import gymnasium as gym
 import numpy as np
 
 from darom._sumo import require_libsumo, require_traci, sim_error_types, sumo_binary, sumo_home
-from darom.scenario import demand as dm
-from darom.scenario.config import default_config as _default_config, merge_config
+from darom.scenario import demand as dm, warmstate as ws
+from darom.scenario.config import RELEASE_WARMUP_S, default_config as _default_config, merge_config
 from darom.scenario.network import DOWNSTREAM_EDGE, MERGE_EDGE, MERGE_END_JUNCTION, RAMP_EDGE, net_file
 from darom.scenario.observation import linear_predictor as _linear_predictor, observe_states, same_lane_gaps
 from darom.scenario.reward import COMPONENTS, reward_components, select_event, total_reward
@@ -71,9 +80,13 @@ _TC = require_traci().constants  # the same values in libsumo
 _VAR_POSITION, _VAR_SPEED = _TC.VAR_POSITION, _TC.VAR_SPEED
 _SIM_ERRORS = sim_error_types()
 _LABELS = itertools.count()
+_SUMO_VERSION = importlib.metadata.version("eclipse-sumo")  # part of every warm-state key
+IDLE_SPEED = 0.1  # m/s: below it the ego counts as standing still (config idle_limit_s)
 _CONTEXT_MARGIN = 1.0  # m added to the subscription radius (SUMO's set is a superset); exact radius in numpy
 _MERGE_END_PREFIX = f":{MERGE_END_JUNCTION}_"
-_INSERT_GRACE_S = 60.0  # s after the warm-up within which the ego must have been inserted
+_INSERT_GRACE_S = 60.0  # s after vehicle.add within which the ego must have been inserted
+# every load can save its state exactly (RNG streams included, full precision)
+_SAVE_STATE_OPTIONS = ("--save-state.rng", "true", "--save-state.precision", "17", "--precision", "17")
 _LOW, _HIGH = tuple(float(v) for v in ACTION_LOW), tuple(float(v) for v in ACTION_HIGH)
 
 
@@ -111,9 +124,8 @@ class OnRampMergeEnv(gym.Env):
         self._closed = True  # until the libsumo claim below succeeds
         data = dm.load_demand_data(cfg["data_file"])
         self.lane_vph = [float(v) for v in (cfg["demand_vph"] or dm.lane_demand(difficulty, data))]
-        route = dm.route_xml(self.lane_vph, cfg["warmup_s"], depart_speed=cfg["depart_speed"],
-                             ego_depart_speed=cfg["ego_depart_speed"], ego_max_speed=cfg["ego_max_speed"],
-                             ego_accel=cfg["ego_max_accel"])
+        self._route_xml = route = dm.route_xml(self.lane_vph, None, depart_speed=cfg["depart_speed"],
+                                               ego_max_speed=cfg["ego_max_speed"], ego_accel=cfg["ego_max_accel"])
         self._flow_profile = dm.flow_profiles(cfg["profile_lanes"], dm.driver_profiles(data))
         self.net_file = str(net_file())
         if self.backend == "libsumo":
@@ -129,6 +141,9 @@ class OnRampMergeEnv(gym.Env):
         self._obs = np.zeros(OBS_SHAPE, dtype=np.float32)
         self._done = True
         self.sumo_seed: int | None = None
+        self.warm_bucket: int | None = None
+        self.settle_s = 0.0
+        self._warm_cache = ws.WarmStateCache(cfg["warm_state_dir"] or ws.default_cache_dir())
 
     # ------------------------------------------------------------------ SUMO backends
     @staticmethod
@@ -238,9 +253,9 @@ class OnRampMergeEnv(gym.Env):
             *self.config["sumo_options"],
         ]
 
-    def _apply_profiles(self, departed: tuple[str, ...]) -> None:
-        """Sample and set the driver profile of every vehicle that departed this step."""
-        ls, rng = self._ls, self.np_random
+    def _apply_profiles(self, departed: tuple[str, ...], rng: np.random.Generator) -> None:
+        """Sample (from ``rng``) and set the driver profile of every vehicle that departed this step."""
+        ls = self._ls
         for vid in departed:
             profile = self._flow_profile.get(vid.split(".", 1)[0])
             if profile is None:
@@ -249,6 +264,99 @@ class OnRampMergeEnv(gym.Env):
             ls.vehicle.setTau(vid, tau)
             ls.vehicle.setMaxSpeed(vid, max_speed)
             if profile.speed_mode is not None:
+                ls.vehicle.setSpeedMode(vid, profile.speed_mode)
+
+    def _load(self, args: list[str]) -> None:
+        """Load ``args`` into this env's SUMO (starting one if needed, either backend), then set the
+        config's speed limit on every lane (not saved in a SUMO state)."""
+        ls = self._start_or_load(args)
+        if self.config["speed_limit"] is not None:
+            for lane in ls.lane.getIDList():
+                ls.lane.setMaxSpeed(lane, float(self.config["speed_limit"]))
+
+    def _start_traffic(self, sumo_seed: int, state_file: str | None = None) -> None:
+        """Load an empty road with SUMO seed ``sumo_seed``, or the saved state ``state_file``."""
+        self.sumo_seed = int(sumo_seed)
+        extra = ["--load-state", state_file] if state_file else []
+        self._load([*self.sumo_args(self.sumo_seed), *_SAVE_STATE_OPTIONS, *extra])
+
+    def _traffic_step(self, rng: np.random.Generator | None = None) -> tuple[str, ...]:
+        """One SUMO step; profiles of the departed vehicles from ``rng`` (default: the episode's)."""
+        self._ls.simulationStep()
+        departed = self._ls.simulation.getDepartedIDList()
+        self._apply_profiles(departed, self.np_random if rng is None else rng)
+        return departed
+
+    def _state_every_steps(self) -> int:
+        """Steps between the saved states of one bucket (``settle_state_every_s``)."""
+        return max(1, int(round(self.config["settle_state_every_s"] / DT)))
+
+    def warm_offsets(self) -> int:
+        """How many states one bucket saves: t = warmup_s + j·settle_state_every_s, j = 0, 1, ..."""
+        return int(round(self.config["settle_max_s"] / DT)) // self._state_every_steps() + 1
+
+    def warm_state_key(self, bucket: int, offset: int = 0) -> str:
+        """Cache key of bucket b's state number ``offset`` (see :mod:`darom.scenario.warmstate`)."""
+        cfg = self.config
+        profiles = {flow: [p.name, p.tau_s, p.max_speed_mps, p.speed_mode] for flow, p in self._flow_profile.items()}
+        options = [a for a in self.sumo_args(0) if a not in (self.net_file, self.route_file)]
+        return ws.warm_key(sumo=_SUMO_VERSION, net=ws.file_digest(self.net_file), route=self._route_xml,
+                           profiles=profiles, options=options, speed_limit=cfg["speed_limit"],
+                           warmup_s=float(cfg["warmup_s"]), bucket=int(bucket), step=DT,
+                           offset_steps=int(offset) * self._state_every_steps())
+
+    def _replay_warmup(self, bucket: int, save_to: list[str] | None = None) -> None:
+        """Bucket b's warm-up from an empty road (what a saved warm state holds), one continuous run.
+
+        :param save_to: paths of the states to save: number j at t = warmup_s + j·settle_state_every_s
+        """
+        self._start_traffic(ws.bucket_sumo_seed(bucket))
+        rng = ws.bucket_rng(bucket)
+        for _ in range(int(round(self.config["warmup_s"] / DT))):
+            self._traffic_step(rng)
+        for j, path in enumerate(save_to or []):
+            if j:
+                for _ in range(self._state_every_steps()):
+                    self._traffic_step(rng)
+            self._ls.simulation.saveState(path)
+
+    def prepare_warm_states(self, buckets: int | None = None) -> int:
+        """Build the missing warm states of buckets 0..``buckets``-1 (default: all); returns how many
+        buckets were built. Resets build on demand anyway: this moves the cost up front."""
+        n = self.config["warm_state_buckets"] if buckets is None else int(buckets)
+        built = 0
+        for b in range(n):
+            if not self._warm_cache.path(self.warm_state_key(b, self.warm_offsets() - 1)).is_file():
+                self._bring_to_warm_state(b, self.warm_offsets() - 1)
+                built += 1
+        return built
+
+    def _bring_to_warm_state(self, bucket: int, offset: int = 0) -> None:
+        """Bring SUMO to bucket b's road at t = warmup_s + offset·settle_state_every_s, always by loading
+        a saved state: from the cache (a miss builds all of the bucket's states), or, with
+        ``warm_state_cache`` off, built afresh into private files.
+        States are built in a fresh Python process (:func:`darom.scenario.warmstate.build_in_subprocess`):
+        libsumo's random-stream draw counters, which the state records, survive a restart inside
+        one process, so only a fresh process writes the same state whoever builds it.
+        Loading in both cases makes the episode the same whether the cache is on or off: SUMO's
+        state omits the lane-change models' memory (SUMO issue #2380), so a restored road matches
+        the uninterrupted warm-up exactly at the restore instant and for some seconds, then only
+        statistically (tests/test_warmstate.py)."""
+        offsets = range(self.warm_offsets())
+        if self.config["warm_state_cache"]:
+            cache = self._warm_cache
+            paths = [cache.path(self.warm_state_key(bucket, j)) for j in offsets]
+            if not paths[offset].is_file():
+                ws.build_states(cache, paths, lambda tmps: ws.build_in_subprocess(
+                    self.difficulty, self.config, bucket, tmps))
+        else:
+            paths = [os.path.join(self._tmpdir, f"warm-{j}.xml") for j in offsets]
+            ws.build_in_subprocess(self.difficulty, self.config, bucket, paths)
+        self._start_traffic(ws.bucket_sumo_seed(bucket), str(paths[offset]))
+        ls = self._ls
+        for vid in ls.vehicle.getIDList():  # tau and maxSpeed are in the state, speedMode is not
+            profile = self._flow_profile.get(vid.split(".", 1)[0])
+            if profile is not None and profile.speed_mode is not None:
                 ls.vehicle.setSpeedMode(vid, profile.speed_mode)
 
     # ------------------------------------------------------------------ gym API
@@ -262,17 +370,23 @@ class OnRampMergeEnv(gym.Env):
         if self._closed:
             raise RuntimeError("this OnRampMergeEnv is closed; create a new one")
         super().reset(seed=seed)
-        self.sumo_seed = int(self.np_random.integers(0, 2**31 - 1))
-        ls = self._start_or_load(self.sumo_args(self.sumo_seed))
-        deadline = self.config["warmup_s"] + _INSERT_GRACE_S
-        while True:
-            ls.simulationStep()
-            departed = ls.simulation.getDepartedIDList()
-            self._apply_profiles(departed)
-            if EGO in departed:
-                break
+        cfg, rng = self.config, self.np_random
+        bucket = int(rng.integers(0, cfg["warm_state_buckets"]))
+        settle_steps = int(rng.integers(0, int(round(cfg["settle_max_s"] / DT)) + 1))
+        every = self._state_every_steps()
+        self._bring_to_warm_state(bucket, settle_steps // every)  # the saved state nearest below
+        ls = self._ls  # after the load: a TraCI backend may have started a fresh SUMO
+        for _ in range(settle_steps % every):  # seed-dependent settling: different seeds of a bucket differ
+            self._traffic_step()
+        self._t_entry = ls.simulation.getTime()
+        self._deadline = self._t_entry + cfg["episode_limit_s"] - RELEASE_WARMUP_S
+        ls.vehicle.add(EGO, dm.EGO_ROUTE_ID, typeID=dm.EGO_TYPE, depart="now", departLane="0",
+                       departSpeed=str(cfg["ego_depart_speed"]))
+        deadline = self._t_entry + _INSERT_GRACE_S
+        while EGO not in self._traffic_step():
             if ls.simulation.getTime() > deadline:
-                raise RuntimeError(f"the ego could not be inserted within {deadline} s")
+                raise RuntimeError(f"the ego could not be inserted within {_INSERT_GRACE_S} s")
+        self.warm_bucket, self.settle_s = bucket, round(settle_steps * DT, 1)
         ls.vehicle.setSpeedMode(EGO, 32)
         ls.vehicle.setLaneChangeMode(EGO, 0)
         radius = float(self.config["obs_radius"])
@@ -280,6 +394,7 @@ class OnRampMergeEnv(gym.Env):
                                     [_VAR_POSITION, _VAR_SPEED])
         self._merged = False
         self._a_prev = 0.0
+        self._idle_s = 0.0  # s the ego has stood still (idle_limit_s)
         self._steps = 0
         self._done = False
         self._time = ls.simulation.getTime()
@@ -290,7 +405,8 @@ class OnRampMergeEnv(gym.Env):
         self._obs = obs
         self._road, self._lane_index = ls.vehicle.getRoadID(EGO), ls.vehicle.getLaneIndex(EGO)
         info = {"speed": float(self._ego[2]), "lane": self._lane_label(), "merged": False,
-                "time": self._time, "x": float(self._ego[0]), "sumo_seed": self.sumo_seed}
+                "time": self._time, "x": float(self._ego[0]), "sumo_seed": self.sumo_seed,
+                "warm_bucket": bucket, "settle_s": self.settle_s, "entry_time": self._t_entry}
         return obs.copy(), info
 
     def _observe(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -372,7 +488,7 @@ class OnRampMergeEnv(gym.Env):
         ls.simulationStep()
         self._steps += 1
         self._time = ls.simulation.getTime()
-        self._apply_profiles(ls.simulation.getDepartedIDList())
+        self._apply_profiles(ls.simulation.getDepartedIDList(), self.np_random)
         collided = EGO in ls.simulation.getCollidingVehiclesIDList()
         arrived = EGO in ls.simulation.getArrivedIDList()
         observed = None if arrived else self._observe()
@@ -389,12 +505,17 @@ class OnRampMergeEnv(gym.Env):
         if not self._merged and (arrived or (self._road == MERGE_EDGE and self._lane_index >= 1)
                                  or self._road == DOWNSTREAM_EDGE or self._road.startswith(_MERGE_END_PREFIX)):
             self._merged = first_merge = True
-        terminated = collided or arrived
-        truncated = (not terminated) and self._time >= cfg["episode_limit_s"] - 1e-6
+        x_new, v_new = float(ego[0]), float(ego[2])
+        self._idle_s = self._idle_s + DT if v_new < IDLE_SPEED else 0.0
+        idle_up = cfg["idle_limit_s"] > 0 and self._idle_s >= cfg["idle_limit_s"] - 1e-9
+        terminated = collided or arrived or (emergency and cfg["emergency_stop_terminates"])
+        timeout = (not terminated) and (self._time >= self._deadline - 1e-6 or idle_up)
+        # the paper's time limit truncates (bootstrapped); timeout_terminates or the idle limit end it for good
+        terminated = terminated or (timeout and (idle_up or cfg["timeout_terminates"]))
+        truncated = timeout and not terminated
         event = select_event({"collision": collided, "goal": arrived and not collided,
                               "emergency_stop": emergency, "merge": first_merge,
-                              "timeout": truncated, "lane_change": command != KEEP})
-        x_new, v_new = float(ego[0]), float(ego[2])
+                              "timeout": timeout, "lane_change": command != KEEP})
         gap_ahead, gap_behind = same_lane_gaps(rel)
         comps = reward_components(x_new - x_prev, a_lk, self._a_prev, gap_ahead, gap_behind, event,
                                   cfg["reward"])
@@ -409,6 +530,7 @@ class OnRampMergeEnv(gym.Env):
         if terminated or truncated:
             self._done = True
             info["outcome"] = "collision" if collided else ("success" if arrived else "no_merge")
+            info["idle_end"] = bool(timeout and idle_up)
         return obs.copy(), reward, bool(terminated), bool(truncated), info
 
     # ------------------------------------------------------------------ delay layer and rendering

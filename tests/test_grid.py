@@ -118,9 +118,9 @@ def test_a_killed_grid_resumes_with_only_the_missing_work(ray_session, tmp_path)
     os.killpg(proc.pid, signal.SIGKILL)  # the driver dies mid-grid; Ray drops its tasks
     proc.wait()
     finished = _stamps(tmp_path)
-    checkpoints = {p.parents[1].name: json.loads(p.read_text())["num_timesteps"]
-                   for p in tmp_path.glob("darom-gru/hard/s*/checkpoint/checkpoint.json")
-                   if not (p.parents[1] / "done.json").exists()}
+    checkpoints = {p.parents[2].name: json.loads(p.read_text())["num_timesteps"]
+                   for p in tmp_path.glob("darom-gru/hard/s*/checkpoint/step-*/checkpoint.json")
+                   if not (p.parents[2] / "done.json").exists()}
     assert 0 < len(finished) < 7, "the grid was not killed mid-way"
     rerun = _darom(*args)
     assert rerun.returncode == 0, rerun.stderr[-3000:]
@@ -136,9 +136,10 @@ def test_a_failed_run_is_counted_and_named_and_the_grid_goes_on(local_grid):
     out, _, _ = local_grid
     (task,) = plan("profiles", "smoke", [0, 2], out, CUT).trainings  # seed 0 is cached, seed 2 is new
     bad = Path(task.job["run_dir"])
-    (bad / "checkpoint").mkdir(parents=True)
-    (bad / "checkpoint" / "checkpoint.json").write_text('{"num_timesteps": 100}')
-    (bad / "checkpoint" / "model.zip").write_text("not a model")  # resuming from it fails
+    ckpt = bad / "checkpoint" / f"step-{100:012d}"  # the layout of darom._sac.save_checkpoint
+    ckpt.mkdir(parents=True)
+    (ckpt / "checkpoint.json").write_text('{"num_timesteps": 100}')
+    (ckpt / "model.zip").write_text("not a model")  # resuming from it fails
     result = run_grid("profiles", "smoke", [0, 2], out=out, overrides=CUT, jobs=2,
                       profiles={"delay_profiles": ["uniform"]})
     assert result["training"] == {"total": 2, "done": 0, "cached": 1, "failed": 1}

@@ -12,18 +12,30 @@ import os
 from typing import Any, Mapping
 
 from darom.scenario.reward import DEFAULT_REWARD_PARAMS, DEFAULT_WEIGHTS
-from darom.validation import check_choice, check_number
+from darom.validation import check_bool, check_choice, check_number
 
 COLLISION_ACTIONS: tuple[str, ...] = ("remove", "warn")
 BACKENDS: tuple[str, ...] = ("auto", "libsumo", "traci")
+RELEASE_WARMUP_S: float = 10.0  # s, the release's warm-up, counted in its 200 s episode limit
 _REPLACED_WHOLE = frozenset({"profile_lanes", "demand_vph", "sumo_options"})
 
 
 def default_config() -> dict[str, Any]:
     """A fresh copy of the default configuration (units in the comments)."""
     return {
-        "warmup_s": 10.0,              # s, simulated time before the ego departs (release: 10 s)
-        "episode_limit_s": 200.0,      # s, simulated time incl. warm-up; reaching it truncates ("no_merge")
+        "warmup_s": 120.0,             # s, traffic from an empty road before the ego may enter (release: 10 s)
+        "settle_max_s": 10.0,          # s, extra settling after warmup_s, drawn U{0, Δt, .., settle_max_s} per episode
+        "settle_state_every_s": 2.0,   # s, a saved state every this much settling: a reset replays < this
+        "warm_state_buckets": 64,      # distinct warm states per scenario; the episode seed picks one
+        "warm_state_cache": True,      # restore warm states from disk (False: replay the warm-up every reset)
+        "warm_state_dir": None,        # None: $DAROM_WARM_STATE_DIR or ~/.cache/darom/warm-states
+        "episode_limit_s": 200.0,      # s, the release's limit incl. its 10 s warm-up: the ego gets 190 s
+        "speed_limit": 60.0,           # m/s on every lane (the release's network); None: the network file's 30
+        "emergency_stop_terminates": True,  # an emergency stop ends the episode ("no_merge"), as the release
+        "timeout_terminates": False,   # the time limit as a terminal transition (False: truncated, bootstrapped,
+                                       # as SB3 treats the release's truncation)
+        "idle_limit_s": 0.0,           # s standing still (v < 0.1 m/s) that ends the episode as a timeout
+                                       # ("no_merge", terminal); 0: never (paper). A training-only key: see presets
         "obs_radius": 50.0,            # m, observation radius around the ego's front bumper
         "ego_depart_speed": 10.0,      # m/s, ego speed when it enters the ramp
         "ego_max_speed": 32.0,         # m/s, cap on the ego's commanded speed
@@ -86,20 +98,32 @@ NUMBER_KEYS: dict[str, dict[str, Any]] = {
     "depart_speed": dict(low=0),
     "render_px_per_m": dict(low=0, low_open=True),
     "render_lane_px": dict(integer=True, low=1),
+    "settle_max_s": dict(low=0),
+    "settle_state_every_s": dict(low=0, low_open=True),
+    "warm_state_buckets": dict(integer=True, low=1),
+    "idle_limit_s": dict(low=0),
 }
+BOOL_KEYS: tuple[str, ...] = ("warm_state_cache", "emergency_stop_terminates", "timeout_terminates")
 # Keys checked by their own rule in _check (every key of default_config is in one of the two).
 OTHER_KEYS: tuple[str, ...] = ("demand_vph", "profile_lanes", "collision_action", "data_file", "sumo_options",
-                               "reward", "reward_weights", "backend")
+                               "reward", "reward_weights", "backend", "speed_limit", "warm_state_dir")
 
 
 def _check(cfg: dict[str, Any]) -> None:
     """Types and ranges of every key; ``ValueError`` names the key, the value and what is allowed."""
     for key, limits in NUMBER_KEYS.items():
         check_number(f"config {key!r}", cfg[key], **limits)
+    for key in BOOL_KEYS:
+        check_bool(f"config {key!r}", cfg[key])
     check_choice("collision_action", cfg["collision_action"], COLLISION_ACTIONS)
     check_choice("backend", cfg["backend"], BACKENDS)
-    if not cfg["episode_limit_s"] > cfg["warmup_s"]:
-        raise ValueError(f"episode_limit_s ({cfg['episode_limit_s']}) must exceed warmup_s ({cfg['warmup_s']})")
+    if not cfg["episode_limit_s"] > RELEASE_WARMUP_S:
+        raise ValueError(f"episode_limit_s ({cfg['episode_limit_s']}) must exceed the release's warm-up "
+                         f"({RELEASE_WARMUP_S} s): the ego gets episode_limit_s - {RELEASE_WARMUP_S} s")
+    if cfg["speed_limit"] is not None:
+        check_number("config 'speed_limit' (m/s, or None)", cfg["speed_limit"], low=0, low_open=True)
+    if cfg["warm_state_dir"] is not None and not isinstance(cfg["warm_state_dir"], (str, os.PathLike)):
+        raise ValueError(f"warm_state_dir must be None or a folder path, got {cfg['warm_state_dir']!r}")
     demand = cfg["demand_vph"]
     if demand is not None:
         if not isinstance(demand, (list, tuple)) or len(demand) != 5:
