@@ -15,9 +15,16 @@ steps of length τ = ``plan_dt``: v_{k+1} = clip(v_k + a_k τ, 0, v_max) and
 x_{k+1} = x_k + (v_k + v_{k+1}) τ / 2, i.e. x_k + v_k τ + ½ a_k τ² while the
 speed does not saturate (where it does, the acceleration saturates with it, so
 braking never moves the ego backwards). Neighbours move at constant velocity
-after the paper's delay correction x̂ = dx + dv · ω_t · Δt (the ego row is
-current); a neighbour's speed is taken as v_ego + dv (the paper's constant
-relative-velocity assumption: dv was measured against the ego's speed ω_t ago).
+after the delay correction of :func:`darom.delay.compensation.compensate_delay`
+(the ego row is current). The paper's rule is x̂ = dx + dv · ω_t · Δt with a
+neighbour's speed v_ego + dv; but the rows of o_t are relative to the ego as
+it was ω_t steps ago, so in the ω_t steps after the MPC's own lane change that
+rule reads every neighbour one lane off (the target lane's leader looks like
+one in the lane beside it). The controller therefore keeps its own ego rows of
+the last Ω_max + 1 steps (one per ``predict`` call, which must be one per env
+step) and, with ``ego_motion`` (default), passes the ego row of step t - ω_t
+to the compensation, which then expresses each neighbour relative to the ego
+now (lane, position and speed); ``ego_motion=False`` is the paper's rule.
 
 Cost of one lane sequence (merge at step m, or none), over states k = 1..N::
 
@@ -54,6 +61,7 @@ the evaluation seeds.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -61,6 +69,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from darom import spec
+from darom.delay.compensation import compensate_delay
 from darom.delay.layout import AugmentedLayout
 
 PHASES: tuple[str, ...] = ("pre-merge", "merge-zone", "post-merge")
@@ -92,6 +101,8 @@ class MPCConfig:
     :param urgency_gain: growth of that cost toward the dead end (>= 0)
     :param max_iter: L-BFGS-B iterations per sequence (>= 1)
     :param pgtol: L-BFGS-B projected-gradient tolerance (> 0)
+    :param ego_motion: correct the delayed rows with the ego's own motion since they were
+        measured (:func:`darom.delay.compensation.compensate_delay`); False = the paper's rule
     """
 
     horizon: int = 10
@@ -115,8 +126,11 @@ class MPCConfig:
     urgency_gain: float = 2.0
     max_iter: int = 40
     pgtol: float = 1e-3
+    ego_motion: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.ego_motion, bool):
+            raise ValueError(f"MPCConfig.ego_motion = {self.ego_motion!r} must be True or False")
         inf = math.inf
         # field: (low, high, low inclusive)
         ranges = {"horizon": (1, 200, True), "plan_dt": (0.0, 5.0, False),
@@ -173,8 +187,9 @@ class Scene:
     """The MPC's reading of one observation o_t (delay-corrected).
 
     :param x0: ego x [m]; :param v0: ego speed [m/s]; :param lane: ego merge-section lane
-    :param rel_x: x̂ = dx + dv ω Δt of each real neighbour [m] (front bumper to front bumper)
-    :param v: each neighbour's speed v0 + dv [m/s]; :param rel_lane: lane_offset(dy)
+    :param rel_x: compensated x̂ of each real neighbour relative to the ego now [m] (front bumper
+        to front bumper)
+    :param v: each neighbour's speed v0 + dv̂ [m/s]; :param rel_lane: lane_offset(dŷ), relative lane now
     :param phase: one of :data:`PHASES`; :param omega: ω_t [steps]
     """
 
@@ -188,23 +203,25 @@ class Scene:
     omega: float
 
 
-def perceive(o: np.ndarray, omega: float, config: MPCConfig) -> Scene:
+def perceive(o: np.ndarray, omega: float, config: MPCConfig, ego_past: np.ndarray | None = None) -> Scene:
     """Read o_t of shape (31, 3) with delay ω_t into a :class:`Scene`.
 
     :param o: the (possibly delayed) observation; row 0 the current ego [x, y, v]
     :param omega: ω_t in steps (0 for an undelayed observation)
-    :param config: supplies the phase boundary
+    :param config: supplies the phase boundary and ``ego_motion``
+    :param ego_past: the ego row [x, y, v] of step t - ω_t, when the neighbour rows were
+        measured (used when ``config.ego_motion``); None = the paper's rule
     """
     o = np.asarray(o, dtype=np.float64)
     x0, y0, v0 = (float(c) for c in o[spec.EGO_ROW])
-    rows = o[spec.EGO_ROW + 1:]
-    rows = rows[np.any(rows != 0.0, axis=1)]
-    omega = float(omega) if np.isfinite(omega) else 0.0
-    rel_x = rows[:, 0] + rows[:, 2] * max(omega, 0.0) * spec.DT
+    omega = max(float(omega), 0.0) if np.isfinite(omega) else 0.0
+    past = ego_past if config.ego_motion else None
+    est = compensate_delay(o, omega, spec.DT, ego_past=past)[spec.EGO_ROW + 1:]
+    rows = est[np.any(o[spec.EGO_ROW + 1:] != 0.0, axis=1)]
     lane = spec.merge_lane_of(y0)
     phase = "post-merge" if lane >= 1 else ("pre-merge" if x0 < config.merge_zone_start_x else "merge-zone")
-    return Scene(x0, max(v0, 0.0), lane, rel_x, np.maximum(v0 + rows[:, 2], 0.0),
-                 spec.lane_offset(rows[:, 1]).reshape(-1), phase, omega)
+    return Scene(x0, max(v0, 0.0), lane, rows[:, spec.COL_X], np.maximum(v0 + rows[:, spec.COL_V], 0.0),
+                 spec.lane_offset(rows[:, spec.COL_Y]).reshape(-1), phase, omega)
 
 
 class _SequenceCost:
@@ -335,11 +352,18 @@ class MPCPlan:
 
 @dataclass
 class _WarmStart:
-    """Per-vehicle memory: shifted previous solutions per sequence, last a_lk, last ego x."""
+    """Per-vehicle memory: shifted previous solutions per sequence, last a_lk, last ego x, and
+    the ego rows of the last Ω_max + 1 steps (newest last) for the delay compensation."""
 
     solutions: dict[int | None, np.ndarray] = field(default_factory=dict)
     a_prev: float = 0.0
     last_x: float | None = None
+    ego_rows: deque[np.ndarray] = field(default_factory=lambda: deque(maxlen=21))  # Ω_max + 1
+
+    def ego_past(self, omega: float) -> np.ndarray | None:
+        """Ego row of step t - ω_t (the current row was appended last), None when not recorded."""
+        k = int(round(omega))
+        return self.ego_rows[-1 - k] if 0 <= k < len(self.ego_rows) else None
 
 
 class MPCController:
@@ -357,8 +381,12 @@ class MPCController:
         self.last_plans: list[MPCPlan] = []
 
     def reset(self) -> None:
-        """Forget every warm start (as at an episode start)."""
+        """Forget every warm start and ego history (as at an episode start)."""
         self._memory = []
+
+    def _new_memory(self) -> _WarmStart:
+        """Empty memory for one vehicle, keeping the ego rows of the last Ω_max + 1 steps."""
+        return _WarmStart(ego_rows=deque(maxlen=self.layout.max_delay + 1))
 
     def _split(self, obs: Any) -> tuple[np.ndarray, np.ndarray, bool]:
         x = np.asarray(obs, dtype=np.float64)
@@ -386,14 +414,15 @@ class MPCController:
         starts = np.broadcast_to(np.asarray(False if episode_start is None else episode_start,
                                             dtype=bool).reshape(-1), (len(o),))
         while len(self._memory) < len(o):
-            self._memory.append(_WarmStart())
+            self._memory.append(self._new_memory())
         self.last_plans = []
         actions = np.empty((len(o), 2), dtype=np.float32)
         for i in range(len(o)):
             x_ego = float(o[i, spec.EGO_ROW, spec.COL_X])
             mem = self._memory[i]
             if starts[i] or (mem.last_x is not None and x_ego < mem.last_x - 1e-6):
-                mem = self._memory[i] = _WarmStart()
+                mem = self._memory[i] = self._new_memory()
+            mem.ego_rows.append(o[i, spec.EGO_ROW].copy())  # the ego at step t (never delayed)
             plan = self.plan(o[i], float(omega[i]), mem)
             mem.last_x = x_ego
             self.last_plans.append(plan)
@@ -405,11 +434,12 @@ class MPCController:
 
         :param o: observation of shape (31, 3)
         :param omega: ω_t [steps]
-        :param memory: warm-start memory updated in place (a fresh one if None)
+        :param memory: warm-start memory updated in place (a fresh one if None); its ego rows
+            (current row last, as :meth:`predict` appends it) give the ego row of step t - ω_t
         """
         cfg = self.config
-        mem = memory if memory is not None else _WarmStart()
-        scene = perceive(o, omega, cfg)
+        mem = memory if memory is not None else self._new_memory()
+        scene = perceive(o, omega, cfg, ego_past=mem.ego_past(omega))
         # merges first, earliest first: their lane-0 costs (lower bounds) increase along the list
         keys: list[int | None] = (list(cfg.merge_steps) if scene.phase == "merge-zone" else []) + [None]
         bounds = [(-cfg.a_bound, cfg.a_bound)] * cfg.horizon

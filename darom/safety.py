@@ -52,6 +52,7 @@ import gymnasium as gym
 import numpy as np
 
 from darom import spec
+from darom.delay.compensation import compensate_delay
 
 
 @dataclass(frozen=True)
@@ -66,6 +67,9 @@ class SafetyConfig:
     :param ego_motion: when the ego's state at t - ω is known, compensate with the ego's
         actual motion since then (lane changes, speed changes), see :func:`estimate_neighbours`
     :param check_road_edges: cancel a lane change whose target is not a mainline lane (1..5)
+    :param charge_proposed_lane_change: the env's lane-change penalty charges the agent's
+        proposed command, also when the controller cancels it (the paper's r(x_t, a_t); README
+        "Deviations"); False charges the executed command (the release)
     """
 
     g_min: float = 10.0
@@ -75,6 +79,7 @@ class SafetyConfig:
     compensate_delay: bool = True
     ego_motion: bool = True
     check_road_edges: bool = True
+    charge_proposed_lane_change: bool = True
 
     def __post_init__(self) -> None:
         for name, low, strict in (("g_min", 0.0, False), ("brake", 0.0, True), ("dt", 0.0, True)):
@@ -86,7 +91,7 @@ class SafetyConfig:
         if not isinstance(self.min_lane_change_x, (int, float)) or not isfinite(self.min_lane_change_x):
             raise ValueError(f"SafetyConfig.min_lane_change_x must be a finite number, "
                              f"got {self.min_lane_change_x!r}")
-        for name in ("compensate_delay", "ego_motion", "check_road_edges"):
+        for name in ("compensate_delay", "ego_motion", "check_road_edges", "charge_proposed_lane_change"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"SafetyConfig.{name} must be True or False, got {getattr(self, name)!r}")
 
@@ -150,15 +155,13 @@ def estimate_neighbours(o: np.ndarray, omega: int, config: SafetyConfig,
                         ego_past: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """The neighbours' estimated current state relative to the ego (delay compensation).
 
-    Paper rule (``ego_past`` None or ``config.ego_motion`` False): dx += dv·ω·Δt,
-    dy and dv unchanged. With the ego row [x, y, v] of step t - ω (when the
-    neighbour rows were measured) and ``ego_motion``: each neighbour drives on
-    at its measured speed v_ego(t-ω) + dv, and offsets are taken from the
-    ego's actual current state: dx = x_ego(t-ω) + dx + (v_ego(t-ω) + dv)·ω·Δt -
-    x_ego(t), dy += y_ego(t-ω) - y_ego(t), dv += v_ego(t-ω) - v_ego(t). Same as
-    the paper's rule while the ego keeps its lane and speed; without it, every
-    lane change of the ego leaves ω_t steps in which all lanes are misread.
-    With ``compensate_delay`` False, o_t is taken as it is.
+    :func:`darom.delay.compensation.compensate_delay`: the paper rule
+    dx += dv·ω·Δt (``ego_past`` None or ``config.ego_motion`` False), or with the
+    ego row of step t - ω (when the neighbour rows were measured) and
+    ``ego_motion`` the ego-motion correction (offsets from the ego's actual
+    current state; without it, every lane change of the ego leaves ω_t steps
+    in which all lanes are misread). With ``compensate_delay`` False, o_t is
+    taken as it is.
 
     :param o: received observation o_t, shape (31, 3)
     :param omega: ω_t in steps
@@ -168,19 +171,15 @@ def estimate_neighbours(o: np.ndarray, omega: int, config: SafetyConfig,
         padding; is_ahead as used by the checks (see module docstring); dx (m), dv (m/s)
         estimated now; lane the relative lane now (+1 left)
     """
-    ego, rows = o[spec.EGO_ROW], o[1:]
+    rows = o[1:]
     valid = np.any(rows != 0.0, axis=1)
-    dx, dy, dv = rows[:, spec.COL_X], rows[:, spec.COL_Y], rows[:, spec.COL_V]
-    lane_then = spec.lane_offset(dy)
-    if _uses_ego_history(config, ego_past):
-        past = np.asarray(ego_past, dtype=np.float64)
-        lag = float(omega) * config.dt  # s
-        dx_now = past[0] + dx + (past[2] + dv) * lag - ego[0]
-        lane = spec.lane_offset(dy + past[1] - ego[1])
-        dv = dv + past[2] - ego[2]
+    dx, lane_then = rows[:, spec.COL_X], spec.lane_offset(rows[:, spec.COL_Y])
+    if config.compensate_delay:
+        past = ego_past if _uses_ego_history(config, ego_past) else None
+        est = compensate_delay(o, float(omega), config.dt, ego_past=past)[1:]
     else:
-        dx_now = dx + dv * float(omega) * config.dt if config.compensate_delay else dx
-        lane = lane_then
+        est = rows
+    dx_now, dv, lane = est[:, spec.COL_X], est[:, spec.COL_V], spec.lane_offset(est[:, spec.COL_Y])
     # a vehicle in the ego's lane then and now keeps its side (no overtaking within a lane)
     same_lane = (lane_then == 0) & (lane == 0)
     is_ahead = np.where(same_lane, dx >= 0.0, dx_now >= 0.0)
@@ -273,7 +272,10 @@ class SafetyWrapper(gym.Wrapper):
     the ego rows of the last Ω_max + 1 steps (the ego row is never delayed) to
     pass the ego state of step t - ω_t as ``ego_past``. Inside
     a delay wrapper's stack the executed (filtered) action is what enters the
-    action buffer u_t. Every step sets ``info["safety_override"]`` (bool) and
+    action buffer u_t. With ``charge_proposed_lane_change`` (default) it tells the
+    merge env the agent's proposed lane-change command
+    (:meth:`darom.env.OnRampMergeEnv.propose_lane_change`), so a cancelled command
+    is charged the -5 lane-change penalty as without the controller. Every step sets ``info["safety_override"]`` (bool) and
     ``info["safety"]`` (:meth:`SafetyReport.as_dict`).
 
     :param env: the merge environment, or a delay wrapper around it
@@ -328,6 +330,9 @@ class SafetyWrapper(gym.Wrapper):
         self._ego_rows.append(o[spec.EGO_ROW].copy())  # the ego at step t (never delayed)
         executed, report = safety_filter(o, omega, np.asarray(action), self.config,
                                          ego_past=self._ego_past(omega))
+        propose = getattr(self.env.unwrapped, "propose_lane_change", None)
+        if self.config.charge_proposed_lane_change and callable(propose):
+            propose(report.lane_change)  # the env charges the agent's command, not the executed one
         obs, reward, terminated, truncated, info = self.env.step(executed)
         self._last_obs = np.asarray(obs)
         self.last_report = report

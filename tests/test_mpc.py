@@ -212,3 +212,42 @@ def test_mpc_drives_an_easy_episode_through_the_delay_layer() -> None:
     assert lane_change_xs and min(lane_change_xs) >= MPCConfig().merge_zone_start_x
     assert max(omegas) > 0  # it really ran on delayed observations
     assert steps < 400  # merged and reached the goal in well under the 200 s limit
+
+
+def _lane_change_history(ctrl: MPCController, omega: int) -> np.ndarray:
+    """Feed ``omega`` undelayed steps in the acceleration lane, then return o_t just after the
+    ego's own lane change: ego now in lane 1, neighbour rows as measured ω steps ago."""
+    measured = make_obs([300.0, 0.0, 20.0], [[22.0, LANE, -12.0]])  # target-lane leader, 8 m/s
+    for k in range(omega):  # steps t-ω .. t-1: the ego drives on in lane 0 at 20 m/s
+        x = 300.0 + 20.0 * spec.DT * k
+        ctrl.predict(LAYOUT.join(make_obs([x, 0.0, 20.0], [[22.0 - 12.0 * spec.DT * k, LANE, -12.0]]), None, 0))
+    o = measured.copy()
+    o[0] = [300.0 + 20.0 * spec.DT * omega, LANE, 20.0]  # current ego row: merged into lane 1
+    return o
+
+
+@pytest.mark.parametrize("ego_motion", [True, False])
+def test_lane_read_right_after_own_lane_change(ego_motion: bool) -> None:
+    omega = 5
+    ctrl = MPCController({"ego_motion": ego_motion})
+    o = _lane_change_history(ctrl, omega)
+    a, _ = ctrl.predict(LAYOUT.join(o, None, omega))
+    scene = ctrl.last_plans[0].scene
+    assert scene.phase == "post-merge"
+    if ego_motion:  # the leader is in the ego's lane now, 12 m ahead at 8 m/s: brake
+        assert scene.rel_lane.tolist() == [0]
+        np.testing.assert_allclose(scene.rel_x, [22.0 - 12.0 * omega * spec.DT])
+        np.testing.assert_allclose(scene.v, [8.0])
+        assert a[0] <= -3.0
+    else:  # the paper's rule reads it one lane to the left: drives on towards v_ref
+        assert scene.rel_lane.tolist() == [1]
+        assert a[0] > 0.5
+
+
+def test_ego_history_restarts_with_the_episode() -> None:
+    ctrl = MPCController()
+    _lane_change_history(ctrl, 5)
+    assert len(ctrl._memory[0].ego_rows) == 5
+    ctrl.predict(LAYOUT.join(make_obs([10.0, 0.0, 10.0]), None, 0), episode_start=True)
+    assert len(ctrl._memory[0].ego_rows) == 1  # only the new episode's first ego row
+    assert ctrl._memory[0].ego_past(3) is None  # not recorded: the paper's rule applies

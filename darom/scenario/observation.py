@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from darom.delay.compensation import compensate_delay
 from darom.spec import (
-    COL_V, COL_X, DT, EGO_ROW, LANE_WIDTH, N_NEIGHBOURS, N_ROWS, OBS_RADIUS, VEHICLE_LENGTH,
+    DT, EGO_ROW, LANE_WIDTH, N_NEIGHBOURS, N_ROWS, OBS_RADIUS, VEHICLE_LENGTH,
 )
 
 
@@ -121,24 +122,14 @@ def same_lane_gaps(rel: np.ndarray, vehicle_length: float = VEHICLE_LENGTH) -> t
 
 
 def linear_predictor(o: np.ndarray, omega: int | float | np.ndarray, dt: float = DT) -> np.ndarray:
-    """ô_t: move each real neighbour row's dx forward by dv · ω · Δt (constant relative speed).
+    """ô_t of the Linear State Predictor ablation: the paper rule x̂ = dx + dv · ω_t · Δt.
 
-    The ego row (never delayed) and zero padding rows are left as they are.
+    The one implementation is :func:`darom.delay.compensation.compensate_delay` (without the
+    ego-motion option: the view has no ego history); the ego row and padding rows are unchanged.
 
     :param o: observation(s) of shape (..., N_ROWS, 3)
     :param omega: ω_t, the observation's age in steps (>= 0), scalar or one per leading index
     :param dt: Δt (s)
     :returns: a corrected copy of ``o`` (same dtype)
     """
-    o = np.asarray(o)
-    if o.ndim < 2 or o.shape[-2:] != (N_ROWS, 3):
-        raise ValueError(f"observation shape {o.shape} is not (..., {N_ROWS}, 3)")
-    omega_arr = np.asarray(omega, dtype=np.float64)
-    if not np.all(np.isfinite(omega_arr)) or np.any(omega_arr < 0):
-        raise ValueError(f"omega must be finite and >= 0, got {omega!r}")
-    out = o.copy()
-    neigh = out[..., 1:, :]
-    real = np.any(neigh != 0, axis=-1)
-    shift = neigh[..., COL_V] * (omega_arr[..., None] * dt)
-    neigh[..., COL_X] = np.where(real, neigh[..., COL_X] + shift, neigh[..., COL_X])
-    return out
+    return compensate_delay(o, omega, dt)
