@@ -110,6 +110,7 @@ class OnRampMergeEnv(gym.Env):
         self._renderer = None
         self._obs = np.zeros(OBS_SHAPE, dtype=np.float32)
         self._done = True
+        self._proposed_command: int | None = None  # see propose_lane_change
         self.sumo_seed: int | None = None
 
     # ------------------------------------------------------------------ libsumo ownership
@@ -269,6 +270,8 @@ class OnRampMergeEnv(gym.Env):
         ls, cfg = self._ls, self.config
         a_lk = min(max(a_lk, -cfg["ego_max_accel"]), cfg["ego_max_accel"])
         command = decode_lane_change(a_lc)
+        charged = command if self._proposed_command is None else self._proposed_command
+        self._proposed_command = None
         x_prev, y_prev, v_prev = (float(c) for c in self._ego)
         v_cmd = min(max(v_prev + a_lk * DT, 0.0), float(cfg["ego_max_speed"]))
         ls.vehicle.setSpeed(EGO, v_cmd)
@@ -300,7 +303,7 @@ class OnRampMergeEnv(gym.Env):
         truncated = (not terminated) and self._time >= cfg["episode_limit_s"] - 1e-6
         event = select_event({"collision": collided, "goal": arrived and not collided,
                               "emergency_stop": emergency, "merge": first_merge,
-                              "timeout": truncated, "lane_change": command != KEEP})
+                              "timeout": truncated, "lane_change": charged != KEEP})
         x_new, v_new = float(ego[0]), float(ego[2])
         gap_ahead, gap_behind = same_lane_gaps(rel)
         comps = reward_components(x_new - x_prev, a_lk, self._a_prev, gap_ahead, gap_behind, event,
@@ -311,12 +314,26 @@ class OnRampMergeEnv(gym.Env):
         info: dict[str, Any] = {
             "rewards": comps, "event": event, "speed": v_new, "acceleration": (v_new - v_prev) / DT,
             "lane": self._lane_label(), "merged": self._merged, "time": self._time, "x": x_new,
-            "lane_change": command, "a_lk": a_lk,
+            "lane_change": command, "lane_change_charged": charged, "a_lk": a_lk,
         }
         if terminated or truncated:
             self._done = True
             info["outcome"] = "collision" if collided else ("success" if arrived else "no_merge")
         return obs.copy(), reward, bool(terminated), bool(truncated), info
+
+    def propose_lane_change(self, command: int) -> None:
+        """The agent's own lane-change command for the next :meth:`step`, when a filter executes another.
+
+        The lane-change event (-5) of that step then charges this proposed command rather than
+        the executed one: the paper's reward r(x_t, a_t) is that of the agent's action a_t, so a
+        command that the safety controller cancels is charged as one it lets through (README
+        "Deviations"). Used by :class:`darom.safety.SafetyWrapper`; applies to one step only.
+
+        :param command: -1 right, 0 keep, +1 left (:func:`darom.spec.decode_lane_change`)
+        """
+        if command not in (-1, 0, 1):
+            raise ValueError(f"lane-change command must be -1, 0 or +1, got {command!r}")
+        self._proposed_command = int(command)
 
     # ------------------------------------------------------------------ delay layer and rendering
     def linear_predictor(self, o: np.ndarray, omega: int) -> np.ndarray:

@@ -1,7 +1,8 @@
 """The paper's experiment grids, run in worker processes and cached on disk.
 
 - main results: every method of the main table x Easy/Medium/Hard;
-- ablations: the ablation variants and the full DAROM-GRU, Hard;
+- ablations: the ablation variants (without the safety controller, as in the paper; ``ablation_sc``
+  with it) and the full DAROM-GRU, Hard;
 - delay profiles: DAROM-GRU trained on uniform delays, evaluated on all five.
 
 Training runs and evaluations are pure functions of their configs and reused
@@ -19,21 +20,24 @@ from typing import Any, Iterable, Sequence
 
 from tqdm.auto import tqdm
 
-from darom.methods import ABLATION_METHODS, DIFFICULTIES, MAIN_METHODS, get_method
+from darom.methods import ABLATION_METHODS, ABLATION_SC_METHODS, DIFFICULTIES, MAIN_METHODS, get_method
 from darom.presets import get_preset
 
 DELAY_PROFILE_METHOD = "darom-gru"
 
 
 def grid(kind: str) -> list[tuple[str, str]]:
-    """(method, difficulty) pairs of a table: ``main``, ``ablation`` or ``delay_profiles``."""
+    """(method, difficulty) pairs of a table: ``main``, ``ablation`` (the paper's: variants without the
+    safety controller), ``ablation_sc`` (the option: every variant with it) or ``delay_profiles``."""
     if kind == "main":
         return [(m, d) for d in DIFFICULTIES for m in MAIN_METHODS]
     if kind == "ablation":
         return [(m, "hard") for m in ABLATION_METHODS]
+    if kind == "ablation_sc":
+        return [(m, "hard") for m in ABLATION_SC_METHODS]
     if kind == "delay_profiles":
         return [(DELAY_PROFILE_METHOD, "hard")]
-    raise ValueError(f"unknown grid {kind!r}; allowed: main, ablation, delay_profiles")
+    raise ValueError(f"unknown grid {kind!r}; allowed: main, ablation, ablation_sc, delay_profiles")
 
 
 def training_jobs(kinds: Iterable[str], preset: str) -> list[dict[str, Any]]:

@@ -38,7 +38,8 @@ class Method:
         default) for SAC agents; ``None`` for the MPC
     :param safety: whether the safety controller filters the actions
     :param reward: key of :data:`REWARDS` the agent trains on
-    :param group: ``"main"`` (main-results table) or ``"ablation"``
+    :param group: ``"main"`` (main-results table), ``"ablation"`` (the paper's ablation rows,
+        without the safety controller) or ``"ablation-sc"`` (the same rows with it)
     :param description: one line for the README and notebooks
     """
 
@@ -75,19 +76,26 @@ _ALL = [
            description="Delay-Aware Encoder, GRU over the action buffer"),
     Method("darom-transformer", "DAROM-Transformer", "full", "transformer", safety=True,
            description="Delay-Aware Encoder, self-attention over entity tokens"),
-    Method("delayed-only", "Delayed State Only", "delayed_only", "gru", safety=True, group="ablation",
+    # The ablation variants run WITHOUT the safety controller, as the paper's did (README
+    # "Deviations", "Safety controller in the ablations"); the "-sc" twins below are the option.
+    Method("delayed-only", "Delayed State Only", "delayed_only", "gru", safety=False, group="ablation",
            description="o_t only (the GRU encoder's observation stream and fusion)"),
-    Method("delayed-delay", "Delayed State + Delay Magnitude", "delay", "gru", safety=True, group="ablation",
+    Method("delayed-delay", "Delayed State + Delay Magnitude", "delay", "gru", safety=False, group="ablation",
            description="o_t and ω_t, no action buffer"),
-    Method("delayed-actions", "Delayed State + Action Buffer", "actions", "gru", safety=True, group="ablation",
+    Method("delayed-actions", "Delayed State + Action Buffer", "actions", "gru", safety=False, group="ablation",
            description="o_t and u_t, no delay magnitude"),
-    Method("linear-predictor", "Linear State Predictor", "linear_predictor", "gru", safety=True,
+    Method("linear-predictor", "Linear State Predictor", "linear_predictor", "gru", safety=False,
            group="ablation",
            description="neighbours moved forward by dv·ω·Δt; neither u_t nor ω_t"),
 ]
+_ALL += [Method(f"{m.name}-sc", f"{m.label} + SC", m.view, m.encoder, safety=True, reward=m.reward,
+                group="ablation-sc", description=f"{m.description}; with the safety controller")
+         for m in list(_ALL) if m.group == "ablation"]
 METHODS: dict[str, Method] = {m.name: m for m in _ALL}
 MAIN_METHODS: tuple[str, ...] = tuple(m.name for m in _ALL if m.group == "main")
 ABLATION_METHODS: tuple[str, ...] = tuple(m.name for m in _ALL if m.group == "ablation") + ("darom-gru",)
+# the option: the same ablation table with the safety controller on every variant
+ABLATION_SC_METHODS: tuple[str, ...] = tuple(m.name for m in _ALL if m.group == "ablation-sc") + ("darom-gru",)
 DIFFICULTIES: tuple[str, ...] = ("easy", "medium", "hard")
 
 

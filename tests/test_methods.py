@@ -2,24 +2,40 @@
 import pytest
 
 from darom.delay.layout import VIEWS
-from darom.methods import ABLATION_METHODS, MAIN_METHODS, METHODS, get_method, reward_weights
+from darom.experiments import grid
+from darom.methods import ABLATION_METHODS, ABLATION_SC_METHODS, MAIN_METHODS, METHODS, get_method, reward_weights
 from darom.presets import PRESETS, apply_overrides, get_preset, parse_set
 
+ABLATION_ROWS = ("delayed-only", "delayed-delay", "delayed-actions", "linear-predictor")
 PAPER_ROWS = {"mpc", "drl-ormoc", "no-encoder", "darom-mlp", "darom-gru-nosc", "darom-gru", "darom-transformer",
-              "delayed-only", "delayed-delay", "delayed-actions", "linear-predictor"}
+              *ABLATION_ROWS}
 
 
 def test_registry_names_every_row_of_the_papers_tables():
-    assert set(METHODS) == PAPER_ROWS
-    assert set(MAIN_METHODS) == PAPER_ROWS - {"delayed-only", "delayed-delay", "delayed-actions", "linear-predictor"}
-    assert ABLATION_METHODS[-1] == "darom-gru"  # the full augmented state closes the ablation table
+    assert set(METHODS) == PAPER_ROWS | {f"{m}-sc" for m in ABLATION_ROWS}
+    assert set(MAIN_METHODS) == PAPER_ROWS - set(ABLATION_ROWS)
+    assert ABLATION_METHODS == (*ABLATION_ROWS, "darom-gru")  # the full augmented state closes the table
+
+
+def test_ablations_run_without_the_safety_controller_by_default():
+    """The paper's ablation rows ran without the controller; the -sc twins are the option."""
+    assert [get_method(m).safety for m in ABLATION_METHODS] == [False] * 4 + [True]
+    assert ABLATION_SC_METHODS == (*(f"{m}-sc" for m in ABLATION_ROWS), "darom-gru")
+    for name in ABLATION_ROWS:
+        plain, sc = get_method(name), get_method(f"{name}-sc")
+        assert (sc.view, sc.encoder, sc.reward, sc.safety) == (plain.view, plain.encoder, plain.reward, True)
+        assert sc.label == plain.label + " + SC"
+    assert [m for m, _ in grid("ablation")] == list(ABLATION_METHODS)
+    assert [m for m, _ in grid("ablation_sc")] == list(ABLATION_SC_METHODS)
+    with pytest.raises(ValueError, match="ablation_sc"):
+        grid("ablations")
 
 
 @pytest.mark.parametrize("name,view,encoder,safety", [
     ("darom-gru", "full", "gru", True), ("darom-gru-nosc", "full", "gru", False),
     ("no-encoder", "full", "none", True), ("drl-ormoc", "delayed_only", "none", True),
-    ("delayed-only", "delayed_only", "gru", True), ("delayed-delay", "delay", "gru", True),
-    ("delayed-actions", "actions", "gru", True), ("linear-predictor", "linear_predictor", "gru", True),
+    ("delayed-only", "delayed_only", "gru", False), ("delayed-delay", "delay", "gru", False),
+    ("delayed-actions", "actions", "gru", False), ("linear-predictor", "linear_predictor", "gru", False),
     ("mpc", "delay", None, False)])
 def test_recipes_match_the_paper(name, view, encoder, safety):
     m = get_method(name)

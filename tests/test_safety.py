@@ -381,3 +381,36 @@ def test_wrapper_tracks_the_ego_for_delayed_rows(ego_motion: bool, first_brake: 
     env.reset(seed=0)
     braked = [env.step(np.array([1.0, 0.0], dtype=np.float32))[4]["safety"]["braked"] for _ in range(35)]
     assert braked.index(True) == first_brake and all(braked[first_brake:])
+
+
+@pytest.mark.sumo
+def test_cancelled_lane_change_is_charged_like_an_unfiltered_one() -> None:
+    """On the ramp the controller cancels a LEFT command (x < 150 m) that the bare env would
+    ignore but penalise: the paper's way charges it the same -5, the release's way does not."""
+    from darom.env import OnRampMergeEnv
+
+    def first_steps(wrap, n: int = 3) -> list[tuple]:
+        env = wrap(OnRampMergeEnv(difficulty="easy"))
+        try:
+            env.reset(seed=5)
+            return [env.step(np.array([0.0, LEFT_CMD], dtype=np.float32)) for _ in range(n)]
+        finally:
+            env.close()
+
+    bare = first_steps(lambda e: e)
+    paper = first_steps(SafetyWrapper)
+    release = first_steps(lambda e: SafetyWrapper(e, SafetyConfig(charge_proposed_lane_change=False)))
+    for (_, r_bare, *_, i_bare), (_, r_paper, *_, i_paper), (_, r_rel, *_, i_rel) in zip(bare, paper, release):
+        assert i_paper["safety"]["cancelled_lane_change"] and i_rel["safety"]["cancelled_lane_change"]
+        assert i_bare["x"] < 150.0 and i_bare["event"] == "lane_change" == i_paper["event"]
+        assert i_paper["lane_change"] == spec.KEEP and i_paper["lane_change_charged"] == spec.LEFT
+        assert r_paper == pytest.approx(r_bare)  # same charge with and without the controller
+        assert i_rel["event"] is None and i_rel["rewards"]["event"] == 0.0
+        assert r_rel == pytest.approx(r_bare + 0.5)  # w_event · 5 = 0.1 · 5 not charged
+
+
+def test_propose_lane_change_rejects_a_bad_command() -> None:
+    from darom.env import OnRampMergeEnv
+
+    with pytest.raises(ValueError, match="-1, 0 or \\+1"):
+        OnRampMergeEnv.propose_lane_change(object.__new__(OnRampMergeEnv), 2)
