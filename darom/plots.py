@@ -98,34 +98,54 @@ def fig_ablation(curves: Mapping[str, pd.DataFrame], labels: Mapping[str, str], 
                                title="Ablation study (Hard)")
 
 
-def fig_delay_profiles(samples: Mapping[str, np.ndarray], max_delay: int, paths: Iterable[str | os.PathLike],
-                       dt: float = 0.1) -> list[Path]:
-    """Histograms of the delay profiles (delay in steps, and seconds on a twin axis)."""
+def fig_delay_profiles(samples: Mapping[str, tuple[np.ndarray, np.ndarray]], max_delay: int,
+                       paths: Iterable[str | os.PathLike], dt: float = 0.1) -> list[Path]:
+    """Per profile, the state delay d_t beside the effective delay ω_t (the age of what the agent holds).
+
+    :param samples: profile name -> (d, omega) samples in steps (:func:`darom.delay.effective.simulate_omega`)
+    :param max_delay: Ω_max in steps
+    :param paths: where to save the figure
+    :param dt: Δt (s), for the seconds axis
+    """
     names = list(samples)
-    fig, axes = plt.subplots(1, len(names), figsize=(2.6 * len(names), 2.6), sharey=True, squeeze=False)
+    fig, axes = plt.subplots(1, len(names), figsize=(2.7 * len(names), 2.9), sharey=True, squeeze=False)
     bins = np.arange(-0.5, max_delay + 1.5)
+    colors = sns.color_palette()
     for ax, name in zip(axes[0], names):
-        ax.hist(samples[name], bins=bins, density=True, color=sns.color_palette()[0], edgecolor="white")
+        d, omega = samples[name]
+        for values, label, color in ((d, "d_t (state delay)", colors[0]), (omega, "ω_t (effective)", colors[1])):
+            ax.hist(values, bins=bins, density=True, histtype="stepfilled", alpha=0.45, color=color,
+                    edgecolor=color, label=f"{label}, mean {np.mean(values):.1f}")
+            ax.axvline(float(np.mean(values)), color=color, ls="--", lw=1.2)
         ax.set_title(name)
-        ax.set_xlabel(f"state delay d_t (steps of {dt:g} s)")
+        ax.set_xlabel(f"delay (steps of {dt:g} s)")
         sec = ax.secondary_xaxis("top", functions=(lambda s: s * dt, lambda x: x / dt))
         sec.set_xlabel("delay (s)")
+        ax.legend(fontsize=7, loc="upper right")
     axes[0][0].set_ylabel("probability")
     fig.tight_layout()
     return save_figure(fig, paths)
 
 
-def fig_toy_curves(curves: Mapping[str, pd.DataFrame], paths: Iterable[str | os.PathLike],
-                   window: int = 5) -> list[Path]:
-    """Learning curves of the toy task, one line per view of the augmented state."""
+def fig_toy_curves(bands: pd.DataFrame, paths: Iterable[str | os.PathLike], max_delay: int | None = None,
+                   profile: str = "uniform") -> list[Path]:
+    """Learning curves of the toy task: mean over training seeds and min..max band, one per view.
+
+    :param bands: :func:`darom.toy.curve_bands` output (view, env_steps, mean, low, high, n_seeds)
+    :param paths: where to save the figure
+    :param max_delay: Ω_max (steps of 0.05 s), for the title
+    :param profile: delay profile name, for the title
+    """
     fig, ax = plt.subplots(figsize=(5.5, 3.2))
-    for view, df in curves.items():
-        if not df.empty:
-            ax.plot(df["env_steps"] / 1e3, smooth(df["episode_return"], window), label=view, lw=1.5)
+    for view, df in bands.groupby("view", sort=False):
+        steps = df["env_steps"] / 1e3
+        line, = ax.plot(steps, df["mean"], lw=1.5, label=f"{view} ({int(df['n_seeds'].iloc[0])} seeds)")
+        ax.fill_between(steps, df["low"], df["high"], color=line.get_color(), alpha=0.2, lw=0)
     ax.set_xlabel("environment steps (thousands)")
     ax.set_ylabel("episode return")
-    ax.set_title("Pendulum under random observation delay")
-    ax.legend(title="view")
+    delay = "" if max_delay is None else f", {profile} d_t up to Ω_max = {max_delay} steps ({max_delay * 0.05:g} s)"
+    ax.set_title("Pendulum under random observation delay" + delay, fontsize=9)
+    ax.legend(title="view (mean, min..max band)", fontsize=8, title_fontsize=8)
     fig.tight_layout()
     return save_figure(fig, paths)
 

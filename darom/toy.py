@@ -1,22 +1,48 @@
 """A toy random-delay MDP for teaching: Pendulum-v1 under random observation delay.
 
-Trained with SAC once on the delayed observation only (``delayed_only``: not
+SAC is trained once on the delayed observation only (``delayed_only``: not
 Markov, the agent cannot tell where the pendulum is now) and once on the full
 augmented state (``full``: o_t, u_t, ω_t, which restores the Markov property),
-the two learning curves show the loss and the repair. Runs in minutes on a CPU.
+over several training seeds; the two bands of learning curves show the loss
+and the repair.
+
+The delay has to be long enough to matter. ω_t is the age of the freshest
+state that has arrived, so its mean is far below that of d_t
+(:mod:`darom.delay.effective`): at Ω_max = 5 steps of Pendulum's Δt = 0.05 s
+and d_t ~ U{0..5}, E[ω_t] = 1.77 steps (89 ms), too short to break the Markov
+property, and both views learned the same curve. A pilot at U{0..20}
+(E[ω_t] = 4.43 steps, a 24-value x_t) left *both* views near -900 after 10k
+steps. The defaults here, triangular d_t up to Ω_max = 10 steps (0.5 s;
+E[ω_t] = 3.97 steps = 0.2 s, a 14-value x_t), keep about that effective delay
+with half the action buffer (docs/delay.md, "The toy task", has the result).
+
+Every run is a pure function of its config and cached as a small CSV under
+``out`` (atomic writes), so :func:`run_toy_experiment` resumes where it stopped.
 """
 from __future__ import annotations
 
-from typing import Any
+import argparse
+import json
+import os
+from pathlib import Path
+from typing import Any, Iterable, Sequence
 
 import gymnasium as gym
 import numpy as np
 import pandas as pd
 
-TOY_BUDGETS: dict[str, int] = {"smoke": 300, "quick": 12_000, "paper": 40_000}  # SAC steps per view
+from darom.utils import atomic_write_text, config_hash
+
+TOY_BUDGETS: dict[str, int] = {"smoke": 300, "quick": 20_000, "paper": 40_000}  # SAC steps per (view, seed)
+TOY_SEEDS: dict[str, tuple[int, ...]] = {"smoke": (0,), "quick": (0, 1, 2), "paper": (0, 1, 2, 3, 4)}
+TOY_VIEWS: tuple[str, ...] = ("delayed_only", "full")
+TOY_MAX_DELAY: int = 10  # Ω_max in steps of Pendulum's Δt = 0.05 s (0.5 s)
+TOY_PROFILE: str = "triangular"  # E[d] = 5 steps, E[ω] = 3.97 steps (0.2 s)
+TOY_DT: float = 0.05  # s, Pendulum-v1's step
 
 
-def make_delayed_pendulum(view: str = "full", max_delay: int = 5, profile: Any = "uniform") -> gym.Env:
+def make_delayed_pendulum(view: str = "full", max_delay: int = TOY_MAX_DELAY,
+                          profile: Any = TOY_PROFILE) -> gym.Env:
     """Pendulum-v1 wrapped as a random-delay MDP.
 
     :param view: delay-layer view (``"delayed_only"`` or ``"full"``, or any other)
@@ -25,13 +51,19 @@ def make_delayed_pendulum(view: str = "full", max_delay: int = 5, profile: Any =
     """
     from darom.delay import RandomDelayWrapper
 
-    return RandomDelayWrapper(gym.make("Pendulum-v1"), profile=profile, max_delay=max_delay, view=view, dt=0.05)
+    return RandomDelayWrapper(gym.make("Pendulum-v1"), profile=profile, max_delay=max_delay, view=view, dt=TOY_DT)
 
 
-def train_delayed_pendulum(view: str, timesteps: int = 15_000, max_delay: int = 5, seed: int = 0,
-                           eval_episodes: int = 10) -> dict[str, Any]:
+def train_delayed_pendulum(view: str, timesteps: int = 15_000, max_delay: int = TOY_MAX_DELAY, seed: int = 0,
+                           eval_episodes: int = 10, profile: str = TOY_PROFILE) -> dict[str, Any]:
     """Train SAC on the delayed Pendulum in one view.
 
+    :param view: delay-layer view of x_t
+    :param timesteps: SAC environment steps
+    :param max_delay: Ω_max (steps of 0.05 s)
+    :param seed: seed of SAC and of the training episodes (delays included)
+    :param eval_episodes: deterministic evaluation episodes (fixed seeds 10000, 10001, ...)
+    :param profile: delay profile name
     :return: ``{"curve": DataFrame(env_steps, episode_return), "eval_return": mean deterministic
         return over ``eval_episodes`` fixed-seed episodes}``
     """
@@ -41,7 +73,8 @@ def train_delayed_pendulum(view: str, timesteps: int = 15_000, max_delay: int = 
     from stable_baselines3.common.monitor import Monitor
 
     torch.set_num_threads(1)
-    env = Monitor(make_delayed_pendulum(view, max_delay))
+    env = Monitor(make_delayed_pendulum(view, max_delay, profile))
+    env.reset(seed=seed)
     rows: list[dict[str, float]] = []
 
     class _Log(BaseCallback):
@@ -54,7 +87,7 @@ def train_delayed_pendulum(view: str, timesteps: int = 15_000, max_delay: int = 
     model = SAC("MlpPolicy", env, learning_rate=1e-3, batch_size=256, learning_starts=1_000, seed=seed,
                 verbose=0, device="cpu")
     model.learn(timesteps, callback=_Log(), progress_bar=False)
-    eval_env = make_delayed_pendulum(view, max_delay)
+    eval_env = make_delayed_pendulum(view, max_delay, profile)
     returns = []
     for i in range(eval_episodes):
         obs, _ = eval_env.reset(seed=10_000 + i)
@@ -67,3 +100,92 @@ def train_delayed_pendulum(view: str, timesteps: int = 15_000, max_delay: int = 
     env.close(), eval_env.close()
     return {"curve": pd.DataFrame(rows, columns=["env_steps", "episode_return"]),
             "eval_return": float(np.mean(returns))}
+
+
+def run_toy_experiment(out: str | os.PathLike, timesteps: int, seeds: Sequence[int] = (0, 1, 2),
+                       views: Sequence[str] = TOY_VIEWS, max_delay: int = TOY_MAX_DELAY,
+                       profile: str = TOY_PROFILE, eval_episodes: int = 10) -> pd.DataFrame:
+    """Every (view, seed) run of the toy task, each cached in ``out`` (resumable).
+
+    :param out: cache directory; one ``<view>_s<seed>_<hash>.csv`` (+ ``.json``) per run
+    :param timesteps: SAC steps per run
+    :param seeds: training seeds (>= 3 for bands)
+    :param views: delay-layer views compared
+    :param max_delay: Ω_max (steps of 0.05 s)
+    :param profile: delay profile name
+    :param eval_episodes: deterministic evaluation episodes per run
+    :return: long DataFrame (view, seed, env_steps, episode_return, eval_return)
+    """
+    out = Path(out)
+    frames = []
+    for seed in seeds:  # seed-major: a partial run already compares the views
+        for view in views:
+            cfg = {"view": view, "seed": int(seed), "timesteps": int(timesteps), "max_delay": int(max_delay),
+                   "profile": profile, "eval_episodes": int(eval_episodes)}
+            stem = out / f"{view}_s{seed}_{config_hash(cfg)}"
+            csv, meta = stem.with_suffix(".csv"), stem.with_suffix(".json")
+            if not (csv.exists() and meta.exists()):
+                result = train_delayed_pendulum(view, timesteps, max_delay, int(seed), eval_episodes, profile)
+                atomic_write_text(csv, result["curve"].to_csv(index=False))
+                atomic_write_text(meta, json.dumps({**cfg, "eval_return": result["eval_return"]}, indent=2))
+            curve = pd.read_csv(csv)
+            curve["view"], curve["seed"] = view, int(seed)
+            curve["eval_return"] = json.loads(meta.read_text())["eval_return"]
+            frames.append(curve)
+    return pd.concat(frames, ignore_index=True)[["view", "seed", "env_steps", "episode_return", "eval_return"]]
+
+
+def curve_bands(runs: pd.DataFrame, n_points: int = 40, window: int = 5) -> pd.DataFrame:
+    """Mean and min..max band over seeds of each view's learning curve, on a common step grid.
+
+    Each seed's episode returns are smoothed (moving mean over ``window`` episodes) and
+    interpolated onto ``n_points`` steps between the latest first and the earliest last episode.
+
+    :param runs: output of :func:`run_toy_experiment`
+    :param n_points: grid points
+    :param window: smoothing window (episodes)
+    :return: DataFrame (view, env_steps, mean, low, high, n_seeds)
+    """
+    rows = []
+    for view, df in runs.groupby("view", sort=False):
+        per_seed = [g.sort_values("env_steps") for _, g in df.groupby("seed")]
+        lo = max(float(g["env_steps"].iloc[0]) for g in per_seed)
+        hi = min(float(g["env_steps"].iloc[-1]) for g in per_seed)
+        grid = np.linspace(lo, hi, n_points) if hi > lo else np.array([lo])
+        ys = np.array([np.interp(grid, g["env_steps"], g["episode_return"].rolling(window, min_periods=1).mean())
+                       for g in per_seed])
+        rows += [{"view": view, "env_steps": float(s), "mean": float(m), "low": float(a), "high": float(b),
+                  "n_seeds": len(per_seed)}
+                 for s, m, a, b in zip(grid, ys.mean(0), ys.min(0), ys.max(0))]
+    return pd.DataFrame(rows, columns=["view", "env_steps", "mean", "low", "high", "n_seeds"])
+
+
+def main(argv: Iterable[str] | None = None) -> None:
+    """``python -m darom.toy``: run (or resume) the toy experiment, write its figure and CSVs.
+
+    :param argv: command-line arguments (default ``sys.argv[1:]``)
+    """
+    from darom.plots import fig_toy_curves
+
+    p = argparse.ArgumentParser(prog="python -m darom.toy", description=__doc__.splitlines()[0])
+    p.add_argument("--preset", default="paper", choices=sorted(TOY_BUDGETS))
+    p.add_argument("--timesteps", type=int, default=0, help="SAC steps per run (0: the preset's)")
+    p.add_argument("--seeds", type=int, nargs="+", default=None)
+    p.add_argument("--max-delay", type=int, default=TOY_MAX_DELAY)
+    p.add_argument("--profile", default=TOY_PROFILE)
+    p.add_argument("--out", default="runs/toy")
+    p.add_argument("--figures", default="figures")
+    args = p.parse_args(None if argv is None else list(argv))
+    seeds = args.seeds or TOY_SEEDS[args.preset]
+    runs = run_toy_experiment(args.out, args.timesteps or TOY_BUDGETS[args.preset], seeds,
+                              max_delay=args.max_delay, profile=args.profile)
+    bands = curve_bands(runs)
+    figures = Path(args.figures)
+    atomic_write_text(figures / "toy_pendulum_curves.csv", bands.to_csv(index=False, float_format="%.2f"))
+    fig_toy_curves(bands, [figures / "fig_toy_pendulum.png"], max_delay=args.max_delay, profile=args.profile)
+    summary = runs.drop_duplicates(["view", "seed"]).groupby("view")["eval_return"].agg(["mean", "min", "max", "count"])
+    print(summary.to_string())
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -212,3 +212,64 @@ def test_bad_latencies_and_n() -> None:
         TraceProfile.from_latencies_ms([10], dt=0)
     with pytest.raises(ValueError, match="-2"):
         sample_delays("uniform", -2)
+
+
+# ------------------------------------------------------------ the effective delay ω_t
+from fractions import Fraction  # noqa: E402
+
+from darom.delay.effective import (IID_PROFILES, delay_pmf, effective_delay_table, omega_pmf,  # noqa: E402
+                                   simulate_omega)
+
+
+@pytest.mark.parametrize("omega", [20, 7])
+@pytest.mark.parametrize("name", IID_PROFILES)
+def test_exact_delay_pmf_is_the_profiles_definition(name: str, omega: int) -> None:
+    np.testing.assert_allclose(delay_pmf(name, omega), expected_pmf(name, omega), atol=1e-12)
+
+
+def test_omega_pmf_by_hand_for_uniform_up_to_2() -> None:
+    # d ~ U{0..2}: P(d > 0) = 2/3, P(d > 1) = 1/3 -> P(ω >= 1) = 2/3, P(ω >= 2) = 2/9
+    np.testing.assert_allclose(omega_pmf(delay_pmf("uniform", 2)), [1 / 3, 4 / 9, 2 / 9])
+
+
+def test_mean_omega_of_uniform_20_is_4_43_not_10() -> None:
+    exact = sum(math.prod(Fraction(20 - j, 21) for j in range(k)) for k in range(1, 21))  # Σ_k P(ω >= k)
+    pmf = omega_pmf(delay_pmf("uniform", 20))
+    assert float(np.arange(21) @ pmf) == pytest.approx(float(exact), rel=1e-12)
+    assert float(exact) == pytest.approx(4.4315, abs=1e-4)
+    assert float(pmf[10:].sum()) == pytest.approx(0.04, abs=0.005)  # P(ω >= 10) about 4 %
+
+
+@pytest.mark.parametrize("name", ["uniform", "triangular"])
+def test_simulated_omega_matches_the_exact_law(name: str) -> None:
+    d, omega = simulate_omega(name, 40_000, 20, seed=3)
+    assert omega.max() <= 20 and d.mean() == pytest.approx(10.0, abs=0.15)
+    assert chi2_pvalue(omega, omega_pmf(delay_pmf(name, 20))) > P_MIN
+
+
+def test_simulated_omega_is_what_the_wrapper_reports() -> None:
+    import gymnasium as gym
+
+    from darom.delay import RandomDelayWrapper
+
+    env = RandomDelayWrapper(gym.make("Pendulum-v1"), "bursty", max_delay=20, dt=0.05)
+    env.reset(seed=9)
+    reported = [env.step(env.action_space.sample())[4]["delay"] for _ in range(150)]
+    _, omega = simulate_omega("bursty", 150, 20, seed=9, burn_in=0)
+    assert reported == omega.tolist()
+
+
+def test_effective_delay_table_covers_every_profile() -> None:
+    rows = {r["profile"]: r for r in effective_delay_table(20, n=20_000)}
+    assert list(rows) == list(PROFILES)
+    assert rows["bursty"]["mean_omega_exact"] is None
+    for name in IID_PROFILES:
+        assert rows[name]["mean_omega"] == pytest.approx(rows[name]["mean_omega_exact"], abs=0.2)
+    assert all(r["mean_omega"] < r["mean_d"] for r in rows.values())
+
+
+def test_effective_delay_bad_input() -> None:
+    with pytest.raises(ValueError, match="bursty is not i.i.d."):
+        delay_pmf("bursty", 20)
+    with pytest.raises(ValueError, match="sum to 1"):
+        omega_pmf([0.5, 0.2])

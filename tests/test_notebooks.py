@@ -30,6 +30,8 @@ def executed(tmp_path_factory):
                   **EXTRA.get(name, {"PRESET": "smoke", "JOBS": 2})}
         if name not in ("00_formulation", "01_environment"):
             params["RUNS_DIR"] = str(dirs["runs"])
+        if name == "00_formulation":
+            params["TOY_DIR"] = str(dirs["runs"] / "toy")
         pm.execute_notebook(str(NOTEBOOKS / f"{name}.ipynb"), str(dirs["executed"] / f"{name}.ipynb"),
                             parameters=params, cwd=str(NOTEBOOKS), progress_bar=False, kernel_name="python3")
     return dirs
@@ -51,6 +53,8 @@ def test_formulation_numbers(executed):
     assert n["omega_example"] == [0, 1, 0, 1, 2, 3, 4, 0]
     assert set(n["profile_means"]) == {"uniform", "bimodal", "bursty", "triangular", "exponential"}
     assert n["profile_means"]["uniform"] == pytest.approx(10.0, abs=1.0)
+    assert n["omega_means"]["uniform"] == pytest.approx(4.43, abs=0.6)  # ω_t: about 4.4 steps, not 10
+    assert all(n["omega_means"][p] < n["profile_means"][p] for p in n["profile_means"])
     assert set(n["toy_eval_return"]) == {"delayed_only", "full"}
 
 
