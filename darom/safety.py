@@ -5,14 +5,16 @@ executed and reads the received observation o_t (layout of
 :mod:`darom.spec`: row 0 the ego [x, y, v] absolute, rows 1..30 [dx, dy, dv]
 relative, all-zero rows padding) with its delay ω_t (steps):
 
-1. Delay compensation (:func:`estimate_neighbours`): every neighbour's
-   position is moved forward by dv·ω_t·Δt (the paper's rule: constant
-   relative speed over the ω_t stale steps; the ego row is never delayed).
-   The rows of o_t are relative to the ego as it was at t - ω_t; when that
-   ego state is known (``ego_past``, which :class:`SafetyWrapper` keeps) the
-   compensation also accounts for the ego's own motion since then, above all
-   its lane changes (added here: the paper is silent). The relative lane is
-   ``spec.lane_offset(dy)``.
+1. Delay compensation (:func:`estimate_neighbours`, through the one
+   implementation :func:`darom.delay.compensation.compensate_delay`, shared
+   with the MPC and the Linear State Predictor): every neighbour's position is
+   moved forward by dv·ω_t·Δt (the paper's rule: constant relative speed over
+   the ω_t stale steps; the ego row is never delayed). The rows of o_t are
+   relative to the ego as it was at t - ω_t; when that ego state is known
+   (``ego_past``, which :class:`SafetyWrapper` keeps) the compensation's
+   ego-motion option also accounts for the ego's own motion since then, above
+   all its lane changes (added here: the paper is silent). The relative lane
+   is ``spec.lane_offset(dy)``.
 2. For a lane (relative offset 0 = current, +1 left, -1 right): the nearest
    vehicle ahead and the nearest behind among **all 30 rows**, with gap
    g = dx - VEHICLE_LENGTH ahead and g = -dx - VEHICLE_LENGTH behind (dx
