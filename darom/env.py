@@ -14,7 +14,9 @@ mainline and reach the end of the downstream edge (x = 629 m).
   by :func:`darom.spec.decode_lane_change` (LEFT = +1 lane) into
   ``changeLane(ego, lane ± 1, 0.1)``, ignored on the ramp, beyond the edge's
   lanes, and back into the acceleration lane once merged (still penalised).
-* Reward: :mod:`darom.scenario.reward`; components in ``info["rewards"]``.
+* Reward: :mod:`darom.scenario.reward`; components in ``info["rewards"]``. The lane-change
+  event charges the agent's own command: the executed one, or the one a filter announced
+  with :meth:`OnRampMergeEnv.propose_lane_change` (``info["lane_change_charged"]``).
 * Events: collision (ego in ``getCollidingVehiclesIDList``), goal (ego arrived),
   emergency stop (the ego's speed fell by more than ego_max_accel·Δt + tolerance
   in one step, as when it hits the dead end; does not terminate), first merge
