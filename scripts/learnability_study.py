@@ -1,0 +1,150 @@
+"""The learnability study of issue 9 item 3: does the paper's MDP let SAC learn on Hard at a laptop budget?
+
+Trains DAROM-GRU on Hard with the quick preset's SAC settings under each MDP variant of
+:data:`VARIANTS`, several training seeds each, with in-training evaluations on fixed
+held-out episodes under the paper's rules (the evaluation env never sees ``train_env``).
+Runs are ordinary cached training runs (``runs/learnability/...``): a rerun skips the
+finished ones and resumes an interrupted one from its checkpoint, so the study can grow
+across sittings (more seeds, more steps). It writes, small enough to commit:
+
+- ``figures/learnability_evals.csv``: variant, seed, env steps and the outcome rates and speed
+  of each in-training evaluation;
+- ``figures/learnability_train.csv``: the training episodes' outcomes binned by env steps;
+- ``figures/fig_learnability.png``: held-out success and no-merge rates against env steps,
+  mean over seeds with min-max bands, and the training episodes' no-merge share.
+
+Usage (nice it; two runs at a time on 2 cores)::
+
+    nice python scripts/learnability_study.py --steps 15000 --seeds 0 1 2 --jobs 2
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+# name -> (what it changes, preset overrides). "paper" is the paper's MDP (SB3's gamma 0.99,
+# the 190 s limit truncated and bootstrapped, no idle rule); the others change training only.
+VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    "paper": ("the paper's MDP: time limit truncated (bootstrapped), no idle rule", {}),
+    "idle10": ("standing still 10 s ends the episode as a timeout (terminal); time limit terminal",
+               {"train_env.idle_limit_s": 10.0, "train_env.timeout_terminates": True}),
+}
+EVAL_EPISODES = 10
+
+
+def _overrides(variant: str, steps: int, eval_freq: int) -> dict[str, Any]:
+    return {"timesteps": steps, "eval_freq": eval_freq, "eval_episodes": EVAL_EPISODES,
+            "checkpoint_freq": eval_freq, **VARIANTS[variant][1]}
+
+
+def _train(job: dict[str, Any]) -> str:
+    from darom.training import train
+
+    return str(train("darom-gru", "hard", job["seed"], preset="quick", out=job["out"],
+                     overrides=_overrides(job["variant"], job["steps"], job["eval_freq"]), progress_bar=False,
+                     progress_file=Path(job["out"]) / f"progress-{job['variant']}-s{job['seed']}.json"))
+
+
+def collect(runs: dict[tuple[str, int], Path], bin_steps: int) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(evaluation rows, binned training-episode rows) of the study's runs."""
+    evals, train = [], []
+    for (variant, seed), run in sorted(runs.items()):
+        if (run / "evals.csv").exists():
+            evals.append(pd.read_csv(run / "evals.csv").assign(variant=variant, seed=seed))
+        curves = run / "curves.csv"
+        if curves.exists():
+            c = pd.read_csv(curves)
+            c["bin"] = (c["env_steps"] // bin_steps + 1) * bin_steps
+            g = c.groupby("bin").agg(episodes=("outcome", "size"),
+                                     success=("outcome", lambda o: 100 * (o == "success").mean()),
+                                     collision=("outcome", lambda o: 100 * (o == "collision").mean()),
+                                     no_merge=("outcome", lambda o: 100 * (o == "no_merge").mean()),
+                                     train_return=("train_return", "mean")).reset_index()
+            train.append(g.rename(columns={"bin": "env_steps"}).assign(variant=variant, seed=seed))
+    ev = pd.concat(evals, ignore_index=True) if evals else pd.DataFrame()
+    tr = pd.concat(train, ignore_index=True) if train else pd.DataFrame()
+    return ev, tr
+
+
+def figure(evals: pd.DataFrame, train: pd.DataFrame, path: Path) -> None:
+    """Held-out success / no-merge against env steps per variant (mean, min-max band over seeds)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6), sharex=True)
+    panels = [(evals, "success_rate", "held-out success rate (%)"),
+              (evals, "no_merge_rate", "held-out no-merge rate (%)"),
+              (train, "no_merge", "training episodes ending in no-merge (%)")]
+    for ax, (df, col, label) in zip(axes, panels):
+        for i, (variant, g) in enumerate(df.groupby("variant", sort=False) if len(df) else []):
+            stats = g.groupby("env_steps")[col].agg(["mean", "min", "max", "count"])
+            n = int(g["seed"].nunique())
+            ax.plot(stats.index / 1000, stats["mean"], color=f"C{i}", marker="o", ms=3,
+                    label=f"{variant} ({n} seeds)")
+            ax.fill_between(stats.index / 1000, stats["min"], stats["max"], color=f"C{i}", alpha=0.15, lw=0)
+        ax.set_xlabel("env steps (thousands)")
+        ax.set_ylabel(label)
+        ax.set_ylim(-3, 103)
+    axes[0].legend(title="DAROM-GRU, Hard", fontsize="small")
+    fig.suptitle(f"Learnability of the Hard MDP (held-out: {EVAL_EPISODES} fixed episodes under the paper's "
+                 "rules; bands: min-max over seeds)", fontsize="medium")
+    fig.tight_layout()
+    from darom.plots import save_figure
+
+    save_figure(fig, [path])
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--steps", type=int, default=15_000, help="env steps per run")
+    p.add_argument("--eval-freq", type=int, default=2_500, help="env steps between held-out evaluations")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--out", default=str(ROOT / "runs" / "learnability"))
+    p.add_argument("--figures", default=str(ROOT / "figures"))
+    p.add_argument("--collect-only", action="store_true", help="only summarise the runs that exist")
+    args = p.parse_args(argv)
+    if args.steps <= 0 or args.eval_freq <= 0 or args.jobs <= 0 or min(args.seeds) < 0:
+        print("error: --steps, --eval-freq and --jobs must be positive and seeds >= 0", file=sys.stderr)
+        return 2
+    from darom.training import resolve_config, run_dir_for
+    from darom.utils import atomic_write
+
+    jobs = [{"variant": v, "seed": s, "steps": args.steps, "eval_freq": args.eval_freq, "out": args.out}
+            for s in args.seeds for v in args.variants]
+    if not args.collect_only:
+        from concurrent.futures import as_completed
+
+        from darom.workers import worker_pool
+
+        with worker_pool(args.jobs) as pool:
+            futures = {pool.submit(_train, j): j for j in jobs}
+            for fut in as_completed(futures):
+                j = futures[fut]
+                try:
+                    print(f"[learnability] done {j['variant']} seed {j['seed']}: {fut.result()}", flush=True)
+                except Exception as exc:  # one failed run is reported, the others go on
+                    print(f"[learnability] FAILED {j['variant']} seed {j['seed']}: {exc}", flush=True)
+    runs = {(j["variant"], j["seed"]): run_dir_for(resolve_config(
+        "darom-gru", "hard", j["seed"], "quick", overrides=_overrides(j["variant"], j["steps"], j["eval_freq"])),
+        args.out) for j in jobs}
+    evals, train = collect(runs, args.eval_freq)
+    figures = Path(args.figures)
+    atomic_write(figures / "learnability_evals.csv", lambda tmp: evals.to_csv(tmp, index=False))
+    atomic_write(figures / "learnability_train.csv", lambda tmp: train.to_csv(tmp, index=False))
+    figure(evals, train, figures / "fig_learnability.png")
+    print(f"[learnability] {len(evals)} evaluations of {len(runs)} runs -> {figures}/learnability_*.csv, "
+          f"fig_learnability.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
