@@ -59,7 +59,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         "table_episodes": 2,          # evaluation episodes per seed for the tables
         "table_repeats": 1,           # evaluation repeats of one model (paper: 3), paper protocol
         "table_protocol": "training_seeds",  # or "paper": re-runs of the first seed's model
-        "env": {"episode_limit_s": 40.0},  # s, shorter episodes keep smoke runs fast
+        "env": {"episode_limit_s": 40.0,  # s, shorter episodes keep smoke runs fast
+                "warm_state_buckets": 4},  # few warm states to build (each costs one 130 s warm-up)
         "train_env": {},              # env keys for the training env only (evaluations use "env")
     },
     "quick": {

@@ -13,9 +13,10 @@ across sittings (more seeds, more steps). It writes, small enough to commit:
 - ``figures/fig_learnability.png``: held-out success and no-merge rates against env steps,
   mean over seeds with min-max bands, and the training episodes' no-merge share.
 
-Usage (nice it; two runs at a time on 2 cores)::
+Usage (nice it; all runs at once so that every seed advances; rerun the same command to resume,
+``--collect-only`` to summarise the runs as they stand)::
 
-    nice python scripts/learnability_study.py --steps 15000 --seeds 0 1 2 --jobs 2
+    nice -n 15 python scripts/learnability_study.py --steps 40000 --eval-freq 5000 --seeds 0 1 2 --jobs 6
 """
 from __future__ import annotations
 
@@ -57,6 +58,11 @@ def collect(runs: dict[tuple[str, int], Path], bin_steps: int) -> tuple[pd.DataF
         if (run / "evals.csv").exists():
             evals.append(pd.read_csv(run / "evals.csv").assign(variant=variant, seed=seed))
         curves = run / "curves.csv"
+        if not curves.exists():  # a run still training (or interrupted): its newest checkpoint's curves
+            from darom._sac import latest_checkpoint
+
+            ckpt = latest_checkpoint(run)
+            curves = ckpt / "curves.csv" if ckpt is not None else curves
         if curves.exists():
             c = pd.read_csv(curves)
             c["bin"] = (c["env_steps"] // bin_steps + 1) * bin_steps
@@ -103,11 +109,11 @@ def figure(evals: pd.DataFrame, train: pd.DataFrame, path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--steps", type=int, default=15_000, help="env steps per run")
-    p.add_argument("--eval-freq", type=int, default=2_500, help="env steps between held-out evaluations")
+    p.add_argument("--steps", type=int, default=40_000, help="env steps per run")
+    p.add_argument("--eval-freq", type=int, default=5_000, help="env steps between held-out evaluations")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
-    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--jobs", type=int, default=6)
     p.add_argument("--out", default=str(ROOT / "runs" / "learnability"))
     p.add_argument("--figures", default=str(ROOT / "figures"))
     p.add_argument("--collect-only", action="store_true", help="only summarise the runs that exist")
