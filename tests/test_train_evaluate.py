@@ -11,6 +11,7 @@ from stable_baselines3 import SAC
 import darom
 from darom import _sac
 from darom.evaluation import OUTCOMES, evaluate
+from darom.presets import get_preset
 from darom.training import resolve_config, run_dir_for, train
 
 pytestmark = [pytest.mark.sumo, pytest.mark.slow]
@@ -135,10 +136,11 @@ def test_evaluate_reads_the_runs_env_config_max_delay_and_delay_profile(runs, tm
                     delay_profile=[0, 2, 8, 1], overrides={"env.episode_limit_s": 30.0})
     summary = evaluate("darom-mlp", "easy", episodes=1, seeds=[0], run=run_dir)
     assert summary["max_delay"] == 8 and summary["delay_profile"] == [0, 2, 8, 1]
-    assert summary["key"]["env_config"] == {"episode_limit_s": 30.0}
+    smoke_env = get_preset("smoke")["env"]
+    assert summary["key"]["env_config"] == {**smoke_env, "episode_limit_s": 30.0}
     told = evaluate("darom-mlp", "easy", "bursty", episodes=1, seeds=[0], run=run_dir, env_config={"warmup_s": 5.0})
     assert told["delay_profile"] == "bursty"
-    assert told["key"]["env_config"] == {"episode_limit_s": 30.0, "warmup_s": 5.0}
+    assert told["key"]["env_config"] == {**smoke_env, "episode_limit_s": 30.0, "warmup_s": 5.0}
     with pytest.raises(ValueError, match="trained with Ω_max = 8 steps"):
         evaluate("darom-mlp", "easy", episodes=1, seeds=[0], run=run_dir, max_delay=20)
     csv = tmp_path / "latency.csv"
