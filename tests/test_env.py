@@ -367,6 +367,39 @@ def test_timeout_not_masked_by_last_step_lane_change(make_env) -> None:
     assert tr and info["event"] == "timeout" and info["rewards"]["event"] == -1000.0
 
 
+def test_timeout_terminates_option_ends_the_limit_for_good(make_env) -> None:
+    env = make_env("easy", config={"episode_limit_s": 12.0, "timeout_terminates": True})
+    entry = env.reset(seed=0)[1]["entry_time"]
+    while True:
+        _, r, te, tr, info = env.step(np.array([0.0, 0.0]))
+        if te or tr:
+            break
+    # the ego's 2 s end as a terminal timeout (not bootstrapped), charged like the paper's truncation
+    assert te and not tr and info["time"] == pytest.approx(entry + 2.0)
+    assert info["event"] == "timeout" and info["outcome"] == "no_merge"
+    assert info["rewards"]["event"] == -1000.0 and info["idle_end"] is False
+
+
+def test_idle_limit_ends_an_episode_standing_still(make_env) -> None:
+    env = make_env("easy", config={"idle_limit_s": 2.0})
+    env.reset(seed=0)
+    infos = []
+    while True:
+        _, r, te, tr, info = env.step(np.array([-5.0, 0.0]))  # brake to a stand on the ramp, then stay
+        infos.append(info)
+        if te or tr:
+            break
+    stopped = next(i for i, inf in enumerate(infos) if inf["speed"] < 0.1)  # 10 m/s -> 0 in 2 s
+    assert te and not tr and info["idle_end"] and info["outcome"] == "no_merge" and info["event"] == "timeout"
+    assert len(infos) - stopped == 20  # 2 s standing still, counted from the first step below 0.1 m/s
+    assert info["rewards"]["event"] == -1000.0
+    paper = make_env("easy", config={"episode_limit_s": 16.0, "backend": "traci"})  # idle_limit_s = 0: never
+    paper.reset(seed=0)
+    for _ in range(len(infos) + 5):
+        _, _, te, tr, info = paper.step(np.array([-5.0, 0.0]))
+        assert not te and not tr, "the paper's MDP has no idle rule"
+
+
 def test_gap_merge_succeeds_in_easy(make_env) -> None:
     env = make_env("easy")
     outcomes, returns = [], []

@@ -290,3 +290,24 @@ def test_in_training_evaluation_keeps_the_best_model(runs):
     assert evals["env_steps"].tolist() == [150, 300]
     assert (run_dir / "best_model.zip").exists()
     assert 0.0 <= evals["success_rate"].max() <= 100.0
+
+
+def test_train_env_reaches_the_training_env_only(tmp_path):
+    from darom.experiments import evaluation_jobs
+
+    over = {"train_env.idle_limit_s": 5.0, "train_env.timeout_terminates": True}
+    config = resolve_config("no-encoder", "easy", 0, "smoke", overrides=over)
+    assert config["train_env"] == {"idle_limit_s": 5.0, "timeout_terminates": True}
+    assert run_dir_for(config, tmp_path) != run_dir_for(resolve_config("no-encoder", "easy", 0, "smoke"), tmp_path)
+    env = _sac.make_training_env(config)
+    try:
+        merged = env.unwrapped.config
+        assert merged["idle_limit_s"] == 5.0 and merged["timeout_terminates"] is True
+        assert merged["episode_limit_s"] == config["env"]["episode_limit_s"]  # env keys still apply
+    finally:
+        env.close()
+    (job,) = [j for j in evaluation_jobs("main", "smoke", tmp_path, overrides=over)
+              if j["method"] == "no-encoder" and j["difficulty"] == "easy"]
+    assert "idle_limit_s" not in job["env_config"] and "timeout_terminates" not in job["env_config"]
+    with pytest.raises(ValueError, match="idle_limit_s"):
+        resolve_config("no-encoder", "easy", 0, "smoke", overrides={"train_env.idle_limit_s": -1})
