@@ -15,11 +15,8 @@ runs the grid on a Ray cluster.
 from __future__ import annotations
 
 import os
-from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any, Iterable, Sequence
-
-from tqdm.auto import tqdm
 
 from darom.methods import ABLATION_METHODS, ABLATION_SC_METHODS, DIFFICULTIES, MAIN_METHODS, get_method
 from darom.presets import get_preset, table_seeds
@@ -56,34 +53,6 @@ def training_jobs(kinds: Iterable[str], preset: str, seeds: Sequence[int] | None
                     seen.add((method, difficulty, seed))
                     jobs.append({"method": method, "difficulty": difficulty, "seed": seed, "preset": preset})
     return jobs
-
-
-def _train_job(job: dict[str, Any]) -> str:
-    from darom.training import train
-
-    return str(train(job["method"], job["difficulty"], job["seed"], preset=job["preset"], out=job["out"],
-                     overrides=job.get("overrides"), progress_bar=False))
-
-
-def _run_pool(fn: Any, jobs: Sequence[dict[str, Any]], n_jobs: int, desc: str) -> list[Any]:
-    results: list[Any] = [None] * len(jobs)
-    if n_jobs <= 0:
-        raise ValueError(f"jobs must be a positive integer, got {n_jobs!r}")
-    from darom.workers import worker_pool
-
-    with worker_pool(max(1, min(n_jobs, len(jobs) or 1))) as pool:
-        futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
-        for fut in tqdm(as_completed(futures), total=len(futures), desc=desc):
-            results[futures[fut]] = fut.result()
-    return results
-
-
-def train_grid(kinds: Iterable[str], preset: str, out: str | os.PathLike = "runs", jobs: int = 1,
-               overrides: dict[str, Any] | None = None) -> dict[tuple[str, str, int], Path]:
-    """Train (or reuse) every run the given tables need; returns their directories."""
-    todo = [{**j, "out": str(out), "overrides": overrides} for j in training_jobs(kinds, preset)]
-    dirs = _run_pool(_train_job, todo, jobs, f"training ({preset})")
-    return {(j["method"], j["difficulty"], j["seed"]): Path(d) for j, d in zip(todo, dirs)}
 
 
 def evaluation_jobs(kind: str, preset: str, out: str | os.PathLike = "runs", profiles: Sequence[str] = ("uniform",),
