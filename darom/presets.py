@@ -27,9 +27,14 @@ training seeds; ``"paper"`` re-runs the first seed's model ``table_repeats``
 times (the paper's "repeated 3 times", which says nothing about training
 variance). With a single training seed both are the paper's protocol.
 
-``quick`` and ``laptop`` budgets are PROVISIONAL placeholders, chosen before
-the learning-curve study of issue 11 and not yet measured end to end: Hard
-gets more steps than Easy and Medium because the claims are checked on Hard.
+Budgets of ``quick`` and ``laptop`` (issue 11; ``docs/learnability.md`` has the curves they are
+read from). Every claim is checked on Hard, so Hard gets the steps: ``quick`` spends what its
+2-hour limit on 2 cores allows, 30,000 env steps for every Hard row (the learning-curve study's
+horizon: held-out success still rising there, so more steps would buy more, not waste them),
+and only 5,000 on Easy and Medium (the main table's other columns; no claim). Its Hard runs are
+evaluated on 10 fixed held-out episodes every 5,000 steps, so each Hard row has a learning curve
+and the study's seed-0 runs are the quick run's own. ``laptop`` runs every table with 3 training
+seeds, 40,000 steps on Hard and 10,000 on Easy and Medium.
 
 Two keys concern speed, not results: ``sac.trainer`` ("fast", the default:
 :class:`darom.fast_sac.FastSAC`, SB3's math in a faster ``train()``; "sb3":
@@ -64,17 +69,16 @@ PRESETS: dict[str, dict[str, Any]] = {
         "train_env": {},              # env keys for the training env only (evaluations use "env")
     },
     "quick": {
-        # PROVISIONAL (issue 11): Hard carries the claims, so it trains longer; the lead
-        # replaces these numbers with ones read off the learning curves.
-        "timesteps": {"easy": 10_000, "medium": 10_000, "hard": 30_000},
+        # Hard carries every claim: it gets the steps a 2-hour run allows (see the docstring)
+        "timesteps": {"easy": 5_000, "medium": 5_000, "hard": 30_000},
         "timesteps_by_method": {},
         "sac": {"learning_rate": 3e-4, "batch_size": 128, "buffer_size": 100_000,
                 "learning_starts": 1_000, "train_freq": 1, "gradient_steps": 1,
                 "trainer": "fast"},
         "n_envs": 1,
         "checkpoint_freq": 5_000,
-        "eval_freq": 0,
-        "eval_episodes": 0,
+        "eval_freq": 5_000,           # held-out learning curve of every run (Easy/Medium: once, at the end)
+        "eval_episodes": 10,
         "train_seeds": [0],
         "table_episodes": 10,
         "table_repeats": 3,
@@ -102,7 +106,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 # Every table with 3 training seeds and >= 100 evaluation episodes per row (3 x 34), resumable (runs and
 # evaluations are cached, checkpoints every 5k steps), meant to finish in one night on 2 cores. Its SAC
-# settings are quick's. PROVISIONAL budget (issue 11): not yet measured end to end.
+# settings and in-training evaluations are quick's; not yet run end to end (README, presets table).
 PRESETS["laptop"] = {**copy.deepcopy(PRESETS["quick"]),
                      "timesteps": {"easy": 10_000, "medium": 10_000, "hard": 40_000},
                      "train_seeds": [0, 1, 2], "table_episodes": 34, "table_protocol": "training_seeds"}

@@ -1,22 +1,23 @@
-"""The learnability study of issue 9 item 3: does the paper's MDP let SAC learn on Hard at a laptop budget?
+"""The learning-curve study (issue 9 item 3, issue 11 item 1): how fast does SAC learn Hard?
 
-Trains DAROM-GRU on Hard with the quick preset's SAC settings under each MDP variant of
-:data:`VARIANTS`, several training seeds each, with in-training evaluations on fixed
-held-out episodes under the paper's rules (the evaluation env never sees ``train_env``).
+Trains each method of ``--methods`` (default DAROM-GRU, No Encoder, Delayed State Only) on Hard
+with the quick preset's SAC settings under each MDP variant of :data:`VARIANTS` (default the
+paper's), several training seeds each, with in-training evaluations on fixed held-out episodes
+under the paper's rules (the evaluation env never sees ``train_env``).
 Runs are ordinary cached training runs (``runs/learnability/...``): a rerun skips the
 finished ones and resumes an interrupted one from its checkpoint, so the study can grow
 across sittings (more seeds, more steps). It writes, small enough to commit:
 
-- ``figures/learnability_evals.csv``: variant, seed, env steps and the outcome rates and speed
+- ``figures/learnability_evals.csv``: method, variant, seed, env steps and the outcome rates and speed
   of each in-training evaluation;
 - ``figures/learnability_train.csv``: the training episodes' outcomes binned by env steps;
-- ``figures/fig_learnability.png``: held-out success and no-merge rates against env steps,
-  mean over seeds with min-max bands, and the training episodes' no-merge share.
+- ``figures/fig_learnability.png``: held-out success and no-merge rates against env steps per
+  (method, variant), mean over seeds with min-max bands, and the training episodes' no-merge share.
 
 Usage (nice it; all runs at once so that every seed advances; rerun the same command to resume,
 ``--collect-only`` to summarise the runs as they stand)::
 
-    nice -n 15 python scripts/learnability_study.py --steps 40000 --eval-freq 5000 --seeds 0 1 2 --jobs 6
+    nice -n 15 python scripts/learnability_study.py --steps 40000 --eval-freq 5000 --seeds 0 1 2 --jobs 9
 """
 from __future__ import annotations
 
@@ -36,6 +37,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
                {"train_env.idle_limit_s": 10.0, "train_env.timeout_terminates": True}),
 }
 EVAL_EPISODES = 10
+METHODS = ("darom-gru", "no-encoder", "delayed-only")
 
 
 def _overrides(variant: str, steps: int, eval_freq: int) -> dict[str, Any]:
@@ -46,17 +48,22 @@ def _overrides(variant: str, steps: int, eval_freq: int) -> dict[str, Any]:
 def _train(job: dict[str, Any]) -> str:
     from darom.training import train
 
-    return str(train("darom-gru", "hard", job["seed"], preset="quick", out=job["out"],
+    return str(train(job["method"], "hard", job["seed"], preset="quick", out=job["out"],
                      overrides=_overrides(job["variant"], job["steps"], job["eval_freq"]), progress_bar=False,
-                     progress_file=Path(job["out"]) / f"progress-{job['variant']}-s{job['seed']}.json"))
+                     progress_file=Path(job["out"]) / f"progress-{_label(job)}.json"))
 
 
-def collect(runs: dict[tuple[str, int], Path], bin_steps: int) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """(evaluation rows, binned training-episode rows) of the study's runs."""
+def _label(job: dict[str, Any]) -> str:
+    return f"{job['method']}-{job['variant']}-s{job['seed']}"
+
+
+def collect(runs: dict[tuple[str, str, int], Path], bin_steps: int) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(evaluation rows, binned training-episode rows) of the study's runs, keyed (method, variant, seed)."""
     evals, train = [], []
-    for (variant, seed), run in sorted(runs.items()):
+    for (method, variant, seed), run in sorted(runs.items()):
+        tags = {"method": method, "variant": variant, "seed": seed}
         if (run / "evals.csv").exists():
-            evals.append(pd.read_csv(run / "evals.csv").assign(variant=variant, seed=seed))
+            evals.append(pd.read_csv(run / "evals.csv").assign(**tags))
         curves = run / "curves.csv"
         if not curves.exists():  # a run still training (or interrupted): its newest checkpoint's curves
             from darom._sac import latest_checkpoint
@@ -71,14 +78,14 @@ def collect(runs: dict[tuple[str, int], Path], bin_steps: int) -> tuple[pd.DataF
                                      collision=("outcome", lambda o: 100 * (o == "collision").mean()),
                                      no_merge=("outcome", lambda o: 100 * (o == "no_merge").mean()),
                                      train_return=("train_return", "mean")).reset_index()
-            train.append(g.rename(columns={"bin": "env_steps"}).assign(variant=variant, seed=seed))
+            train.append(g.rename(columns={"bin": "env_steps"}).assign(**tags))
     ev = pd.concat(evals, ignore_index=True) if evals else pd.DataFrame()
     tr = pd.concat(train, ignore_index=True) if train else pd.DataFrame()
     return ev, tr
 
 
 def figure(evals: pd.DataFrame, train: pd.DataFrame, path: Path) -> None:
-    """Held-out success / no-merge against env steps per variant (mean, min-max band over seeds)."""
+    """Held-out success / no-merge against env steps per (method, variant) (mean, min-max band over seeds)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -89,17 +96,17 @@ def figure(evals: pd.DataFrame, train: pd.DataFrame, path: Path) -> None:
               (evals, "no_merge_rate", "held-out no-merge rate (%)"),
               (train, "no_merge", "training episodes ending in no-merge (%)")]
     for ax, (df, col, label) in zip(axes, panels):
-        for i, (variant, g) in enumerate(df.groupby("variant", sort=False) if len(df) else []):
+        for i, ((method, variant), g) in enumerate(df.groupby(["method", "variant"], sort=False) if len(df) else []):
             stats = g.groupby("env_steps")[col].agg(["mean", "min", "max", "count"])
             n = int(g["seed"].nunique())
             ax.plot(stats.index / 1000, stats["mean"], color=f"C{i}", marker="o", ms=3,
-                    label=f"{variant} ({n} seeds)")
+                    label=f"{method}, {variant} ({n} seeds)")
             ax.fill_between(stats.index / 1000, stats["min"], stats["max"], color=f"C{i}", alpha=0.15, lw=0)
         ax.set_xlabel("env steps (thousands)")
         ax.set_ylabel(label)
         ax.set_ylim(-3, 103)
-    axes[0].legend(title="DAROM-GRU, Hard", fontsize="small")
-    fig.suptitle(f"Learnability of the Hard MDP (held-out: {EVAL_EPISODES} fixed episodes under the paper's "
+    axes[0].legend(title="method, MDP (Hard)", fontsize="small")
+    fig.suptitle(f"Learning curves on Hard (held-out: {EVAL_EPISODES} fixed episodes under the paper's "
                  "rules; bands: min-max over seeds)", fontsize="medium")
     fig.tight_layout()
     from darom.plots import save_figure
@@ -112,20 +119,30 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=40_000, help="env steps per run")
     p.add_argument("--eval-freq", type=int, default=5_000, help="env steps between held-out evaluations")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
-    p.add_argument("--jobs", type=int, default=6)
-    p.add_argument("--out", default=str(ROOT / "runs" / "learnability"))
+    p.add_argument("--methods", nargs="+", default=list(METHODS), help="learned methods (darom.methods)")
+    p.add_argument("--variants", nargs="+", default=["paper"], choices=list(VARIANTS))
+    p.add_argument("--jobs", type=int, default=9)
+    p.add_argument("--out", default=str(ROOT / "runs"), help="root of runs (run_all.sh's default: the quick run's Hard runs are the study's)")
     p.add_argument("--figures", default=str(ROOT / "figures"))
     p.add_argument("--collect-only", action="store_true", help="only summarise the runs that exist")
     args = p.parse_args(argv)
     if args.steps <= 0 or args.eval_freq <= 0 or args.jobs <= 0 or min(args.seeds) < 0:
         print("error: --steps, --eval-freq and --jobs must be positive and seeds >= 0", file=sys.stderr)
         return 2
+    from darom.methods import get_method
+
+    for m in args.methods:
+        try:
+            if not get_method(m).learned:
+                raise ValueError(f"{m!r} is not a learned method")
+        except (KeyError, ValueError) as exc:
+            print(f"error: --methods {m}: {exc}", file=sys.stderr)
+            return 2
     from darom.training import resolve_config, run_dir_for
     from darom.utils import atomic_write
 
-    jobs = [{"variant": v, "seed": s, "steps": args.steps, "eval_freq": args.eval_freq, "out": args.out}
-            for s in args.seeds for v in args.variants]
+    jobs = [{"method": m, "variant": v, "seed": s, "steps": args.steps, "eval_freq": args.eval_freq,
+             "out": args.out} for s in args.seeds for m in args.methods for v in args.variants]
     if not args.collect_only:
         from concurrent.futures import as_completed
 
@@ -136,11 +153,11 @@ def main(argv: list[str] | None = None) -> int:
             for fut in as_completed(futures):
                 j = futures[fut]
                 try:
-                    print(f"[learnability] done {j['variant']} seed {j['seed']}: {fut.result()}", flush=True)
+                    print(f"[learnability] done {_label(j)}: {fut.result()}", flush=True)
                 except Exception as exc:  # one failed run is reported, the others go on
-                    print(f"[learnability] FAILED {j['variant']} seed {j['seed']}: {exc}", flush=True)
-    runs = {(j["variant"], j["seed"]): run_dir_for(resolve_config(
-        "darom-gru", "hard", j["seed"], "quick", overrides=_overrides(j["variant"], j["steps"], j["eval_freq"])),
+                    print(f"[learnability] FAILED {_label(j)}: {exc}", flush=True)
+    runs = {(j["method"], j["variant"], j["seed"]): run_dir_for(resolve_config(
+        j["method"], "hard", j["seed"], "quick", overrides=_overrides(j["variant"], j["steps"], j["eval_freq"])),
         args.out) for j in jobs}
     evals, train = collect(runs, args.eval_freq)
     figures = Path(args.figures)
