@@ -81,6 +81,38 @@ def fig_learning_curves(curves: Mapping[tuple[str, str], pd.DataFrame], labels: 
 
 
 CURVE_ROWS = [("episode_return", "average return"), ("critic_loss", "critic loss"), ("actor_loss", "actor loss")]
+HELDOUT_PANELS = [("success_rate", "held-out success (%)"), ("collision_rate", "held-out collisions (%)"),
+                  ("no_merge_rate", "held-out no merge (%)")]
+
+
+def fig_heldout_curves(evals: pd.DataFrame, paths: Iterable[str | os.PathLike], title: str | None = None) -> list[Path]:
+    """In-training evaluations on fixed held-out episodes (the runs' ``evals.csv``) against env steps:
+    one panel per outcome rate, one line per ``label`` (mean over its ``seed`` values, band min to max).
+
+    :param evals: rows with ``label``, ``seed``, ``env_steps`` and the rates of :data:`HELDOUT_PANELS` (%)
+    :param paths: files to write (format from the suffix)
+    :param title: figure title
+    """
+    fig, axes = plt.subplots(1, len(HELDOUT_PANELS), figsize=(4.3 * len(HELDOUT_PANELS), 3.4), sharex=True)
+    groups = list(evals.groupby("label", sort=False)) if len(evals) else []
+    palette = sns.color_palette("tab10", max(len(groups), 1))
+    for ax, (col, ylabel) in zip(axes, HELDOUT_PANELS):
+        for color, (label, g) in zip(palette, groups):
+            stats = g.groupby("env_steps")[col].agg(["mean", "min", "max"])
+            n = int(g["seed"].nunique())
+            ax.plot(stats.index / 1e3, stats["mean"], color=color, marker="o", ms=3,
+                    label=f"{label} ({n} seed{'s' if n > 1 else ''})")
+            if n > 1:
+                ax.fill_between(stats.index / 1e3, stats["min"], stats["max"], color=color, alpha=0.15, lw=0)
+        ax.set_xlabel("environment steps (thousands)")
+        ax.set_ylabel(ylabel)
+        ax.set_ylim(-3, 103)
+    if groups:
+        axes[0].legend(fontsize="small")
+    if title:
+        fig.suptitle(title, fontsize="medium")
+    fig.tight_layout()
+    return save_figure(fig, paths)
 
 
 def fig_main_performance(curves: Mapping[tuple[str, str], pd.DataFrame], labels: Mapping[str, str],

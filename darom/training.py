@@ -167,6 +167,15 @@ def load_curves(run_dir: str | os.PathLike) -> pd.DataFrame:
     return pd.read_csv(Path(run_dir) / "curves.csv")
 
 
+def load_evals(run_dir: str | os.PathLike) -> pd.DataFrame:
+    """A run's in-training evaluations on its fixed held-out episodes (``evals.csv``: ``env_steps``,
+    ``success_rate``, ``collision_rate``, ``no_merge_rate`` (%), ``avg_return``, ``avg_velocity`` (m/s));
+    empty when the run has none (``eval_episodes`` = 0)."""
+    path = Path(run_dir) / "evals.csv"
+    return pd.read_csv(path) if path.exists() else pd.DataFrame(columns=["env_steps", "success_rate",
+                                                                         "collision_rate", "no_merge_rate"])
+
+
 def write_csv(df: pd.DataFrame, path: str | os.PathLike) -> Path:
     """Atomically write a DataFrame as CSV."""
     return atomic_write(path, lambda tmp: df.to_csv(tmp, index=False))

@@ -11,8 +11,8 @@ across sittings (more seeds, more steps). It writes, small enough to commit:
 - ``figures/learnability_evals.csv``: method, variant, seed, env steps and the outcome rates and speed
   of each in-training evaluation;
 - ``figures/learnability_train.csv``: the training episodes' outcomes binned by env steps;
-- ``figures/fig_learnability.png``: held-out success and no-merge rates against env steps per
-  (method, variant), mean over seeds with min-max bands, and the training episodes' no-merge share.
+- ``figures/fig_learnability.png``: held-out success, collision and no-merge rates against env
+  steps per (method, variant), mean over seeds with min-max bands.
 
 Usage (nice it; all runs at once so that every seed advances; rerun the same command to resume,
 ``--collect-only`` to summarise the runs as they stand)::
@@ -59,11 +59,13 @@ def _label(job: dict[str, Any]) -> str:
 
 def collect(runs: dict[tuple[str, str, int], Path], bin_steps: int) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(evaluation rows, binned training-episode rows) of the study's runs, keyed (method, variant, seed)."""
+    from darom.training import load_evals
+
     evals, train = [], []
     for (method, variant, seed), run in sorted(runs.items()):
         tags = {"method": method, "variant": variant, "seed": seed}
         if (run / "evals.csv").exists():
-            evals.append(pd.read_csv(run / "evals.csv").assign(**tags))
+            evals.append(load_evals(run).assign(**tags))
         curves = run / "curves.csv"
         if not curves.exists():  # a run still training (or interrupted): its newest checkpoint's curves
             from darom._sac import latest_checkpoint
@@ -84,34 +86,13 @@ def collect(runs: dict[tuple[str, str, int], Path], bin_steps: int) -> tuple[pd.
     return ev, tr
 
 
-def figure(evals: pd.DataFrame, train: pd.DataFrame, path: Path) -> None:
-    """Held-out success / no-merge against env steps per (method, variant) (mean, min-max band over seeds)."""
-    import matplotlib
+def figure(evals: pd.DataFrame, path: Path) -> None:
+    """Held-out success / collision / no-merge against env steps per (method, variant), bands over seeds."""
+    from darom.plots import fig_heldout_curves
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6), sharex=True)
-    panels = [(evals, "success_rate", "held-out success rate (%)"),
-              (evals, "no_merge_rate", "held-out no-merge rate (%)"),
-              (train, "no_merge", "training episodes ending in no-merge (%)")]
-    for ax, (df, col, label) in zip(axes, panels):
-        for i, ((method, variant), g) in enumerate(df.groupby(["method", "variant"], sort=False) if len(df) else []):
-            stats = g.groupby("env_steps")[col].agg(["mean", "min", "max", "count"])
-            n = int(g["seed"].nunique())
-            ax.plot(stats.index / 1000, stats["mean"], color=f"C{i}", marker="o", ms=3,
-                    label=f"{method}, {variant} ({n} seeds)")
-            ax.fill_between(stats.index / 1000, stats["min"], stats["max"], color=f"C{i}", alpha=0.15, lw=0)
-        ax.set_xlabel("env steps (thousands)")
-        ax.set_ylabel(label)
-        ax.set_ylim(-3, 103)
-    axes[0].legend(title="method, MDP (Hard)", fontsize="small")
-    fig.suptitle(f"Learning curves on Hard (held-out: {EVAL_EPISODES} fixed episodes under the paper's "
-                 "rules; bands: min-max over seeds)", fontsize="medium")
-    fig.tight_layout()
-    from darom.plots import save_figure
-
-    save_figure(fig, [path])
+    labelled = evals.assign(label=evals["method"] + ", " + evals["variant"]) if len(evals) else evals
+    fig_heldout_curves(labelled, [path], title=f"Learning curves on Hard: {EVAL_EPISODES} fixed held-out "
+                       "episodes per evaluation, under the paper's rules (band: min to max over training seeds)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -163,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     figures = Path(args.figures)
     atomic_write(figures / "learnability_evals.csv", lambda tmp: evals.to_csv(tmp, index=False))
     atomic_write(figures / "learnability_train.csv", lambda tmp: train.to_csv(tmp, index=False))
-    figure(evals, train, figures / "fig_learnability.png")
+    figure(evals, figures / "fig_learnability.png")
     print(f"[learnability] {len(evals)} evaluations of {len(runs)} runs -> {figures}/learnability_*.csv, "
           f"fig_learnability.png")
     return 0

@@ -70,3 +70,25 @@ def test_summaries_frame_records_the_preset_and_each_rows_budget():
     assert df["preset"].tolist() == ["quick"] * 3
     assert math.isnan(df["timesteps"][0]) and df["timesteps"][1:].tolist() == [steps["hard"], steps["easy"]]
     assert "preset" not in summaries_frame([_summary("mpc", "MPC", "hard", 80.0)]).columns
+
+
+def test_heldout_curves_plot_the_mean_over_seeds_with_a_min_max_band(tmp_path, monkeypatch):
+    import darom.plots as plots
+
+    captured = {}
+    monkeypatch.setattr(plots, "save_figure", lambda fig, paths: captured.setdefault("fig", fig) and [])
+    evals = pd.DataFrame({"label": ["A"] * 4 + ["B"] * 2, "seed": [0, 0, 1, 1, 0, 0],
+                          "env_steps": [5000, 10000, 5000, 10000, 5000, 10000],
+                          "success_rate": [0.0, 20.0, 10.0, 60.0, 50.0, 50.0],
+                          "collision_rate": [100.0, 80.0, 90.0, 40.0, 50.0, 50.0],
+                          "no_merge_rate": [0.0] * 6})
+    plots.fig_heldout_curves(evals, [tmp_path / "x.png"])
+    ax = captured["fig"].axes[0]
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    assert set(lines) == {"A (2 seeds)", "B (1 seed)"}
+    assert lines["A (2 seeds)"].get_xdata().tolist() == [5.0, 10.0]  # thousands of steps
+    assert lines["A (2 seeds)"].get_ydata().tolist() == [5.0, 40.0]  # mean over the two seeds
+    band = ax.collections[0].get_paths()[0].vertices[:, 1]
+    assert band.min() == 0.0 and band.max() == 60.0  # min to max over seeds; one seed draws no band
+    assert len(ax.collections) == 1
+    assert "steps" in ax.get_xlabel() and "%" in ax.get_ylabel()

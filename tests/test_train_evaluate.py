@@ -290,6 +290,11 @@ def test_in_training_evaluation_keeps_the_best_model(runs):
     assert evals["env_steps"].tolist() == [150, 300]
     assert (run_dir / "best_model.zip").exists()
     assert 0.0 <= evals["success_rate"].max() <= 100.0
+    from darom.training import load_evals
+
+    pd.testing.assert_frame_equal(load_evals(run_dir), evals)
+    plain = train("darom-mlp", "easy", seed=5, preset="smoke", out=runs, progress_bar=False)
+    assert len(load_evals(plain)) == 0 and "success_rate" in load_evals(plain).columns  # eval_episodes 0
 
 
 def test_train_env_reaches_the_training_env_only(tmp_path):
