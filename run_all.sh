@@ -84,7 +84,7 @@ run_nb() {  # run_nb NOTEBOOK [papermill -p args...]: skipped when its stamp say
   echo "$want" > "$stamp"
 }
 
-run_nb 00_formulation -p PRESET "$preset"
+run_nb 00_formulation -p PRESET "$preset" -p JOBS "$jobs"
 run_nb 01_environment
 # every table's training runs and evaluations in one grid (cached: the notebooks below reuse them);
 # a DAROM_NOTEBOOKS run does it only when it names "grid"

@@ -33,8 +33,10 @@ import pandas as pd
 
 from darom.utils import atomic_write_text, config_hash
 
-TOY_BUDGETS: dict[str, int] = {"smoke": 300, "quick": 20_000, "paper": 40_000}  # SAC steps per (view, seed)
-TOY_SEEDS: dict[str, tuple[int, ...]] = {"smoke": (0,), "quick": (0, 1, 2), "paper": (0, 1, 2, 3, 4)}
+# SAC steps per (view, seed) and training seeds, for every preset of darom.presets (laptop: as quick)
+TOY_BUDGETS: dict[str, int] = {"smoke": 300, "quick": 20_000, "laptop": 20_000, "paper": 40_000}
+TOY_SEEDS: dict[str, tuple[int, ...]] = {"smoke": (0,), "quick": (0, 1, 2), "laptop": (0, 1, 2),
+                                         "paper": (0, 1, 2, 3, 4)}
 TOY_VIEWS: tuple[str, ...] = ("delayed_only", "full")
 TOY_MAX_DELAY: int = 10  # Ω_max in steps of Pendulum's Δt = 0.05 s (0.5 s)
 TOY_PROFILE: str = "triangular"  # E[d] = 5 steps, E[ω] = 3.97 steps (0.2 s)
@@ -102,9 +104,17 @@ def train_delayed_pendulum(view: str, timesteps: int = 15_000, max_delay: int = 
             "eval_return": float(np.mean(returns))}
 
 
+def _train_and_cache(cfg: dict, stem: Path) -> None:
+    """Train one toy run and write its curve (``.csv``) and then its summary (``.json``), each atomically."""
+    result = train_delayed_pendulum(cfg["view"], cfg["timesteps"], cfg["max_delay"], cfg["seed"],
+                                    cfg["eval_episodes"], cfg["profile"])
+    atomic_write_text(stem.with_suffix(".csv"), result["curve"].to_csv(index=False))
+    atomic_write_text(stem.with_suffix(".json"), json.dumps({**cfg, "eval_return": result["eval_return"]}, indent=2))
+
+
 def run_toy_experiment(out: str | os.PathLike, timesteps: int, seeds: Sequence[int] = (0, 1, 2),
                        views: Sequence[str] = TOY_VIEWS, max_delay: int = TOY_MAX_DELAY,
-                       profile: str = TOY_PROFILE, eval_episodes: int = 10) -> pd.DataFrame:
+                       profile: str = TOY_PROFILE, eval_episodes: int = 10, jobs: int = 1) -> pd.DataFrame:
     """Every (view, seed) run of the toy task, each cached in ``out`` (resumable).
 
     :param out: cache directory; one ``<view>_s<seed>_<hash>.csv`` (+ ``.json``) per run
@@ -114,24 +124,34 @@ def run_toy_experiment(out: str | os.PathLike, timesteps: int, seeds: Sequence[i
     :param max_delay: Ω_max (steps of 0.05 s)
     :param profile: delay profile name
     :param eval_episodes: deterministic evaluation episodes per run
+    :param jobs: runs trained at a time (worker processes when > 1; each run is seeded on its own,
+        so the results do not depend on it)
     :return: long DataFrame (view, seed, env_steps, episode_return, eval_return)
     """
     out = Path(out)
-    frames = []
-    for seed in seeds:  # seed-major: a partial run already compares the views
+    runs = []  # seed-major: a partial run already compares the views
+    for seed in seeds:
         for view in views:
             cfg = {"view": view, "seed": int(seed), "timesteps": int(timesteps), "max_delay": int(max_delay),
                    "profile": profile, "eval_episodes": int(eval_episodes)}
-            stem = out / f"{view}_s{seed}_{config_hash(cfg)}"
-            csv, meta = stem.with_suffix(".csv"), stem.with_suffix(".json")
-            if not (csv.exists() and meta.exists()):
-                result = train_delayed_pendulum(view, timesteps, max_delay, int(seed), eval_episodes, profile)
-                atomic_write_text(csv, result["curve"].to_csv(index=False))
-                atomic_write_text(meta, json.dumps({**cfg, "eval_return": result["eval_return"]}, indent=2))
-            curve = pd.read_csv(csv)
-            curve["view"], curve["seed"] = view, int(seed)
-            curve["eval_return"] = json.loads(meta.read_text())["eval_return"]
-            frames.append(curve)
+            runs.append((cfg, out / f"{view}_s{seed}_{config_hash(cfg)}"))
+    missing = [(cfg, stem) for cfg, stem in runs
+               if not (stem.with_suffix(".csv").exists() and stem.with_suffix(".json").exists())]
+    if jobs > 1 and len(missing) > 1:
+        from darom.workers import worker_pool
+
+        with worker_pool(min(int(jobs), len(missing))) as pool:
+            for future in [pool.submit(_train_and_cache, cfg, stem) for cfg, stem in missing]:
+                future.result()
+    else:
+        for cfg, stem in missing:
+            _train_and_cache(cfg, stem)
+    frames = []
+    for cfg, stem in runs:
+        curve = pd.read_csv(stem.with_suffix(".csv"))
+        curve["view"], curve["seed"] = cfg["view"], cfg["seed"]
+        curve["eval_return"] = json.loads(stem.with_suffix(".json").read_text())["eval_return"]
+        frames.append(curve)
     return pd.concat(frames, ignore_index=True)[["view", "seed", "env_steps", "episode_return", "eval_return"]]
 
 
@@ -175,10 +195,13 @@ def main(argv: Iterable[str] | None = None) -> None:
     p.add_argument("--profile", default=TOY_PROFILE)
     p.add_argument("--out", default="runs/toy")
     p.add_argument("--figures", default="figures")
+    p.add_argument("--jobs", type=int, default=1, help="runs trained at a time (worker processes)")
     args = p.parse_args(None if argv is None else list(argv))
+    if args.jobs < 1:
+        p.error(f"--jobs must be >= 1, got {args.jobs}")
     seeds = args.seeds or TOY_SEEDS[args.preset]
     runs = run_toy_experiment(args.out, args.timesteps or TOY_BUDGETS[args.preset], seeds,
-                              max_delay=args.max_delay, profile=args.profile)
+                              max_delay=args.max_delay, profile=args.profile, jobs=args.jobs)
     bands = curve_bands(runs)
     figures = Path(args.figures)
     atomic_write_text(figures / "toy_pendulum_curves.csv", bands.to_csv(index=False, float_format="%.2f"))
