@@ -11,6 +11,8 @@ across sittings (more seeds, more steps). It writes, small enough to commit:
 - ``figures/learnability_evals.csv``: method, variant, seed, env steps and the outcome rates and speed
   of each in-training evaluation;
 - ``figures/learnability_train.csv``: the training episodes' outcomes binned by env steps;
+- ``figures/learnability_summary.csv``: held-out success per method and env steps, mean / min / max
+  over seeds (and the seed count), mean collision and no-merge rates;
 - ``figures/fig_learnability.png``: held-out success, collision and no-merge rates against env
   steps per (method, variant), mean over seeds with min-max bands.
 
@@ -86,6 +88,17 @@ def collect(runs: dict[tuple[str, str, int], Path], bin_steps: int) -> tuple[pd.
     return ev, tr
 
 
+def summary(evals: pd.DataFrame) -> pd.DataFrame:
+    """Held-out success per (method, variant) and env steps: mean, min and max over seeds, seeds counted."""
+    if not len(evals):
+        return pd.DataFrame()
+    g = evals.groupby(["method", "variant", "env_steps"])
+    out = g["success_rate"].agg(success_mean="mean", success_min="min", success_max="max", seeds="count")
+    out["collision_mean"] = g["collision_rate"].mean()
+    out["no_merge_mean"] = g["no_merge_rate"].mean()
+    return out.reset_index()
+
+
 def figure(evals: pd.DataFrame, path: Path) -> None:
     """Held-out success / collision / no-merge against env steps per (method, variant), bands over seeds."""
     from darom.plots import fig_heldout_curves
@@ -144,6 +157,8 @@ def main(argv: list[str] | None = None) -> int:
     figures = Path(args.figures)
     atomic_write(figures / "learnability_evals.csv", lambda tmp: evals.to_csv(tmp, index=False))
     atomic_write(figures / "learnability_train.csv", lambda tmp: train.to_csv(tmp, index=False))
+    table = summary(evals)
+    atomic_write(figures / "learnability_summary.csv", lambda tmp: table.to_csv(tmp, index=False, float_format="%.1f"))
     figure(evals, figures / "fig_learnability.png")
     print(f"[learnability] {len(evals)} evaluations of {len(runs)} runs -> {figures}/learnability_*.csv, "
           f"fig_learnability.png")
