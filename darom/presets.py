@@ -28,12 +28,12 @@ times (the paper's "repeated 3 times", which says nothing about training
 variance). With a single training seed both are the paper's protocol.
 
 Budgets of ``quick`` and ``laptop`` (issue 11; ``docs/learnability.md`` has the curves they are
-read from). Every claim is checked on Hard, so Hard gets the steps: ``quick`` spends what its
-2-hour limit on 2 cores allows, 30,000 env steps for every Hard row (the learning-curve study's
-horizon: held-out success still rising there, so more steps would buy more, not waste them),
-and only 5,000 on Easy and Medium (the main table's other columns; no claim). Its Hard runs are
-evaluated on 10 fixed held-out episodes every 5,000 steps, so each Hard row has a learning curve
-and the study's seed-0 runs are the quick run's own. ``laptop`` runs every table with 3 training
+read from and the per-run costs). Every claim is checked on Hard, so Hard gets the steps. The
+curves were still rising at the study's 30,000 steps, so ``quick`` spends what its 2-hour limit on
+2 cores allows: 25,000 env steps for every Hard row (30,000 did not fit: the per-run costs
+measured in a 30,000-step run are in docs/learnability.md), 5,000 on Easy and Medium (the main
+table's other columns; no claim). Its runs are evaluated on 10 fixed held-out episodes every
+5,000 steps, so each Hard row has a learning curve. ``laptop`` runs every table with 3 training
 seeds, 40,000 steps on Hard and 10,000 on Easy and Medium.
 
 Two keys concern speed, not results: ``sac.trainer`` ("fast", the default:
@@ -70,7 +70,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     "quick": {
         # Hard carries every claim: it gets the steps a 2-hour run allows (see the docstring)
-        "timesteps": {"easy": 5_000, "medium": 5_000, "hard": 30_000},
+        "timesteps": {"easy": 5_000, "medium": 5_000, "hard": 25_000},
         "timesteps_by_method": {},
         "sac": {"learning_rate": 3e-4, "batch_size": 128, "buffer_size": 100_000,
                 "learning_starts": 1_000, "train_freq": 1, "gradient_steps": 1,
