@@ -11,8 +11,8 @@ across sittings (more seeds, more steps). It writes, small enough to commit:
 - ``figures/learnability_evals.csv``: method, variant, seed, env steps and the outcome rates and speed
   of each in-training evaluation;
 - ``figures/learnability_train.csv``: the training episodes' outcomes binned by env steps;
-- ``figures/learnability_summary.csv``: held-out success per method and env steps, mean / min / max
-  over seeds (and the seed count), mean collision and no-merge rates;
+- ``figures/learnability_summary.csv`` (and ``.md``, a pivot of the success): held-out success per
+  method and env steps, mean / min / max over seeds (and the seed count), mean collision and no-merge rates;
 - ``figures/fig_learnability.png``: held-out success, collision and no-merge rates against env
   steps per (method, variant), mean over seeds with min-max bands.
 
@@ -99,13 +99,34 @@ def summary(evals: pd.DataFrame) -> pd.DataFrame:
     return out.reset_index()
 
 
+def summary_markdown(table: pd.DataFrame) -> str:
+    """Held-out success % per method (rows) and thousand env steps (columns): "mean (min–max, n seeds)"."""
+    if not len(table):
+        return "No held-out evaluations yet.\n"
+    cells = table.assign(cell=[f"{m:.0f} ({lo:.0f}–{hi:.0f}, {n})" for m, lo, hi, n in
+                               zip(table["success_mean"], table["success_min"], table["success_max"], table["seeds"])],
+                         k=table["env_steps"] // 1000)
+    pivot = cells.pivot_table(index=["method", "variant"], columns="k", values="cell", aggfunc="first").fillna("–")
+    pivot.columns = [f"{k}k" for k in pivot.columns]
+    return ("Held-out success % (mean over training seeds (min–max, seeds evaluated)), by env steps; "
+            "written by `scripts/learnability_study.py`.\n\n" + pivot.reset_index().to_markdown(index=False) + "\n")
+
+
 def figure(evals: pd.DataFrame, path: Path) -> None:
     """Held-out success / collision / no-merge against env steps per (method, variant), bands over seeds."""
     from darom.plots import fig_heldout_curves
 
-    labelled = evals.assign(label=evals["method"] + ", " + evals["variant"]) if len(evals) else evals
-    fig_heldout_curves(labelled, [path], title=f"Learning curves on Hard: {EVAL_EPISODES} fixed held-out "
-                       "episodes per evaluation, under the paper's rules (band: min to max over training seeds)")
+    from darom.methods import get_method
+
+    def label(method: str, variant: str) -> str:
+        m = get_method(method)
+        return f"{m.label} ({'with' if m.safety else 'without'} SC), {variant}"
+
+    labelled = evals.assign(label=[label(m, v) for m, v in zip(evals["method"], evals["variant"])]) if len(evals) \
+        else evals
+    fig_heldout_curves(labelled, [path], title=f"Learning curves on Hard: {EVAL_EPISODES} fixed held-out episodes "
+                       "per evaluation, under the paper's rules (SC: the safety controller)\nline: mean over the "
+                       "seeds evaluated at that step; band: min to max over them")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -159,6 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write(figures / "learnability_train.csv", lambda tmp: train.to_csv(tmp, index=False))
     table = summary(evals)
     atomic_write(figures / "learnability_summary.csv", lambda tmp: table.to_csv(tmp, index=False, float_format="%.1f"))
+    atomic_write(figures / "learnability_summary.md", lambda tmp: Path(tmp).write_text(summary_markdown(table)))
     figure(evals, figures / "fig_learnability.png")
     print(f"[learnability] {len(evals)} evaluations of {len(runs)} runs -> {figures}/learnability_*.csv, "
           f"fig_learnability.png")
