@@ -137,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--methods", nargs="+", default=list(METHODS), help="learned methods (darom.methods)")
     p.add_argument("--variants", nargs="+", default=["paper"], choices=list(VARIANTS))
     p.add_argument("--jobs", type=int, default=9)
-    p.add_argument("--out", default=str(ROOT / "runs"), help="root of runs (run_all.sh's default: the quick run's Hard runs are the study's)")
+    p.add_argument("--out", default=str(ROOT / "runs"), help="root of runs (run_all.sh's default: with --steps equal to quick's Hard budget, "
+                        "the quick run's Hard runs are the study's)")
     p.add_argument("--figures", default=str(ROOT / "figures"))
     p.add_argument("--collect-only", action="store_true", help="only summarise the runs that exist")
     args = p.parse_args(argv)
