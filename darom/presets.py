@@ -29,11 +29,12 @@ variance). With a single training seed both are the paper's protocol.
 
 Budgets of ``quick`` and ``laptop`` (issue 11; ``docs/learnability.md`` has the curves they are
 read from and the per-run costs). Every claim is checked on Hard, so Hard gets the steps. The
-curves were still rising at the study's 30,000 steps, so ``quick`` spends what its 2-hour limit on
-2 cores allows: 25,000 env steps for every Hard row (30,000 did not fit: the per-run costs
-measured in a 30,000-step run are in docs/learnability.md), 5,000 on Easy and Medium (the main
-table's other columns; no claim). Its runs are evaluated on 10 fixed held-out episodes every
-5,000 steps, so each Hard row has a learning curve. ``laptop`` runs every table with 3 training
+curves had not saturated by the study's 30,000 steps (No Encoder level at about 30 % from 15,000 on,
+DAROM-GRU barely started), so ``quick`` spends what its 2-hour limit on 2 cores allows: 25,000
+env steps for every Hard row (30,000 did not fit: the per-run costs measured in a 30,000-step run
+are in docs/learnability.md), 5,000 on Easy and Medium (the main table's other columns; no claim).
+Its runs are evaluated on 10 fixed held-out episodes every 5,000 steps, so each Hard row has a
+learning curve. ``laptop`` runs every table with 3 training
 seeds, 40,000 steps on Hard and 10,000 on Easy and Medium.
 
 Two keys concern speed, not results: ``sac.trainer`` ("fast", the default:

@@ -4,7 +4,7 @@ Trains each method of ``--methods`` (default DAROM-GRU, No Encoder, Delayed Stat
 with the quick preset's SAC settings under each MDP variant of :data:`VARIANTS` (default the
 paper's), several training seeds each, with in-training evaluations on fixed held-out episodes
 under the paper's rules (the evaluation env never sees ``train_env``).
-Runs are ordinary cached training runs (``runs/learnability/...``): a rerun skips the
+Runs are ordinary cached training runs (under ``--out``, default ``runs/``): a rerun skips the
 finished ones and resumes an interrupted one from its checkpoint, so the study can grow
 across sittings (more seeds, more steps). It writes, small enough to commit:
 
@@ -19,7 +19,7 @@ across sittings (more seeds, more steps). It writes, small enough to commit:
 Usage (nice it; all runs at once so that every seed advances; rerun the same command to resume,
 ``--collect-only`` to summarise the runs as they stand)::
 
-    nice -n 15 python scripts/learnability_study.py --steps 40000 --eval-freq 5000 --seeds 0 1 2 --jobs 9
+    nice -n 15 python scripts/learnability_study.py --steps 30000 --eval-freq 5000 --seeds 0 1 2 --jobs 9
 """
 from __future__ import annotations
 
@@ -66,8 +66,9 @@ def collect(runs: dict[tuple[str, str, int], Path], bin_steps: int) -> tuple[pd.
     evals, train = [], []
     for (method, variant, seed), run in sorted(runs.items()):
         tags = {"method": method, "variant": variant, "seed": seed}
-        if (run / "evals.csv").exists():
-            evals.append(load_evals(run).assign(**tags))
+        run_evals = load_evals(run)
+        if len(run_evals):
+            evals.append(run_evals.assign(**tags))
         curves = run / "curves.csv"
         if not curves.exists():  # a run still training (or interrupted): its newest checkpoint's curves
             from darom._sac import latest_checkpoint
@@ -114,9 +115,8 @@ def summary_markdown(table: pd.DataFrame) -> str:
 
 def figure(evals: pd.DataFrame, path: Path) -> None:
     """Held-out success / collision / no-merge against env steps per (method, variant), bands over seeds."""
-    from darom.plots import fig_heldout_curves
-
     from darom.methods import get_method
+    from darom.plots import fig_heldout_curves
 
     def label(method: str, variant: str) -> str:
         m = get_method(method)
@@ -137,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--methods", nargs="+", default=list(METHODS), help="learned methods (darom.methods)")
     p.add_argument("--variants", nargs="+", default=["paper"], choices=list(VARIANTS))
     p.add_argument("--jobs", type=int, default=9)
-    p.add_argument("--out", default=str(ROOT / "runs"), help="root of runs (run_all.sh's default: with --steps equal to quick's Hard budget, "
+    p.add_argument("--out", default=str(ROOT / "runs"),
+                   help="root of runs (run_all.sh's default: with --steps equal to quick's Hard budget, "
                         "the quick run's Hard runs are the study's)")
     p.add_argument("--figures", default=str(ROOT / "figures"))
     p.add_argument("--collect-only", action="store_true", help="only summarise the runs that exist")
