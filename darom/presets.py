@@ -34,8 +34,8 @@ DAROM-GRU barely started), so ``quick`` spends what its 2-hour limit on 2 cores 
 env steps for every Hard row (30,000 did not fit: the per-run costs measured in a 30,000-step run
 are in docs/learnability.md), 5,000 on Easy and Medium (the main table's other columns; no claim).
 Its runs are evaluated on 10 fixed held-out episodes every 5,000 steps, so each Hard row has a
-learning curve. ``laptop`` runs every table with 3 training
-seeds, 40,000 steps on Hard and 10,000 on Easy and Medium.
+learning curve. ``laptop`` runs every table with 3 training seeds, 40,000 steps on Hard and
+10,000 on Easy and Medium.
 
 Two keys concern speed, not results: ``sac.trainer`` ("fast", the default:
 :class:`darom.fast_sac.FastSAC`, SB3's math in a faster ``train()``; "sb3":
