@@ -30,9 +30,10 @@ variance). With a single training seed both are the paper's protocol.
 Budgets of ``quick`` and ``laptop`` (issue 11; ``docs/learnability.md`` has the curves they are
 read from and the per-run costs). Every claim is checked on Hard, so Hard gets the steps. The
 curves had not saturated by the study's 30,000 steps (No Encoder level at about 30 % from 15,000 on,
-DAROM-GRU barely started), so ``quick`` spends what its 2-hour limit on 2 cores allows: 25,000
-env steps for every Hard row (30,000 did not fit: the per-run costs measured in a 30,000-step run
-are in docs/learnability.md), 5,000 on Easy and Medium (the main table's other columns; no claim).
+DAROM-GRU barely started), so ``quick`` spends what its 2-hour limit on 2 cores allows: 10,000
+env steps for every Hard row, the same for every row so that the rows compare (25,000 did not fit:
+seven of the ten Hard rows run a GRU at 9-13 env steps/s; the per-run costs are in
+docs/learnability.md), 5,000 on Easy and Medium (the main table's other columns; no claim).
 Its runs are evaluated on 10 fixed held-out episodes every 5,000 steps, so each Hard row has a
 learning curve. ``laptop`` runs every table with 3 training seeds, 40,000 steps on Hard and
 10,000 on Easy and Medium.
@@ -71,7 +72,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     "quick": {
         # Hard carries every claim: it gets the steps a 2-hour run allows (see the docstring)
-        "timesteps": {"easy": 5_000, "medium": 5_000, "hard": 25_000},
+        "timesteps": {"easy": 5_000, "medium": 5_000, "hard": 10_000},
         "timesteps_by_method": {},
         "sac": {"learning_rate": 3e-4, "batch_size": 128, "buffer_size": 100_000,
                 "learning_starts": 1_000, "train_freq": 1, "gradient_steps": 1,
