@@ -63,6 +63,11 @@ def _budget(df: pd.DataFrame) -> str:
     return f"SAC steps per agent: {', '.join(parts)} (at most {100 * most / PAPER_STEPS:.2g} % of the paper's 7M)"
 
 
+def _sentence(text: str) -> str:
+    """``text`` with its first letter upper-case and the rest as it is (``str.capitalize`` lowers "SAC")."""
+    return text[:1].upper() + text[1:]
+
+
 def _command(preset: str, notebook: str) -> str:
     return f"`./run_all.sh --preset {preset}`, notebook `{notebook}`"
 
@@ -144,7 +149,7 @@ def paper_gap_block(figures: Path, preset: str) -> str:
                  + f": {ours[i]:.1f} vs {paper[i]:.1f}" for i in gap.index[:3] if gap[i] > 0]
         out += [f"- **{caption}** (from {_command(preset, notebook)}): the paper's success rate lies inside our "
                 f"interval in {int(inside.sum())} of {len(both)} rows; largest gaps (ours vs paper, %): "
-                f"{'; '.join(worst) or 'none'}. {_budget(df).capitalize()}."]
+                f"{'; '.join(worst) or 'none'}. {_sentence(_budget(df))}."]
     out += ["", "| Table | Row | success % (ours / paper) | collision % | return |", "|---|---|---|---|---|"]
     for name, (kind, _, _) in TABLES.items():
         path = figures / f"{name}.csv"

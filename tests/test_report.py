@@ -43,6 +43,8 @@ def test_a_changed_table_changes_the_readme_and_only_between_markers(copy):
     after = (copy / "README.md").read_text()
     assert "42.12 ±" in after and "42.12 ±" not in before
     assert "| main | DAROM-GRU, Hard | 42.1 / 99.8 |" in after  # the paper-gap block follows too
+    gap = after.split("<!-- paper-gap:start -->")[1].split("<!-- paper-gap:end -->")[0]
+    assert ". SAC steps per agent: Easy " in gap and "the paper's 7M)" in gap  # a sentence, names kept
     outside = lambda t: t.split("<!-- results:start -->")[0] + t.split("<!-- paper-gap:end -->")[1]  # noqa: E731
     assert outside(after) == outside(before)
     assert _update(copy) is False  # and a second run is a no-op
