@@ -31,7 +31,14 @@ equal batch it gives the same losses and parameters up to float32 rounding
 - **no host sync per gradient step**: losses and the entropy coefficient stay
   on the device and are read back once per ``train()`` call, as one tensor;
 - **fused Adam** (``fused=True`` where torch supports it for the device): one
-  kernel per parameter instead of a Python loop of element-wise ops.
+  kernel per parameter instead of a Python loop of element-wise ops;
+- ``torch.compile`` (option ``compile``, off by default) of the networks whose
+  shapes never change: the actor's and critics' MLPs and the encoders'
+  observation and fusion streams (the GRU's zero-skipping loop and the
+  Transformer's masking depend on the data, so they stay eager). On the
+  2-core CPU it gained nothing: 0.88-1.05x of the fast trainer without it
+  (``python -m darom bench train --steps 90 --ablate``, under load), 0.93-1.0x
+  in a direct timing of ``train()`` (``docs/measurements/compile_train_step.py``); on a GPU it is unmeasured.
 
 The encoders' own kernels (zero-skipping GRU, ego-query attention) live in
 :mod:`darom.encoders`.
@@ -163,6 +170,7 @@ FAST_OPTIONS: dict[str, bool | None] = {
     "fused_adam": True,  # Adam(fused=True)
     "foreach_polyak": True,  # one _foreach Polyak update (off: SB3's polyak_update loop)
     "one_sync": True,  # losses read back once per train() call (off: .item() per gradient step, as SB3)
+    "compile": False,  # torch.compile of the fixed-shape networks (measured slower on the CPU: off)
 }
 
 
@@ -192,6 +200,20 @@ class FastSAC(SAC):
     def _setup_model(self) -> None:
         super()._setup_model()
         self._fuse_optimizers()
+        if self._option("compile"):
+            self._compile()
+
+    def _compile(self) -> None:
+        """``torch.compile`` every fixed-shape network in place (``nn.Module.compile``): the
+        actor's latent MLP and heads, each Q network, and an encoder's ``obs_net`` and ``fusion``."""
+        modules = [m for m in (self.actor.latent_pi, self.actor.mu, self.actor.log_std) if isinstance(m, nn.Module)]
+        for critic in (self.critic, self.critic_target):
+            modules += list(critic.q_networks)
+        for policy in (self.actor, self.critic, self.critic_target):
+            modules += [getattr(policy.features_extractor, name) for name in ("obs_net", "fusion")
+                        if isinstance(getattr(policy.features_extractor, name, None), nn.Module)]
+        for module in dict.fromkeys(modules):  # a shared extractor once
+            module.compile(dynamic=False)
 
     def _option(self, name: str) -> bool:
         """Whether an idea of :data:`FAST_OPTIONS` is on (``None``: on a GPU only)."""

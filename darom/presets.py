@@ -35,9 +35,12 @@ env steps for every Hard row, the same for every row so that the rows compare (2
 seven of the ten Hard rows run a GRU at 9-13 env steps/s; the per-run costs are in
 docs/learnability.md), 5,000 on Easy and Medium (the main table's other columns; no claim).
 Its runs are evaluated on 10 fixed held-out episodes every 5,000 steps, so each Hard row has a
-learning curve. ``laptop`` runs every table with 3 training seeds, 20,000 steps on Hard and
-5,000 on Easy and Medium: from the per-run costs (a GRU row about 30 core-minutes per 20,000 Hard
-steps) that is about 9 hours on 2 cores, one night (an estimate; 40,000 would be about 15 hours).
+learning curve. ``laptop`` runs every table with 3 training seeds, 30,000 steps on Hard (the
+study's length, so the study's 3-seed runs of DAROM-GRU, No Encoder and Delayed State Only are its
+runs: a finished run is reused by a config that differs only in the preset's name,
+:func:`darom.training.equivalent_run`) and 5,000 on Easy and Medium (quick's seed-0 runs are its
+seed 0). From the per-run costs of the quick run that is about 9 hours on 2 cores from nothing, about
+6-7 hours where the study's and quick's runs exist (an estimate).
 
 Two keys concern speed, not results: ``sac.trainer`` ("fast", the default:
 :class:`darom.fast_sac.FastSAC`, SB3's math in a faster ``train()``; "sb3":
@@ -109,9 +112,9 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 # Every table with 3 training seeds and >= 100 evaluation episodes per row (3 x 34), resumable (runs and
 # evaluations are cached, checkpoints every 5k steps), meant to finish in one night on 2 cores. Its SAC
-# settings and in-training evaluations are quick's; not yet run end to end (README, presets table).
+# settings and in-training evaluations are quick's, so equal runs are shared (README, presets table).
 PRESETS["laptop"] = {**copy.deepcopy(PRESETS["quick"]),
-                     "timesteps": {"easy": 5_000, "medium": 5_000, "hard": 20_000},
+                     "timesteps": {"easy": 5_000, "medium": 5_000, "hard": 30_000},
                      "train_seeds": [0, 1, 2], "table_episodes": 34, "table_protocol": "training_seeds"}
 PROTOCOLS = ("training_seeds", "paper")
 

@@ -18,6 +18,13 @@ A run is a pure function of its resolved config. Its directory
 - ``failed.json``: the error of a run that raised; a rerun of a failed run
   discards its partial files and trains it again from scratch.
 
+The preset's *name* is part of the config (and so of the hash) but changes
+nothing in training: a run whose config differs from a finished one only in
+``preset`` (``laptop`` and ``quick`` share every SAC and evaluation setting,
+so a laptop run can equal a quick or study run) is not trained again; its
+files are linked from the finished one (:func:`equivalent_run`) and
+``done.json`` names the source (``"reused_from"``).
+
 The whole config (every ``sac.*`` and ``env.*`` key, the delay profile, Ω_max,
 the output folder, the device) is checked before the run directory is
 created, so bad input never leaves a half run behind. A run killed (even
@@ -91,6 +98,47 @@ def run_dir_for(config: dict[str, Any], out: str | os.PathLike | None = None) ->
     return base / config["method"]["name"] / config["difficulty"] / f"s{config['seed']}-{config_hash(config)}"
 
 
+def equivalent_run(config: dict[str, Any], out: str | os.PathLike | None = None) -> Path | None:
+    """A finished run whose config equals ``config`` in everything but the preset's name, or None.
+
+    :param config: a resolved config (:func:`resolve_config`)
+    :param out: root folder of runs
+    """
+    want = {k: v for k, v in config.items() if k != "preset"}
+    folder = run_dir_for(config, out).parent
+    for other in sorted(folder.glob(f"s{config['seed']}-*")) if folder.is_dir() else []:
+        try:
+            theirs = json.loads((other / "config.json").read_text())
+        except (OSError, ValueError):
+            continue
+        if is_done(other) and {k: v for k, v in theirs.items() if k != "preset"} == want:
+            return other
+    return None
+
+
+def _reuse(source: Path, run_dir: Path, config: dict[str, Any]) -> None:
+    """Give ``run_dir`` the files of the equivalent finished run ``source`` (hard links where the
+    file system allows, else copies; its checkpoints are not needed), its own config, and a
+    ``done.json`` naming the source, written last."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(run_dir / "config.json", config)
+    for path in sorted(source.rglob("*")):
+        rel = path.relative_to(source)
+        if rel.parts[0] in ("checkpoint", "config.json", "done.json") or path.is_dir():
+            continue
+        target = run_dir / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = target.with_name(target.name + ".tmp")
+        tmp.unlink(missing_ok=True)
+        try:
+            os.link(path, tmp)
+        except OSError:
+            shutil.copy2(path, tmp)
+        os.replace(tmp, target)
+    done = json.loads((source / "done.json").read_text())
+    atomic_write_json(run_dir / "done.json", {**done, "reused_from": str(source)})
+
+
 def is_done(run_dir: str | os.PathLike) -> bool:
     """Whether a run finished (its ``done.json`` exists)."""
     return (Path(run_dir) / "done.json").exists()
@@ -134,6 +182,7 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
     processes (see :func:`darom._sac.run_training`).
     :param progress_file: keep a :mod:`darom.progress` file (steps, steps/s, ETA) here
     """
+    from darom._sac import latest_checkpoint
     from darom.fast_sac import check_device
 
     config = resolve_config(method, difficulty, seed, preset, timesteps, delay_profile, max_delay, overrides)
@@ -144,6 +193,10 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
         return run_dir
     if is_failed(run_dir):
         _clear_failed(run_dir)
+    source = equivalent_run(config, out) if latest_checkpoint(run_dir) is None else None
+    if source is not None:
+        _reuse(source, run_dir, config)
+        return run_dir
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(run_dir / "config.json", config)
     from darom._sac import run_training

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The GPU figures of issue 10, as one prepared script for a machine with a CUDA GPU:
-#   1. python -m darom bench train --device cuda (stock vs fast SAC per encoder, batch 512 and 128);
+#   1. python -m darom bench train --device cuda --ablate (stock vs fast SAC per encoder, batch 512 and 128,
+#      and each idea of the fast trainer flipped alone, torch.compile included);
 #   2. a DAROM-GRU training of 50,000 env steps on Hard with the fast trainer on the GPU
 #      (batch 512, the paper preset's SAC settings), timed end to end.
 # Output: $OUT (default ./outputs/gpu_check) holds bench_train.json, train.json, nvidia-smi.txt.
@@ -14,7 +15,7 @@ mkdir -p "$out"
 cd "$root"
 export PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}" OMP_NUM_THREADS=1 MPLBACKEND=Agg
 nvidia-smi > "$out/nvidia-smi.txt" 2>&1 || true
-"$python" -m darom bench train --device cuda --steps "$steps" --json | tail -n 1 > "$out/bench_train.json"
+"$python" -m darom bench train --device cuda --steps "$steps" --ablate --json | tail -n 1 > "$out/bench_train.json"
 start=$(date +%s)
 "$python" -m darom train --method darom-gru --difficulty hard --seed 0 --preset paper --timesteps 50000 \
   --set eval_freq=0 --set checkpoint_freq=25000 --device cuda --no-progress --out "$out/runs" --json \

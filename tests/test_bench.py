@@ -49,6 +49,7 @@ def test_train_bench_reports_stock_and_fast_per_encoder_and_batch():
             assert 0 <= row["max_param_diff"] < 1e-4  # same math: float32 rounding only
             assert 0 <= row["max_param_rel_diff"] < 1e-2
             assert "fast_fused_adam_off_speedup" in row and "fast_critic_ensemble_on_speedup" in row
+            assert "fast_compile_on_speedup" in row  # torch.compile, off by default, timed on
     assert torch.get_num_threads() == threads  # restored after the one-thread measurement
 
 

@@ -86,7 +86,7 @@ def test_equal_over_several_steps_and_a_sparser_target_update():
     _assert_same_step(stock, fast, gradient_steps=3)
 
 
-@pytest.mark.parametrize("option", [o for o in FAST_OPTIONS if o != "critic_ensemble"])
+@pytest.mark.parametrize("option", [o for o in FAST_OPTIONS if FAST_OPTIONS[o]])
 def test_each_option_off_keeps_the_math(option):
     _assert_same_step(*_pair("gru", fast_options={option: False}))
 
@@ -100,6 +100,14 @@ def test_critic_ensemble_keeps_the_math(encoder):
     stock, fast = _pair(encoder, fast_options={"critic_ensemble": True}, policy_extra=sgd)
     assert fast._option("critic_ensemble") and not FastSAC._option(stock, "critic_ensemble")
     _assert_same_step(stock, fast, lr_slack=0.0)
+
+
+def test_compiled_networks_keep_the_math():
+    # torch.compile (off by default) of the actor's and critics' MLPs and the encoder's streams
+    stock, fast = _pair("mlp", fast_options={"compile": True})
+    compiled = [m for m in fast.policy.modules() if getattr(m, "_compiled_call_impl", None) is not None]
+    assert fast.actor.latent_pi in compiled and fast.critic.features_extractor.fusion in compiled
+    _assert_same_step(stock, fast)
 
 
 def test_a_wrong_update_is_caught():

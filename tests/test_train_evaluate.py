@@ -89,6 +89,30 @@ def test_asking_again_reuses_the_run(runs):
     assert other != first  # the seed is part of the run's name
 
 
+def test_a_run_equal_but_for_the_preset_name_is_reused_not_retrained(runs, monkeypatch):
+    import copy
+
+    from darom import presets, training
+
+    first = train("no-encoder", "easy", seed=7, preset="smoke", out=runs, progress_bar=False)
+    monkeypatch.setitem(presets.PRESETS, "smoke-copy", copy.deepcopy(presets.PRESETS["smoke"]))
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("an equivalent finished run must be reused, not trained again")
+
+    monkeypatch.setattr(_sac, "run_training", no_training)
+    again = train("no-encoder", "easy", seed=7, preset="smoke-copy", out=runs, progress_bar=False)
+    assert again != first and json.loads((again / "config.json").read_text())["preset"] == "smoke-copy"
+    assert json.loads((again / "done.json").read_text())["reused_from"] == str(first)
+    pd.testing.assert_frame_equal(pd.read_csv(again / "curves.csv"), pd.read_csv(first / "curves.csv"))
+    assert (again / "model.zip").read_bytes() == (first / "model.zip").read_bytes()
+    SAC.load(again / "model.zip")
+    # a real difference (a SAC setting, the budget) is a different run
+    for overrides in ({"sac.learning_rate": 1e-4}, {"timesteps": 400}):
+        other = resolve_config("no-encoder", "easy", 7, "smoke-copy", overrides=overrides)
+        assert training.equivalent_run(other, runs) is None
+
+
 def test_an_interrupted_run_resumes_from_its_checkpoint(runs, monkeypatch):
     original = _sac.save_checkpoint
 
