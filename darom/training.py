@@ -98,22 +98,26 @@ def run_dir_for(config: dict[str, Any], out: str | os.PathLike | None = None) ->
     return base / config["method"]["name"] / config["difficulty"] / f"s{config['seed']}-{config_hash(config)}"
 
 
-def equivalent_run(config: dict[str, Any], out: str | os.PathLike | None = None) -> Path | None:
-    """A finished run whose config equals ``config`` in everything but the preset's name, or None.
+def equivalent_run(config: dict[str, Any], out: str | os.PathLike | None = None,
+                   finished: bool = True) -> Path | None:
+    """A run whose config equals ``config`` in everything but the preset's name, or None.
 
     :param config: a resolved config (:func:`resolve_config`)
     :param out: root folder of runs
+    :param finished: only a finished one (else a finished one first, then any, e.g. one still training)
     """
     want = {k: v for k, v in config.items() if k != "preset"}
     folder = run_dir_for(config, out).parent
+    found = []
     for other in sorted(folder.glob(f"s{config['seed']}-*")) if folder.is_dir() else []:
         try:
             theirs = json.loads((other / "config.json").read_text())
         except (OSError, ValueError):
             continue
-        if is_done(other) and {k: v for k, v in theirs.items() if k != "preset"} == want:
-            return other
-    return None
+        if {k: v for k, v in theirs.items() if k != "preset"} == want:
+            found.append(other)
+    found.sort(key=lambda d: not is_done(d))
+    return next((d for d in found if is_done(d) or not finished), None)
 
 
 def _reuse(source: Path, run_dir: Path, config: dict[str, Any]) -> None:

@@ -1,9 +1,13 @@
 """The learning-curve study (issue 9 item 3, issue 11 item 1): how fast does SAC learn Hard?
 
-Trains each method of ``--methods`` (default DAROM-GRU, No Encoder, Delayed State Only) on Hard
-with the quick preset's SAC settings under each MDP variant of :data:`VARIANTS` (default the
-paper's), several training seeds each, with in-training evaluations on fixed held-out episodes
-under the paper's rules (the evaluation env never sees ``train_env``).
+Trains each method of ``--methods`` (default DAROM-GRU, No Encoder, Delayed State Only; any learned
+method of the Hard tables can be added) on Hard with the ``laptop`` preset (quick's SAC settings)
+under each MDP variant of :data:`VARIANTS` (default the paper's), several training seeds each, with
+in-training evaluations on fixed held-out episodes under the paper's rules (the evaluation env never
+sees ``train_env``). With the default ``--steps`` (30,000, laptop's Hard budget) and ``--eval-freq``,
+the study's paper-variant runs are the very runs ``./run_all.sh --preset laptop`` trains for Hard,
+and runs made earlier under the ``quick`` name with the same settings count as theirs
+(:func:`darom.training.equivalent_run`).
 Runs are ordinary cached training runs (under ``--out``, default ``runs/``): a rerun skips the
 finished ones and resumes an interrupted one from its checkpoint, so the study can grow
 across sittings (more seeds, more steps). It writes, small enough to commit:
@@ -20,6 +24,9 @@ Usage (nice it; all runs at once so that every seed advances; rerun the same com
 ``--collect-only`` to summarise the runs as they stand)::
 
     nice -n 15 python scripts/learnability_study.py --steps 30000 --eval-freq 5000 --seeds 0 1 2 --jobs 9
+
+``--methods X`` rewrites the ``figures/learnability_*`` files with X alone: finish with a
+``--collect-only`` over every method wanted in them.
 """
 from __future__ import annotations
 
@@ -40,6 +47,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
 }
 EVAL_EPISODES = 10
 METHODS = ("darom-gru", "no-encoder", "delayed-only")
+PRESET = "laptop"  # quick's SAC settings; the laptop preset's Hard runs are the study's
 
 
 def _overrides(variant: str, steps: int, eval_freq: int) -> dict[str, Any]:
@@ -50,7 +58,7 @@ def _overrides(variant: str, steps: int, eval_freq: int) -> dict[str, Any]:
 def _train(job: dict[str, Any]) -> str:
     from darom.training import train
 
-    return str(train(job["method"], "hard", job["seed"], preset="quick", out=job["out"],
+    return str(train(job["method"], "hard", job["seed"], preset=PRESET, out=job["out"],
                      overrides=_overrides(job["variant"], job["steps"], job["eval_freq"]), progress_bar=False,
                      progress_file=Path(job["out"]) / f"progress-{_label(job)}.json"))
 
@@ -131,15 +139,15 @@ def figure(evals: pd.DataFrame, path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--steps", type=int, default=40_000, help="env steps per run")
+    p.add_argument("--steps", type=int, default=30_000, help="env steps per run (default: laptop's Hard budget)")
     p.add_argument("--eval-freq", type=int, default=5_000, help="env steps between held-out evaluations")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--methods", nargs="+", default=list(METHODS), help="learned methods (darom.methods)")
     p.add_argument("--variants", nargs="+", default=["paper"], choices=list(VARIANTS))
     p.add_argument("--jobs", type=int, default=9)
     p.add_argument("--out", default=str(ROOT / "runs"),
-                   help="root of runs (run_all.sh's default: with --steps equal to quick's Hard budget, "
-                        "the quick run's Hard runs are the study's)")
+                   help="root of runs (run_all.sh's default: with --steps equal to laptop's Hard budget, "
+                        "the laptop run's Hard runs are the study's)")
     p.add_argument("--figures", default=str(ROOT / "figures"))
     p.add_argument("--collect-only", action="store_true", help="only summarise the runs that exist")
     args = p.parse_args(argv)
@@ -155,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
         except (KeyError, ValueError) as exc:
             print(f"error: --methods {m}: {exc}", file=sys.stderr)
             return 2
-    from darom.training import resolve_config, run_dir_for
+    from darom.training import equivalent_run, is_done, resolve_config, run_dir_for
     from darom.utils import atomic_write
 
     jobs = [{"method": m, "variant": v, "seed": s, "steps": args.steps, "eval_freq": args.eval_freq,
@@ -173,9 +181,13 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"[learnability] done {_label(j)}: {fut.result()}", flush=True)
                 except Exception as exc:  # one failed run is reported, the others go on
                     print(f"[learnability] FAILED {_label(j)}: {exc}", flush=True)
-    runs = {(j["method"], j["variant"], j["seed"]): run_dir_for(resolve_config(
-        j["method"], "hard", j["seed"], "quick", overrides=_overrides(j["variant"], j["steps"], j["eval_freq"])),
-        args.out) for j in jobs}
+    runs = {}
+    for j in jobs:  # the run itself, or one equal but for the preset's name (finished first, else training)
+        config = resolve_config(j["method"], "hard", j["seed"], PRESET,
+                                overrides=_overrides(j["variant"], j["steps"], j["eval_freq"]))
+        own = run_dir_for(config, args.out)
+        runs[(j["method"], j["variant"], j["seed"])] = (own if is_done(own) else None) or \
+            equivalent_run(config, args.out, finished=False) or own
     evals, train = collect(runs, args.eval_freq)
     figures = Path(args.figures)
     atomic_write(figures / "learnability_evals.csv", lambda tmp: evals.to_csv(tmp, index=False))
