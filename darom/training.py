@@ -130,17 +130,66 @@ def _reuse(source: Path, run_dir: Path, config: dict[str, Any]) -> None:
         rel = path.relative_to(source)
         if rel.parts[0] in ("checkpoint", "config.json", "done.json") or path.is_dir():
             continue
-        target = run_dir / rel
-        target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = target.with_name(target.name + ".tmp")
-        tmp.unlink(missing_ok=True)
-        try:
-            os.link(path, tmp)
-        except OSError:
-            shutil.copy2(path, tmp)
-        os.replace(tmp, target)
+        _link(path, run_dir / rel)
     done = json.loads((source / "done.json").read_text())
     atomic_write_json(run_dir / "done.json", {**done, "reused_from": str(source)})
+
+
+def shorter_run(config: dict[str, Any], out: str | os.PathLike | None = None) -> tuple[Path, Path] | None:
+    """The longest finished run equal to ``config`` but for the preset's name and a smaller
+    ``timesteps`` whose last checkpoint holds its final state, as (run, checkpoint); or None.
+
+    :param config: a resolved config (:func:`resolve_config`)
+    :param out: root folder of runs
+    """
+    from darom._sac import latest_checkpoint
+
+    want = {k: v for k, v in config.items() if k not in ("preset", "timesteps")}
+    folder = run_dir_for(config, out).parent
+    best: tuple[int, Path, Path] | None = None
+    for other in sorted(folder.glob(f"s{config['seed']}-*")) if folder.is_dir() else []:
+        try:
+            theirs = json.loads((other / "config.json").read_text())
+        except (OSError, ValueError):
+            continue
+        steps = theirs.get("timesteps")
+        if not (is_done(other) and {k: v for k, v in theirs.items() if k not in ("preset", "timesteps")} == want
+                and isinstance(steps, int) and steps < config["timesteps"]):
+            continue
+        ckpt = latest_checkpoint(other)
+        if ckpt is None or json.loads((ckpt / "checkpoint.json").read_text())["num_timesteps"] != steps:
+            continue
+        if best is None or steps > best[0]:
+            best = (steps, other, ckpt)
+    return (best[1], best[2]) if best else None
+
+
+def _link(src: Path, dst: Path) -> None:
+    """``dst`` becomes a hard link of ``src`` (a copy where links fail), atomically."""
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(dst.name + ".tmp")
+    tmp.unlink(missing_ok=True)
+    try:
+        os.link(src, tmp)
+    except OSError:
+        shutil.copy2(src, tmp)
+    os.replace(tmp, dst)
+
+
+def _extend(source: Path, ckpt: Path, run_dir: Path, config: dict[str, Any]) -> None:
+    """Start ``run_dir`` from the final checkpoint ``ckpt`` of the shorter run ``source``: the
+    checkpoint (its ``checkpoint.json`` last), the evaluations and the best model, then
+    ``extended_from.json``; training then resumes from it as from an interruption."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(run_dir / "config.json", config)
+    files = sorted(p for p in ckpt.iterdir() if p.is_file())
+    for path in sorted(files, key=lambda p: p.name == "checkpoint.json"):
+        _link(path, run_dir / "checkpoint" / ckpt.name / path.name)
+    for name in ("evals.csv", "best_model.zip"):
+        if (source / name).exists():
+            _link(source / name, run_dir / name)
+    steps = json.loads((ckpt / "checkpoint.json").read_text())["num_timesteps"]
+    atomic_write_json(run_dir / "extended_from.json", {"run": str(source), "num_timesteps": steps})
 
 
 def is_done(run_dir: str | os.PathLike) -> bool:
@@ -169,7 +218,7 @@ def _clear_failed(run_dir: Path) -> None:
 def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int | None = None,
           preset: str = "quick", out: str | os.PathLike | None = None, delay_profile: str = "uniform",
           max_delay: int = 20, overrides: dict[str, Any] | None = None, progress_bar: bool = True,
-          device: str = "auto", progress_file: str | os.PathLike | None = None) -> Path:
+          device: str = "auto", progress_file: str | os.PathLike | None = None, extend: bool = False) -> Path:
     """Train (or resume, or reuse) one agent and return its run directory.
 
     Parameters as :func:`resolve_config`, plus:
@@ -185,6 +234,10 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
     math, faster); ``n_envs`` > 1 collects experience in that many env worker
     processes (see :func:`darom._sac.run_training`).
     :param progress_file: keep a :mod:`darom.progress` file (steps, steps/s, ETA) here
+    :param extend: a new run starts from the final checkpoint of the longest finished run that
+        differs only in a smaller budget (:func:`shorter_run`), so a study can grow in steps; such a
+        run equals a resumed one, not an uninterrupted one, and says so (``extended_from.json``,
+        ``done.json``). Off by default: a run is then a function of its config alone
     """
     from darom._sac import latest_checkpoint
     from darom.fast_sac import check_device
@@ -201,6 +254,9 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
     if source is not None:
         _reuse(source, run_dir, config)
         return run_dir
+    shorter = shorter_run(config, out) if extend and latest_checkpoint(run_dir) is None else None
+    if shorter is not None:
+        _extend(*shorter, run_dir, config)
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(run_dir / "config.json", config)
     from darom._sac import run_training
@@ -215,6 +271,9 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
     except Exception as exc:  # an interruption (KeyboardInterrupt, a kill) stays resumable instead
         _mark_failed(run_dir, exc)
         raise
+    extended = run_dir / "extended_from.json"
+    if extended.exists():
+        info["extended_from"] = json.loads(extended.read_text())["run"]
     atomic_write_json(run_dir / "done.json", {"finished": time.strftime("%Y-%m-%dT%H:%M:%S"), **info})
     return run_dir
 

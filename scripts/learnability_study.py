@@ -25,8 +25,10 @@ Usage (nice it; all runs at once so that every seed advances; rerun the same com
 
     nice -n 15 python scripts/learnability_study.py --steps 30000 --eval-freq 5000 --seeds 0 1 2 --jobs 9
 
-``--methods X`` rewrites the ``figures/learnability_*`` files with X alone: finish with a
-``--collect-only`` over every method wanted in them.
+``--extend --steps 50000`` grows finished 30,000-step runs to 50,000 from their final checkpoints
+(an extended run equals a resumed one, not an uninterrupted one). ``--methods X`` rewrites the
+``figures/learnability_*`` files with X alone: finish with a ``--collect-only`` over every method
+wanted in them.
 """
 from __future__ import annotations
 
@@ -60,7 +62,7 @@ def _train(job: dict[str, Any]) -> str:
 
     return str(train(job["method"], "hard", job["seed"], preset=PRESET, out=job["out"],
                      overrides=_overrides(job["variant"], job["steps"], job["eval_freq"]), progress_bar=False,
-                     progress_file=Path(job["out"]) / f"progress-{_label(job)}.json"))
+                     progress_file=Path(job["out"]) / f"progress-{_label(job)}.json", extend=job.get("extend", False)))
 
 
 def _label(job: dict[str, Any]) -> str:
@@ -150,6 +152,9 @@ def main(argv: list[str] | None = None) -> int:
                         "the laptop run's Hard runs are the study's)")
     p.add_argument("--figures", default=str(ROOT / "figures"))
     p.add_argument("--collect-only", action="store_true", help="only summarise the runs that exist")
+    p.add_argument("--extend", action="store_true",
+                   help="grow runs in steps: a new run starts from the final checkpoint of the same run with a "
+                        "smaller --steps (darom.training.shorter_run); such a run equals a resumed one")
     args = p.parse_args(argv)
     if args.steps <= 0 or args.eval_freq <= 0 or args.jobs <= 0 or min(args.seeds) < 0:
         print("error: --steps, --eval-freq and --jobs must be positive and seeds >= 0", file=sys.stderr)
@@ -167,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     from darom.utils import atomic_write
 
     jobs = [{"method": m, "variant": v, "seed": s, "steps": args.steps, "eval_freq": args.eval_freq,
-             "out": args.out} for s in args.seeds for m in args.methods for v in args.variants]
+             "out": args.out, "extend": args.extend} for s in args.seeds for m in args.methods for v in args.variants]
     if not args.collect_only:
         from concurrent.futures import as_completed
 

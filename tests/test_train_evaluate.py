@@ -1,5 +1,6 @@
 """Training and evaluation against real SUMO and real SB3 at the smoke preset."""
 import json
+import shutil
 import subprocess
 import sys
 
@@ -111,6 +112,29 @@ def test_a_run_equal_but_for_the_preset_name_is_reused_not_retrained(runs, monke
     for overrides in ({"sac.learning_rate": 1e-4}, {"timesteps": 400}):
         other = resolve_config("no-encoder", "easy", 7, "smoke-copy", overrides=overrides)
         assert training.equivalent_run(other, runs) is None
+
+
+def test_extend_grows_a_finished_run_from_its_final_checkpoint(runs):
+    SHORT = {"env.episode_limit_s": 18.0}  # the ego drives at most 8 s (80 steps): each part ends episodes
+    short = train("no-encoder", "easy", seed=8, timesteps=200, preset="smoke", out=runs, progress_bar=False,
+                  overrides=SHORT)
+    fresh = train("no-encoder", "easy", seed=8, timesteps=300, preset="smoke", out=runs, progress_bar=False,
+                  overrides=SHORT)
+    assert json.loads((fresh / "done.json").read_text())["resumed_from"] == 0  # off by default
+    shutil.rmtree(fresh)
+    grown = train("no-encoder", "easy", seed=8, timesteps=300, preset="smoke", out=runs, progress_bar=False,
+                  overrides=SHORT, extend=True)
+    done = json.loads((grown / "done.json").read_text())
+    assert done["resumed_from"] == 200 and done["num_timesteps"] == 300 and done["extended_from"] == str(short)
+    assert json.loads((grown / "extended_from.json").read_text())["num_timesteps"] == 200
+    before, after = pd.read_csv(short / "curves.csv"), pd.read_csv(grown / "curves.csv")
+    assert len(after) > len(before)
+    pd.testing.assert_frame_equal(after.iloc[:len(before)], before)  # the short run's episodes, then more
+    assert (short / "done.json").exists() and _sac.latest_checkpoint(short) is not None  # source untouched
+    # nothing shorter to grow from: an ordinary fresh run
+    other = train("no-encoder", "easy", seed=9, timesteps=200, preset="smoke", out=runs, progress_bar=False,
+                  overrides=SHORT, extend=True)
+    assert json.loads((other / "done.json").read_text())["resumed_from"] == 0
 
 
 def test_an_interrupted_run_resumes_from_its_checkpoint(runs, monkeypatch):
