@@ -15,12 +15,18 @@ pools from its share of the cores, whatever the caller's environment:
 - :func:`worker_pool` -- a spawn ``ProcessPoolExecutor`` whose children get the
   variables in their environment *before* their first import, and call
   :func:`limit_threads` as their initializer.
+
+A worker also exits when the process that started it is gone (:func:`exit_with_parent`): a
+killed grid, study or training (even ``kill -9``) leaves no worker behind that keeps training
+or simulating on its own.
 """
 from __future__ import annotations
 
 import contextlib
 import os
 import sys
+import threading
+import time
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from typing import Any, Iterator
@@ -67,6 +73,29 @@ def limit_threads(n_threads: int) -> int:
     return n
 
 
+def exit_with_parent(parent: int, interval_s: float = 1.0) -> threading.Thread:
+    """Watch, from a daemon thread, whether ``parent`` is still this process's parent, and end the
+    process at once (``os._exit``) when it is not (the parent died and the process was re-parented).
+
+    :param parent: the pid of the process that started this one
+    :param interval_s: seconds between checks
+    """
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(interval_s)
+        os._exit(1)
+
+    thread = threading.Thread(target=watch, name="exit-with-parent", daemon=True)
+    thread.start()
+    return thread
+
+
+def _init_worker(n_threads: int, parent: int) -> None:
+    """Initializer of :func:`worker_pool`'s workers: thread pools, and exit with the parent."""
+    limit_threads(n_threads)
+    exit_with_parent(parent)
+
+
 @contextlib.contextmanager
 def thread_env(n_threads: int) -> Iterator[None]:
     """Set the thread variables in ``os.environ`` for the duration (children
@@ -86,14 +115,15 @@ def thread_env(n_threads: int) -> Iterator[None]:
 @contextlib.contextmanager
 def worker_pool(n_workers: int, n_threads: int | None = None) -> Iterator[ProcessPoolExecutor]:
     """A spawn process pool of ``n_workers`` whose workers each use
-    ``n_threads`` threads (default :func:`thread_share` ``(n_workers)``).
+    ``n_threads`` threads (default :func:`thread_share` ``(n_workers)``) and
+    exit when this process dies (:func:`exit_with_parent`).
 
     :param n_workers: worker processes
     :param n_threads: threads per worker
     """
     threads = int(n_threads or thread_share(n_workers))
     with thread_env(threads), ProcessPoolExecutor(int(n_workers), mp_context=get_context("spawn"),
-                                                  initializer=limit_threads, initargs=(threads,)) as pool:
+                                                  initializer=_init_worker, initargs=(threads, os.getpid())) as pool:
         yield pool
 
 

@@ -222,3 +222,34 @@ print(json.dumps(thread_report()))
     report = json.loads(proc.stdout.strip().splitlines()[-1])
     assert report["env"]["OMP_NUM_THREADS"] == "1" and report["torch"] == 1
     assert set(report["threadpoolctl"].values()) == {1}, report
+
+
+def test_a_pool_worker_exits_when_its_parent_is_killed():
+    code = """
+import os, time
+from darom.workers import worker_pool
+with worker_pool(1) as pool:
+    print(pool.submit(os.getpid).result(), flush=True)  # the worker's pid
+    pool.submit(time.sleep, 600)
+    time.sleep(600)
+"""
+    parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, cwd=ROOT,
+                              env={**os.environ, "PYTHONPATH": str(ROOT)})
+    try:
+        worker = int(parent.stdout.readline())
+        os.kill(worker, 0)  # alive while its parent is
+        parent.kill()  # SIGKILL: no clean-up code of the parent runs
+        parent.wait(timeout=30)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            try:  # gone, or a zombie that nobody has reaped yet (state Z)
+                if Path(f"/proc/{worker}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z":
+                    break
+            except (FileNotFoundError, ProcessLookupError):
+                break
+            time.sleep(0.2)
+        else:
+            os.kill(worker, 9)
+            pytest.fail("the pool worker outlived its killed parent by 30 s")
+    finally:
+        parent.kill()
