@@ -98,6 +98,28 @@ def run_dir_for(config: dict[str, Any], out: str | os.PathLike | None = None) ->
     return base / config["method"]["name"] / config["difficulty"] / f"s{config['seed']}-{config_hash(config)}"
 
 
+def related_runs(config: dict[str, Any], out: str | os.PathLike | None = None,
+                 ignore: tuple[str, ...] = ("preset",)) -> list[tuple[Path, dict[str, Any]]]:
+    """Runs (folder, config) of ``config``'s method, difficulty and seed whose configs equal it in
+    every key but ``ignore``, in name order (``config``'s own run included when it exists).
+
+    :param config: a resolved config (:func:`resolve_config`)
+    :param out: root folder of runs
+    :param ignore: keys that may differ, e.g. ``("preset", "timesteps")``
+    """
+    want = {k: v for k, v in config.items() if k not in ignore}
+    folder = run_dir_for(config, out).parent
+    found = []
+    for other in sorted(folder.glob(f"s{config['seed']}-*")) if folder.is_dir() else []:
+        try:
+            theirs = json.loads((other / "config.json").read_text())
+        except (OSError, ValueError):
+            continue
+        if {k: v for k, v in theirs.items() if k not in ignore} == want:
+            found.append((other, theirs))
+    return found
+
+
 def equivalent_run(config: dict[str, Any], out: str | os.PathLike | None = None,
                    finished: bool = True) -> Path | None:
     """A run whose config equals ``config`` in everything but the preset's name, or None.
@@ -106,17 +128,7 @@ def equivalent_run(config: dict[str, Any], out: str | os.PathLike | None = None,
     :param out: root folder of runs
     :param finished: only a finished one (else a finished one first, then any, e.g. one still training)
     """
-    want = {k: v for k, v in config.items() if k != "preset"}
-    folder = run_dir_for(config, out).parent
-    found = []
-    for other in sorted(folder.glob(f"s{config['seed']}-*")) if folder.is_dir() else []:
-        try:
-            theirs = json.loads((other / "config.json").read_text())
-        except (OSError, ValueError):
-            continue
-        if {k: v for k, v in theirs.items() if k != "preset"} == want:
-            found.append(other)
-    found.sort(key=lambda d: not is_done(d))
+    found = sorted((d for d, _ in related_runs(config, out)), key=lambda d: not is_done(d))
     return next((d for d in found if is_done(d) or not finished), None)
 
 
@@ -144,17 +156,10 @@ def shorter_run(config: dict[str, Any], out: str | os.PathLike | None = None) ->
     """
     from darom._sac import latest_checkpoint
 
-    want = {k: v for k, v in config.items() if k not in ("preset", "timesteps")}
-    folder = run_dir_for(config, out).parent
     best: tuple[int, Path, Path] | None = None
-    for other in sorted(folder.glob(f"s{config['seed']}-*")) if folder.is_dir() else []:
-        try:
-            theirs = json.loads((other / "config.json").read_text())
-        except (OSError, ValueError):
-            continue
+    for other, theirs in related_runs(config, out, ignore=("preset", "timesteps")):
         steps = theirs.get("timesteps")
-        if not (is_done(other) and {k: v for k, v in theirs.items() if k not in ("preset", "timesteps")} == want
-                and isinstance(steps, int) and steps < config["timesteps"]):
+        if not (is_done(other) and isinstance(steps, int) and steps < config["timesteps"]):
             continue
         ckpt = latest_checkpoint(other)
         if ckpt is None or json.loads((ckpt / "checkpoint.json").read_text())["num_timesteps"] != steps:

@@ -26,7 +26,9 @@ Usage (nice it; all runs at once so that every seed advances; rerun the same com
     nice -n 15 python scripts/learnability_study.py --steps 30000 --eval-freq 5000 --seeds 0 1 2 --jobs 9
 
 ``--extend --steps 50000`` grows finished 30,000-step runs to 50,000 from their final checkpoints
-(an extended run equals a resumed one, not an uninterrupted one). ``--methods X`` rewrites the
+(an extended run equals a resumed one, not an uninterrupted one). The summaries show, for each
+method and seed, the run of ``--steps`` or a longer one of the same config, whichever has been
+evaluated furthest, so a ``--collect-only`` at 30,000 shows the 50,000-step runs grown from them. ``--methods X`` rewrites the
 ``figures/learnability_*`` files with X alone: finish with a ``--collect-only`` over every method
 wanted in them.
 """
@@ -63,6 +65,21 @@ def _train(job: dict[str, Any]) -> str:
     return str(train(job["method"], "hard", job["seed"], preset=PRESET, out=job["out"],
                      overrides=_overrides(job["variant"], job["steps"], job["eval_freq"]), progress_bar=False,
                      progress_file=Path(job["out"]) / f"progress-{_label(job)}.json", extend=job.get("extend", False)))
+
+
+def _run_to_collect(config: dict[str, Any], out: str) -> Path:
+    """The run that shows a config's curve furthest: of the runs equal to it but for the preset's
+    name and a budget of at least its own (an extended run carries the evaluations of the run it
+    grew from), the one evaluated at the most env steps, a finished one first at a tie; the
+    config's own folder when none has evaluations."""
+    from darom.training import is_done, load_evals, related_runs, run_dir_for
+
+    runs = []
+    for d, theirs in related_runs(config, out, ("preset", "timesteps")):
+        evals = load_evals(d)
+        if isinstance(theirs.get("timesteps"), int) and theirs["timesteps"] >= config["timesteps"] and len(evals):
+            runs.append((int(evals["env_steps"].max()), is_done(d), d))
+    return max(runs, key=lambda r: (r[0], r[1]))[2] if runs else run_dir_for(config, out)
 
 
 def _label(job: dict[str, Any]) -> str:
@@ -168,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
         except (KeyError, ValueError) as exc:
             print(f"error: --methods {m}: {exc}", file=sys.stderr)
             return 2
-    from darom.training import equivalent_run, is_done, resolve_config, run_dir_for
+    from darom.training import resolve_config
     from darom.utils import atomic_write
 
     jobs = [{"method": m, "variant": v, "seed": s, "steps": args.steps, "eval_freq": args.eval_freq,
@@ -187,12 +204,10 @@ def main(argv: list[str] | None = None) -> int:
                 except Exception as exc:  # one failed run is reported, the others go on
                     print(f"[learnability] FAILED {_label(j)}: {exc}", flush=True)
     runs = {}
-    for j in jobs:  # the run itself, or one equal but for the preset's name (finished first, else training)
+    for j in jobs:
         config = resolve_config(j["method"], "hard", j["seed"], PRESET,
                                 overrides=_overrides(j["variant"], j["steps"], j["eval_freq"]))
-        own = run_dir_for(config, args.out)
-        runs[(j["method"], j["variant"], j["seed"])] = (own if is_done(own) else None) or \
-            equivalent_run(config, args.out, finished=False) or own
+        runs[(j["method"], j["variant"], j["seed"])] = _run_to_collect(config, args.out)
     evals, train = collect(runs, args.eval_freq)
     figures = Path(args.figures)
     atomic_write(figures / "learnability_evals.csv", lambda tmp: evals.to_csv(tmp, index=False))

@@ -66,3 +66,14 @@ def test_collect_finds_a_run_trained_under_the_quick_name(study, tmp_path):
     train = pd.read_csv(figures / "learnability_train.csv")
     assert train["env_steps"].tolist() == [5000, 10000] and train["success"].tolist() == [0.0, 100.0]
     assert (figures / "fig_learnability.png").stat().st_size > 0
+    # a longer run of the same config grown from it (--extend) carries its evaluations and shows more
+    longer = resolve_config("no-encoder", "hard", 0, study.PRESET, overrides=study._overrides("paper", 50000, 5000))
+    grown = run_dir_for(longer, tmp_path / "runs")
+    grown.mkdir(parents=True)
+    (grown / "config.json").write_text(json.dumps(longer))  # still training: no done.json
+    pd.concat([pd.read_csv(run / "evals.csv"), pd.DataFrame({"env_steps": [15000], "success_rate": [70.0],
+               "collision_rate": [0.0], "no_merge_rate": [30.0], "avg_return": [50.0], "avg_velocity": [15.0]})]
+              ).to_csv(grown / "evals.csv", index=False)
+    assert study.main(["--collect-only", "--methods", "no-encoder", "--seeds", "0", "--out", str(tmp_path / "runs"),
+                       "--figures", str(figures)]) == 0
+    assert pd.read_csv(figures / "learnability_summary.csv")["success_mean"].tolist() == [10.0, 40.0, 70.0]
