@@ -77,7 +77,8 @@ class CurvesCallback(BaseCallback):
 class CheckpointAndEval(BaseCallback):
     """Every ``checkpoint_freq`` steps saves model, replay buffer and curves to
     ``checkpoint/``; every ``eval_freq`` steps evaluates ``eval_episodes``
-    deterministic episodes and keeps ``best_model.zip`` by success rate."""
+    deterministic episodes and keeps ``best_model.zip`` by success rate. A resumed
+    run first makes up an evaluation of its checkpoint's step that its killed part owed."""
 
     def __init__(self, run_dir: Path, config: dict[str, Any], curves: CurvesCallback) -> None:
         super().__init__()
@@ -85,6 +86,14 @@ class CheckpointAndEval(BaseCallback):
         evals = run_dir / "evals.csv"  # a resumed run continues its evaluation history
         self.evals: list[dict[str, float]] = pd.read_csv(evals).to_dict("records") if evals.exists() else []
         self.best_success = max((e["success_rate"] / 100 for e in self.evals), default=-1.0)
+
+    def _on_training_start(self) -> None:
+        # a run killed after a checkpoint but during the evaluation of the same step resumes here:
+        # that evaluation is still owed (the step's checkpoint is written first, then it runs)
+        n, freq = self.num_timesteps, self.config["eval_freq"]
+        if self.config["eval_episodes"] and freq and n and n % freq == 0 and \
+                not any(e["env_steps"] == n for e in self.evals):
+            self._evaluate()
 
     def _on_step(self) -> bool:
         n, step = self.num_timesteps, self.training_env.num_envs  # env steps now and in this call

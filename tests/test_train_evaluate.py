@@ -157,6 +157,24 @@ def test_an_interrupted_run_resumes_from_its_checkpoint(runs, monkeypatch):
     assert done["resumed_from"] == 200 and done["num_timesteps"] == 300
 
 
+def test_a_run_killed_between_checkpoint_and_evaluation_evaluates_that_step_on_resume(runs, monkeypatch):
+    original = _sac.save_checkpoint
+
+    def save_then_crash(model, run_dir, curves):  # the 200-step checkpoint is written, its evaluation not
+        original(model, run_dir, curves)
+        raise KeyboardInterrupt("killed before the evaluation of the same step")
+
+    monkeypatch.setattr(_sac, "save_checkpoint", save_then_crash)
+    kwargs = dict(method="no-encoder", difficulty="easy", seed=4, preset="smoke", out=runs, progress_bar=False,
+                  overrides={"eval_freq": 200, "eval_episodes": 1})
+    with pytest.raises(KeyboardInterrupt):
+        train(**kwargs)
+    monkeypatch.setattr(_sac, "save_checkpoint", original)
+    run_dir = train(**kwargs)
+    assert json.loads((run_dir / "done.json").read_text())["resumed_from"] == 200
+    assert pd.read_csv(run_dir / "evals.csv")["env_steps"].tolist() == [200]
+
+
 def test_a_failed_run_is_marked_and_a_rerun_retries_it_cleanly(runs, monkeypatch):
     original = _sac.save_checkpoint
 
