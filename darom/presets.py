@@ -35,12 +35,13 @@ env steps for every Hard row, the same for every row so that the rows compare (2
 seven of the ten Hard rows run a GRU at 9-13 env steps/s; the per-run costs are in
 docs/learnability.md), 5,000 on Easy and Medium (the main table's other columns; no claim).
 Its runs are evaluated on 10 fixed held-out episodes every 5,000 steps, so each Hard row has a
-learning curve. ``laptop`` runs every table with 3 training seeds, 30,000 steps on Hard (the
-study's length, so the study's 3-seed runs of DAROM-GRU, No Encoder and Delayed State Only are its
-runs: a finished run is reused by a config that differs only in the preset's name,
-:func:`darom.training.equivalent_run`) and 5,000 on Easy and Medium (quick's seed-0 runs are its
-seed 0). From the per-run costs of the quick run that is about 9 hours on 2 cores from nothing, about
-6-7 hours where the study's and quick's runs exist (an estimate).
+learning curve. ``laptop`` runs every table with 3 training seeds, 50,000 steps on Hard (where the
+study's curves show DAROM-GRU learning: it starts after 30,000 and is even with No Encoder at 50,000;
+the study's 50,000-step runs of DAROM-GRU and No Encoder are its runs) and 5,000 on Easy and Medium
+(quick's seed-0 runs are its seed 0: a finished run is reused by a config that differs only in the
+preset's name, :func:`darom.training.equivalent_run`). From the per-run costs of the quick run that is
+about 10 hours on 2 cores where the study's and quick's runs exist, about 13 hours from nothing (an
+estimate: one long night).
 
 Two keys concern speed, not results: ``sac.trainer`` ("fast", the default:
 :class:`darom.fast_sac.FastSAC`, SB3's math in a faster ``train()``; "sb3":
@@ -114,7 +115,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 # evaluations are cached, checkpoints every 5k steps), meant to finish in one night on 2 cores. Its SAC
 # settings and in-training evaluations are quick's, so equal runs are shared (README, presets table).
 PRESETS["laptop"] = {**copy.deepcopy(PRESETS["quick"]),
-                     "timesteps": {"easy": 5_000, "medium": 5_000, "hard": 30_000},
+                     "timesteps": {"easy": 5_000, "medium": 5_000, "hard": 50_000},
                      "train_seeds": [0, 1, 2], "table_episodes": 34, "table_protocol": "training_seeds"}
 PROTOCOLS = ("training_seeds", "paper")
 
