@@ -59,7 +59,7 @@ def test_collect_finds_a_run_trained_under_the_quick_name(study, tmp_path):
     pd.DataFrame({"env_steps": [400, 5400], "outcome": ["no_merge", "success"], "train_return": [-90.0, 60.0]}
                  ).to_csv(run / "curves.csv", index=False)
     figures = tmp_path / "figures"
-    assert study.main(["--collect-only", "--methods", "no-encoder", "--seeds", "0", "--out", str(tmp_path / "runs"),
+    assert study.main(["--collect-only", "--steps", "30000", "--methods", "no-encoder", "--seeds", "0", "--out", str(tmp_path / "runs"),
                        "--figures", str(figures)]) == 0
     table = pd.read_csv(figures / "learnability_summary.csv")
     assert table["success_mean"].tolist() == [10.0, 40.0] and table["method"].unique().tolist() == ["no-encoder"]
@@ -74,6 +74,6 @@ def test_collect_finds_a_run_trained_under_the_quick_name(study, tmp_path):
     pd.concat([pd.read_csv(run / "evals.csv"), pd.DataFrame({"env_steps": [15000], "success_rate": [70.0],
                "collision_rate": [0.0], "no_merge_rate": [30.0], "avg_return": [50.0], "avg_velocity": [15.0]})]
               ).to_csv(grown / "evals.csv", index=False)
-    assert study.main(["--collect-only", "--methods", "no-encoder", "--seeds", "0", "--out", str(tmp_path / "runs"),
+    assert study.main(["--collect-only", "--steps", "30000", "--methods", "no-encoder", "--seeds", "0", "--out", str(tmp_path / "runs"),
                        "--figures", str(figures)]) == 0
     assert pd.read_csv(figures / "learnability_summary.csv")["success_mean"].tolist() == [10.0, 40.0, 70.0]
