@@ -124,7 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--episodes", type=int, default=3)
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--device", default="cpu", help="train: torch device, cpu or cuda")
-    s.add_argument("--ablate", action="store_true", help="train: also time the fast trainer with each idea flipped from its default (torch.compile on)")
+    s.add_argument("--ablate", action="store_true",
+                   help="train: also time the fast trainer with each idea flipped from its default (torch.compile on)")
     s.add_argument("--method", default=None, help="bench evaluate: darom-gru (default) or mpc")
     s.add_argument("--json", action="store_true", help="print the figures as one JSON line (last line)")
     _COMMANDS["bench"] = _cmd_bench

@@ -38,7 +38,8 @@ equal batch it gives the same losses and parameters up to float32 rounding
   Transformer's masking depend on the data, so they stay eager). On the
   2-core CPU it gained nothing: 0.88-1.05x of the fast trainer without it
   (``python -m darom bench train --steps 90 --ablate``, under load), 0.93-1.0x
-  in a direct timing of ``train()`` (``docs/measurements/compile_train_step.py``); on a GPU it is unmeasured.
+  in a direct timing of ``train()`` (``docs/measurements/compile_train_step.py``);
+  on a GPU it is unmeasured.
 
 The encoders' own kernels (zero-skipping GRU, ego-query attention) live in
 :mod:`darom.encoders`.
@@ -170,7 +171,7 @@ FAST_OPTIONS: dict[str, bool | None] = {
     "fused_adam": True,  # Adam(fused=True)
     "foreach_polyak": True,  # one _foreach Polyak update (off: SB3's polyak_update loop)
     "one_sync": True,  # losses read back once per train() call (off: .item() per gradient step, as SB3)
-    "compile": False,  # torch.compile of the fixed-shape networks (measured slower on the CPU: off)
+    "compile": False,  # torch.compile of the fixed-shape networks (measured no faster on the CPU: off)
 }
 
 

@@ -187,8 +187,7 @@ def _extend(source: Path, ckpt: Path, run_dir: Path, config: dict[str, Any]) -> 
     ``extended_from.json``; training then resumes from it as from an interruption."""
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(run_dir / "config.json", config)
-    files = sorted(p for p in ckpt.iterdir() if p.is_file())
-    for path in sorted(files, key=lambda p: p.name == "checkpoint.json"):
+    for path in sorted((p for p in ckpt.iterdir() if p.is_file()), key=lambda p: p.name == "checkpoint.json"):
         _link(path, run_dir / "checkpoint" / ckpt.name / path.name)
     for name in ("evals.csv", "best_model.zip"):
         if (source / name).exists():
@@ -255,11 +254,12 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
         return run_dir
     if is_failed(run_dir):
         _clear_failed(run_dir)
-    source = equivalent_run(config, out) if latest_checkpoint(run_dir) is None else None
+    started = latest_checkpoint(run_dir) is not None  # an interrupted run of its own resumes below
+    source = None if started else equivalent_run(config, out)
     if source is not None:
         _reuse(source, run_dir, config)
         return run_dir
-    shorter = shorter_run(config, out) if extend and latest_checkpoint(run_dir) is None else None
+    shorter = shorter_run(config, out) if extend and not started else None
     if shorter is not None:
         _extend(*shorter, run_dir, config)
     run_dir.mkdir(parents=True, exist_ok=True)
