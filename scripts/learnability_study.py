@@ -28,9 +28,9 @@ Usage (nice it; all runs at once so that every seed advances; rerun the same com
 ``--extend --steps 50000`` grows finished 30,000-step runs to 50,000 from their final checkpoints
 (an extended run equals a resumed one, not an uninterrupted one). The summaries show, for each
 method and seed, the run of ``--steps`` or a longer one of the same config, whichever has been
-evaluated furthest, so a ``--collect-only`` at 30,000 shows the 50,000-step runs grown from them. ``--methods X`` rewrites the
-``figures/learnability_*`` files with X alone: finish with a ``--collect-only`` over every method
-wanted in them.
+evaluated furthest, so a ``--collect-only`` at 30,000 shows the 50,000-step runs grown from them.
+``--methods X`` rewrites the ``figures/learnability_*`` files with X alone: finish with a
+``--collect-only`` over every method wanted in them.
 """
 from __future__ import annotations
 
@@ -64,7 +64,7 @@ def _train(job: dict[str, Any]) -> str:
 
     return str(train(job["method"], "hard", job["seed"], preset=PRESET, out=job["out"],
                      overrides=_overrides(job["variant"], job["steps"], job["eval_freq"]), progress_bar=False,
-                     progress_file=Path(job["out"]) / f"progress-{_label(job)}.json", extend=job.get("extend", False)))
+                     progress_file=Path(job["out"]) / f"progress-{_label(job)}.json", extend=job["extend"]))
 
 
 def _run_to_collect(config: dict[str, Any], out: str) -> Path:
