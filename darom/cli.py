@@ -148,7 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
         _COMMANDS["evaluate"] = _cmd_evaluate
     from darom.report import register_commands
 
-    register_commands(sub, _COMMANDS)  # report, claims, publish-notebooks
+    register_commands(sub, _COMMANDS)  # report, claims, interim, publish-notebooks
     from darom.grid import add_grid_arguments
 
     s = sub.add_parser("grid", help="train and evaluate the tables' grid (local processes or a Ray cluster)")

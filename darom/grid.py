@@ -69,6 +69,7 @@ class Plan:
     trainings: list[Task]
     cached_trainings: list[str]
     rows: list[Row]
+    skipped: list[str] = field(default_factory=list)  # training runs and rows left out (``trained_only``)
 
 
 def parse_tables(tables: str | Sequence[str]) -> list[str]:
@@ -88,27 +89,33 @@ def _default_profiles(kind: str) -> tuple[str, ...]:
 
 def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None = None,
          out: str | os.PathLike = "runs", overrides: dict[str, Any] | None = None, chunk_episodes: int = 50,
-         profiles: dict[str, Sequence[str]] | None = None) -> Plan:
+         profiles: dict[str, Sequence[str]] | None = None, trained_only: bool = False) -> Plan:
     """List the work of a grid and what of it is cached (reads the run folder, writes nothing).
 
     :param tables: e.g. ``"main,ablation,profiles"``
     :param seeds: training seeds (default: the preset's ``train_seeds``)
-    :param chunk_episodes: episodes per evaluation chunk
+    :param chunk_episodes: evaluation episodes per task
     :param profiles: evaluation delay profiles per grid kind (default: all five for ``profiles``, else uniform)
+    :param trained_only: train nothing: a training run that is neither finished nor reusable (an
+        equivalent finished run, :func:`darom.training.equivalent_run`, which its task only links) is
+        skipped, and so is every row that needs it (``Plan.skipped``); the rest is evaluated
     """
     from darom.evaluation import cached_summary, evaluation_key
     from darom.experiments import evaluation_jobs, training_jobs
-    from darom.training import is_done, resolve_config, run_dir_for
+    from darom.training import equivalent_run, is_done, resolve_config, run_dir_for
     from darom.utils import config_hash
 
     kinds = parse_tables(tables)
-    trainings, cached, by_dir = [], [], {}
+    trainings, cached, skipped, by_dir = [], [], [], {}
     for j in training_jobs(kinds, preset, seeds):
-        run_dir = run_dir_for(resolve_config(j["method"], j["difficulty"], j["seed"], preset, overrides=overrides), out)
+        config = resolve_config(j["method"], j["difficulty"], j["seed"], preset, overrides=overrides)
+        run_dir = run_dir_for(config, out)
         tid = f"train {j['method']}/{j['difficulty']}/s{j['seed']}"
         by_dir[str(run_dir)] = tid
         if is_done(run_dir):
             cached.append(tid)
+        elif trained_only and equivalent_run(config, out) is None:
+            skipped.append(tid)
         else:
             trainings.append(Task(tid, "train", {**j, "out": str(out), "overrides": overrides,
                                                   "run_dir": str(run_dir)}))
@@ -122,7 +129,11 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
             key = evaluation_key(e["method"], e["difficulty"], e["profile"], e["episodes"], e["seeds"], runs,
                                  env_config=e["env_config"])
             rid = f"eval {e['method']}/{e['difficulty']}/{e['profile']}"
-            row = rows[e["out"]] = Row(rid, key, Path(e["out"]), cached_summary(e["out"], key) is not None)
+            is_cached = cached_summary(e["out"], key) is not None
+            if not is_cached and any(by_dir.get(str(r)) in skipped for r in runs):
+                skipped.append(rid)
+                continue
+            row = rows[e["out"]] = Row(rid, key, Path(e["out"]), is_cached)
             if row.cached:
                 continue
             folder = Path(e["out"]) / "chunks" / config_hash(key)
@@ -134,7 +145,7 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
                     job = {"method": e["method"], "difficulty": e["difficulty"], "profile": e["profile"],
                            "env_config": e["env_config"], "run": r, "eval_seed": s, "a": a, "b": b, "path": str(path)}
                     row.chunks.append(Task(f"{rid} s{s} [{a}:{b})", "eval", job, deps, row.id))
-    return Plan(trainings, cached, list(rows.values()))
+    return Plan(trainings, cached, list(rows.values()), skipped)
 
 
 def run_task(kind: str, job: dict[str, Any], threads: int) -> str:
@@ -281,11 +292,12 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
              address: str | None = None, jobs: int = 1, out: str | os.PathLike = "runs",
              overrides: dict[str, Any] | None = None, chunk_episodes: int = 50, cpus_per_task: float = 1,
              gpus_per_run: float = 0, retries: int = 2, progress_interval: float = 30.0,
-             profiles: dict[str, Sequence[str]] | None = None, log: TextIO | None = None) -> dict[str, Any]:
+             profiles: dict[str, Sequence[str]] | None = None, log: TextIO | None = None,
+             trained_only: bool = False) -> dict[str, Any]:
     """Run (the missing part of) a grid; returns counts of done / cached / failed work.
 
     :param tables: ``main``, ``ablation``, ``profiles``, comma-separated or a list
-    :param preset: ``smoke``, ``quick`` or ``paper``
+    :param preset: a name of :data:`darom.presets.PRESETS`
     :param seeds: training seeds (default: the preset's)
     :param backend: ``local`` (worker processes) or ``ray``
     :param address: a Ray cluster (``auto``, ``HOST:PORT``); none starts a local Ray of ``jobs`` CPUs
@@ -299,10 +311,11 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
     :param progress_interval: seconds between two progress reports
     :param profiles: evaluation delay profiles per grid kind
     :param log: where progress lines go (default stderr)
+    :param trained_only: train nothing; evaluate the rows whose training runs are finished (see :func:`plan`)
     """
     _check(tables, preset, seeds, backend, address, jobs, out, chunk_episodes, cpus_per_task, gpus_per_run, retries)
     log = log or sys.stderr
-    p = plan(tables, preset, seeds, out, overrides, chunk_episodes, profiles)
+    p = plan(tables, preset, seeds, out, overrides, chunk_episodes, profiles, trained_only)
     rows = {r.id: r for r in p.rows}
     tasks = {t.id: t for t in p.trainings + [c for r in p.rows for c in r.chunks]}
     state = {tid: "waiting" for tid in tasks}
@@ -317,6 +330,10 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
     say(f"{preset}: {len(p.trainings) + len(p.cached_trainings)} training runs ({len(p.cached_trainings)} cached), "
         f"{len(p.rows)} evaluations ({sum(r.cached for r in p.rows)} cached, "
         f"{sum(len(r.chunks) for r in p.rows)} chunks to run); backend {backend}; run folder {Path(out).absolute()}")
+    if p.skipped:
+        rows_out = [s for s in p.skipped if s.startswith("eval ")]
+        say(f"trained only: {len(p.skipped) - len(rows_out)} training runs not finished, so {len(rows_out)} "
+            f"rows skipped: {', '.join(r[5:] for r in rows_out)}")
     runner = None
     in_flight: dict[Any, str] = {}
     try:
@@ -389,7 +406,7 @@ def _result(preset: str, tables: Any, backend: str, out: Any, p: Plan, state: di
     result = {"preset": preset, "tables": parse_tables(tables), "backend": backend,
               "training": {"total": len(train_ids), **training}, "evaluation": {"total": len(row_state), **evaluation},
               **{k: training[k] + evaluation[k] for k in ("done", "cached", "failed")},
-              "failed_runs": failed, "runs_dir": str(Path(out).absolute()),
+              "failed_runs": failed, "skipped": p.skipped, "runs_dir": str(Path(out).absolute()),
               "summaries": [str(r.out.absolute() / "summary.json") for r in p.rows if row_state[r.id] != "failed"],
               "wall_s": round(time.time() - start, 1)}
     name = f"grid-{preset}-{'+'.join(result['tables'])}.json"
@@ -412,7 +429,9 @@ def grid_summaries(kind: str, preset: str, out: str | os.PathLike = "runs", prof
 
 def add_grid_arguments(p: Any) -> None:
     """Options of ``python -m darom grid``."""
-    p.add_argument("--preset", default="quick", help="smoke, quick or paper")
+    from darom.presets import PRESETS
+
+    p.add_argument("--preset", default="quick", help=", ".join(PRESETS))
     p.add_argument("--tables", default="main,ablation,profiles", help="comma-separated: main, ablation, profiles")
     p.add_argument("--seeds", type=int, nargs="+", default=None, help="training seeds (default: the preset's)")
     p.add_argument("--backend", default="local", help="local (worker processes) or ray")
@@ -425,6 +444,8 @@ def add_grid_arguments(p: Any) -> None:
     p.add_argument("--gpus-per-run", type=float, default=0.0, help="Ray num_gpus of a training run, e.g. 0.25")
     p.add_argument("--retries", type=int, default=2, help="Ray max_retries of a task")
     p.add_argument("--progress-interval", type=float, default=30.0, help="seconds between progress reports")
+    p.add_argument("--trained-only", action="store_true",
+                   help="train nothing: evaluate only the rows whose training runs are finished")
     p.add_argument("--json", action="store_true", help="print the counts as one JSON line (last line)")
 
 
@@ -434,4 +455,4 @@ def grid_from_cli(args: Any) -> dict[str, Any]:
 
     return run_grid(args.tables, args.preset, args.seeds, args.backend, args.address, args.jobs, args.out,
                     parse_set(args.set), args.chunk_episodes, args.cpus_per_task, args.gpus_per_run, args.retries,
-                    args.progress_interval)
+                    args.progress_interval, trained_only=args.trained_only)

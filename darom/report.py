@@ -234,6 +234,21 @@ def _claims_cli(args: argparse.Namespace) -> dict[str, Any]:
     return {**{f"claim {v.claim}": v.verdict for v in verdicts}, "table": str(Path(args.figures) / "table_claims.md")}
 
 
+def _interim_cli(args: argparse.Namespace) -> dict[str, Any]:
+    from darom.interim import write_interim
+    from darom.presets import parse_set
+    from darom.validation import check_output_dir
+
+    if not Path(args.runs).is_dir():
+        raise FileNotFoundError(f"run folder {args.runs} does not exist")
+    if args.out is not None:
+        check_output_dir(args.out, "--out")
+    result = write_interim(args.preset, args.runs, args.out, parse_set(args.set), args.seeds)
+    return {**{f"claim {k}": v for k, v in result["claims"].items()},
+            **{f"{t} rows": f"{len(v['evaluated'])} evaluated, {len(v['missing'])} missing"
+               for t, v in result["tables"].items()}}
+
+
 def _publish_cli(args: argparse.Namespace) -> dict[str, Any]:
     from darom.tutorials import publish_notebooks
 
@@ -241,7 +256,7 @@ def _publish_cli(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def register_commands(sub: Any, commands: dict[str, Any]) -> None:
-    """Add ``report``, ``claims`` and ``publish-notebooks`` to ``python -m darom``."""
+    """Add ``report``, ``claims``, ``interim`` and ``publish-notebooks`` to ``python -m darom``."""
     s = sub.add_parser("report", help="regenerate the README's results blocks from figures/*.csv")
     add_arguments(s)
     commands["report"] = report_from_cli
@@ -249,6 +264,15 @@ def register_commands(sub: Any, commands: dict[str, Any]) -> None:
     s.add_argument("--figures", default="figures", help="folder of the tables")
     s.add_argument("--json", action="store_true", help="print the verdicts as one JSON line")
     commands["claims"] = _claims_cli
+    s = sub.add_parser("interim", help="tables and claims of the rows of a part-way grid evaluated so far "
+                       "(after `grid --trained-only`)")
+    s.add_argument("--preset", default="laptop", help="the grid's preset")
+    s.add_argument("--runs", default=os.environ.get("DAROM_RUNS", "runs"), help="its run folder")
+    s.add_argument("--out", default=None, help="where to write (default: outputs/<preset>/interim)")
+    s.add_argument("--seeds", type=int, nargs="+", default=None, help="the grid's training seeds")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="the grid's preset overrides")
+    s.add_argument("--json", action="store_true", help="print the result as one JSON line")
+    commands["interim"] = _interim_cli
     s = sub.add_parser("publish-notebooks", help="copy executed notebooks, made small, to a tutorials folder")
     s.add_argument("src", help="folder of executed notebooks, e.g. outputs/quick")
     s.add_argument("dst", help="where to publish them, e.g. docs/tutorials")

@@ -41,11 +41,13 @@ SCORE_COLUMNS = ("success_rate", "collision_rate", "no_merge_rate", "avg_return"
 
 
 def run_scores(kind: str, preset: str, out: str | os.PathLike = "runs", profiles: Sequence[str] = ("uniform",),
-               overrides: dict[str, Any] | None = None) -> pd.DataFrame:
+               overrides: dict[str, Any] | None = None, skip_missing: bool = False) -> pd.DataFrame:
     """Per-run metrics of a table's grid, read from its evaluations' ``episodes.csv``.
 
     :param kind: ``main``, ``ablation`` or ``delay_profiles`` (see :func:`darom.experiments.grid`)
     :param preset: the preset whose evaluations (under ``out``) are read
+    :param skip_missing: leave out the rows not evaluated yet (else ``FileNotFoundError``), as
+        :mod:`darom.interim` does for a grid that is part-way
     :return: one row per (method, difficulty, delay profile, run) with ``run`` (the
         evaluation seed), ``protocol`` and :data:`SCORE_COLUMNS`
     """
@@ -58,6 +60,8 @@ def run_scores(kind: str, preset: str, out: str | os.PathLike = "runs", profiles
     frames = []
     for job in evaluation_jobs(kind, preset, out, profiles, overrides):
         path = Path(job["out"]) / "episodes.csv"
+        if not path.exists() and skip_missing:
+            continue
         if not path.exists():
             raise FileNotFoundError(f"{path} is missing: evaluate the {kind} grid of preset {preset!r} first")
         per_run = per_seed_metrics(pd.read_csv(path)).rename(columns={"eval_seed": "run"})
@@ -67,7 +71,7 @@ def run_scores(kind: str, preset: str, out: str | os.PathLike = "runs", profiles
             delay_profile=job["profile"],
             protocol=protocol if learned else "deterministic controller, different episodes"))
     cols = ["method", "label", "difficulty", "delay_profile", "protocol", "run", *SCORE_COLUMNS]
-    return pd.concat(frames, ignore_index=True)[cols]
+    return pd.concat(frames, ignore_index=True)[cols] if frames else pd.DataFrame(columns=cols)
 
 
 def rliable_modules() -> tuple[Any, Any]:

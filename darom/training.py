@@ -45,7 +45,7 @@ from typing import Any
 import pandas as pd
 
 from darom.methods import check_difficulty, get_method
-from darom.presets import apply_overrides, check_run_config, get_preset, parse_set, steps_for
+from darom.presets import PRESETS, apply_overrides, check_run_config, get_preset, parse_set, steps_for
 from darom.utils import atomic_write, atomic_write_json, config_hash
 from darom.validation import check_number, check_output_dir
 
@@ -308,7 +308,7 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--difficulty", default="hard", help="easy, medium or hard")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--timesteps", type=int, default=None, help="env steps (default: the preset's)")
-    p.add_argument("--preset", default="quick", help="smoke, quick, laptop or paper")
+    p.add_argument("--preset", default="quick", help=", ".join(PRESETS))
     p.add_argument("--delay-profile", default="uniform",
                    help="a profile name, a .csv of latencies in ms, or a trace as a JSON list, e.g. '[0, 3, 5]'")
     p.add_argument("--max-delay", type=int, default=20, help="Ω_max in steps")

@@ -152,6 +152,56 @@ def test_a_failed_run_is_counted_and_named_and_the_grid_goes_on(local_grid):
     assert [Path(c.job["path"]).exists() for c in row.chunks] == [True, False]
 
 
+def test_trained_only_evaluates_the_finished_rows_and_interim_tables_show_them(local_grid, tmp_path):
+    from darom.interim import write_interim
+
+    out, _, _ = local_grid  # DAROM-GRU, Hard, seeds 0 and 1 trained; the delay-profile rows evaluated
+    runs_before = sorted(p.parent for p in out.glob("*/*/s*/config.json"))
+    result = run_grid("main", "smoke", [0, 1], out=out, overrides=CUT, jobs=1, trained_only=True)
+    assert sorted(p.parent for p in out.glob("*/*/s*/config.json")) == runs_before  # nothing trained
+    assert result["training"]["done"] == 0 and result["failed"] == 0
+    assert "train no-encoder/hard/s0" in result["skipped"] and "eval no-encoder/hard/uniform" in result["skipped"]
+    assert "eval darom-gru/hard/uniform" not in result["skipped"]  # its runs are trained (and it is evaluated)
+    table = _table(result)
+    assert sorted(zip(table["method"], table["difficulty"])) == [
+        ("darom-gru", "hard"), ("mpc", "easy"), ("mpc", "hard"), ("mpc", "medium")]
+
+    folder = tmp_path / "interim"
+    (folder).mkdir()
+    (folder / "table_ablation.csv").write_text("stale")  # an earlier call's file must not survive
+    interim = write_interim("smoke", out, folder, CUT, [0, 1])
+    main = pd.read_csv(folder / "table_main_results.csv")
+    assert sorted(main["method"]) == ["darom-gru", "mpc", "mpc", "mpc"]
+    ablation = pd.read_csv(folder / "table_ablation.csv")
+    assert list(ablation["label"]) == ["Full Augmented State"]  # the one ablation row evaluated
+    assert len(pd.read_csv(folder / "table_delay_profiles.csv")) == 5
+    missing = interim["tables"]["table_main_results"]["missing"]
+    assert "eval no-encoder/hard/uniform" in missing and "eval mpc/hard/uniform" not in missing
+    claims = pd.read_csv(folder / "table_claims.csv").set_index("claim")
+    assert "missing" in claims.loc[2, "test"]  # No Encoder's row is not there
+    assert "missing" not in claims.loc[1, "test"] and "precondition" in claims.loc[1, "test"]  # 2 seeds < 3
+    assert (folder / "fig_reliable_hard.png").exists()  # DAROM-GRU against the MPC on Hard
+    assert json.loads((folder / "interim.json").read_text())["claims"]["1"] == claims.loc[1, "verdict"]
+
+
+def test_trained_only_keeps_the_runs_an_equivalent_finished_run_gives(local_grid, monkeypatch):
+    import copy
+
+    from darom.presets import PRESETS
+
+    out, _, _ = local_grid
+    monkeypatch.setitem(PRESETS, "smoke-copy", copy.deepcopy(PRESETS["smoke"]))  # equal but for its name
+    p = plan("profiles", "smoke-copy", [0, 1, 2], out, CUT, trained_only=True)
+    assert [t.id for t in p.trainings] == ["train darom-gru/hard/s0", "train darom-gru/hard/s1"]  # linked, not trained
+    assert p.skipped[0] == "train darom-gru/hard/s2" and len(p.rows) == 0  # every row needs seed 2
+
+
+def test_interim_refuses_a_missing_run_folder(tmp_path, capsys):
+    assert cli.main(["interim", "--preset", "laptop", "--runs", str(tmp_path / "nowhere")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and "nowhere" in err and len(err.strip().splitlines()) == 1
+
+
 @pytest.mark.parametrize("argv, needle", [
     (["--tables", "main,bogus"], "bogus"), (["--backend", "spark"], "spark"), (["--jobs", "0"], "jobs"),
     (["--seeds", "-1"], "-1"), (["--preset", "huge"], "huge"), (["--address", "auto"], "--backend ray"),
