@@ -93,8 +93,10 @@ def fig_heldout_curves(evals: pd.DataFrame, paths: Iterable[str | os.PathLike], 
     :param paths: files to write (format from the suffix)
     :param title: figure title
     """
-    fig, axes = plt.subplots(1, len(HELDOUT_PANELS), figsize=(4.3 * len(HELDOUT_PANELS), 3.4), sharex=True)
     groups = list(evals.groupby("label", sort=False)) if len(evals) else []
+    legend_rows = (len(groups) + 2) // 3  # the legend goes under the panels, 3 entries a row
+    fig, axes = plt.subplots(1, len(HELDOUT_PANELS), figsize=(4.3 * len(HELDOUT_PANELS), 3.4 + 0.22 * legend_rows),
+                             sharex=True)
     palette = sns.color_palette("tab10", max(len(groups), 1))
     for ax, (col, ylabel) in zip(axes, HELDOUT_PANELS):
         for color, (label, g) in zip(palette, groups):
@@ -108,10 +110,11 @@ def fig_heldout_curves(evals: pd.DataFrame, paths: Iterable[str | os.PathLike], 
         ax.set_ylabel(ylabel)
         ax.set_ylim(-3, 103)
     if groups:
-        axes[0].legend(fontsize="small")
+        fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=min(len(groups), 3),
+                   fontsize="small", frameon=False)
     if title:
         fig.suptitle(title, fontsize="medium")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.065 * legend_rows * 3.4 / (3.4 + 0.22 * legend_rows), 1, 1))
     return save_figure(fig, paths)
 
 
