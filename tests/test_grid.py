@@ -174,7 +174,10 @@ def test_trained_only_evaluates_the_finished_rows_and_interim_tables_show_them(l
     assert sorted(main["method"]) == ["darom-gru", "mpc", "mpc", "mpc"]
     ablation = pd.read_csv(folder / "table_ablation.csv")
     assert list(ablation["label"]) == ["Full Augmented State"]  # the one ablation row evaluated
-    assert len(pd.read_csv(folder / "table_delay_profiles.csv")) == 5
+    # the profile rows still evaluated with this key (another test here re-evaluates one with other settings)
+    cached = [r.id for r in plan("profiles", "smoke", [0, 1], out, CUT).rows if r.cached]
+    assert len(pd.read_csv(folder / "table_delay_profiles.csv")) == len(cached) >= 1
+    assert len(interim["tables"]["table_delay_profiles"]["missing"]) == 5 - len(cached)
     missing = interim["tables"]["table_main_results"]["missing"]
     assert "eval no-encoder/hard/uniform" in missing and "eval mpc/hard/uniform" not in missing
     claims = pd.read_csv(folder / "table_claims.csv").set_index("claim")
