@@ -64,7 +64,7 @@ def write_interim(preset: str, runs: str | os.PathLike = "runs", folder: str | o
     from darom.claims import write_claims
     from darom.presets import get_preset
     from darom.stats import run_scores, write_reliable, write_scores
-    from darom.tables import summaries_frame, write_table
+    from darom.tables import label_ablation, summaries_frame, write_table
 
     get_preset(preset)
     folder = Path(folder) if folder is not None else Path("outputs") / preset / "interim"
@@ -83,7 +83,7 @@ def write_interim(preset: str, runs: str | os.PathLike = "runs", folder: str | o
             continue
         df = summaries_frame(summaries, preset)
         if kind == "ablation":
-            df.loc[df["method"] == "darom-gru", "label"] = "Full Augmented State"
+            label_ablation(df)
         write_table(df, name, table_kind, folder, caption=f"{name} of preset {preset}, rows evaluated so far")
         profiles = sorted(set(df["delay_profile"]))
         scores = run_scores(kind, preset, runs, profiles, overrides, skip_missing=True)

@@ -113,6 +113,15 @@ def write_frame(df: pd.DataFrame, name: str, folder: str | os.PathLike = "figure
     return paths
 
 
+FULL_STATE_LABEL = "Full Augmented State"  # the ablation table's name of the full DAROM-GRU row
+
+
+def label_ablation(df: pd.DataFrame) -> pd.DataFrame:
+    """The ablation table's labels: the full DAROM-GRU row is the paper's "Full Augmented State" (in place)."""
+    df.loc[df["method"] == "darom-gru", "label"] = FULL_STATE_LABEL
+    return df
+
+
 PAPER_RESULTS = Path(__file__).resolve().parent / "data" / "paper_results.csv"  # package data
 
 
