@@ -62,6 +62,7 @@ class Row:
     out: Path
     cached: bool
     chunks: list[Task] = field(default_factory=list)
+    partial: bool = False  # a seed is neither trained nor archived (``trained_only``): chunks run, no merge
 
 
 @dataclass
@@ -81,6 +82,19 @@ def parse_tables(tables: str | Sequence[str]) -> list[str]:
     return list(dict.fromkeys(TABLES[t] for t in names))
 
 
+def parse_methods(methods: str | Sequence[str] | None) -> set[str] | None:
+    """``"a,b"`` or a list -> a set of method names (``None``: every method); unknown names raise ``ValueError``."""
+    from darom.methods import METHODS
+
+    if methods is None:
+        return None
+    names = [m.strip() for m in (methods.split(",") if isinstance(methods, str) else methods) if m.strip()]
+    bad = [m for m in names if m not in METHODS]
+    if bad or not names:
+        raise ValueError(f"unknown method {', '.join(bad) or repr(methods)}; allowed: {', '.join(METHODS)}")
+    return set(names)
+
+
 def _default_profiles(kind: str) -> tuple[str, ...]:
     from darom.delay import PROFILES
 
@@ -89,8 +103,9 @@ def _default_profiles(kind: str) -> tuple[str, ...]:
 
 def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None = None,
          out: str | os.PathLike = "runs", overrides: dict[str, Any] | None = None, chunk_episodes: int = 50,
-         profiles: dict[str, Sequence[str]] | None = None, trained_only: bool = False) -> Plan:
-    """List the work of a grid and what of it is cached (reads the run folder, writes nothing).
+         profiles: dict[str, Sequence[str]] | None = None, trained_only: bool = False,
+         archive: str | os.PathLike | None = None, methods: Sequence[str] | None = None) -> Plan:
+    """List the work of a grid and what of it is cached (reads the run folder; writes only with ``archive``).
 
     :param tables: e.g. ``"main,ablation,profiles"``
     :param seeds: training seeds (default: the preset's ``train_seeds``)
@@ -98,16 +113,25 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
     :param profiles: evaluation delay profiles per grid kind (default: all five for ``profiles``, else uniform)
     :param trained_only: train nothing: a training run that is neither finished nor reusable (an
         equivalent finished run, :func:`darom.training.equivalent_run`, which its task only links) is
-        skipped, and so is every row that needs it (``Plan.skipped``); the rest is evaluated
+        skipped, and so is every row that needs it (``Plan.skipped``): such a row is ``partial``, the
+        chunks of its other seeds run (and are kept), it is not merged; the rest is evaluated
+    :param archive: a folder of evaluation chunks (:mod:`darom.archive`): every chunk file of the
+        run folder is copied there, and a missing one is restored from there; a seed whose chunks
+        are all there needs no training run
+    :param methods: only these methods' training runs and rows (default: every method of the tables)
     """
+    from darom.archive import restore, store
     from darom.evaluation import cached_summary, evaluation_key
     from darom.experiments import evaluation_jobs, training_jobs
     from darom.training import equivalent_run, is_done, resolve_config, run_dir_for
     from darom.utils import config_hash
 
     kinds = parse_tables(tables)
+    keep = parse_methods(methods)
     trainings, cached, skipped, by_dir = [], [], [], {}
     for j in training_jobs(kinds, preset, seeds):
+        if keep is not None and j["method"] not in keep:
+            continue
         config = resolve_config(j["method"], j["difficulty"], j["seed"], preset, overrides=overrides)
         run_dir = run_dir_for(config, out)
         tid = f"train {j['method']}/{j['difficulty']}/s{j['seed']}"
@@ -123,28 +147,34 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
     for kind in kinds:
         for e in evaluation_jobs(kind, preset, out, (profiles or {}).get(kind) or _default_profiles(kind),
                                  overrides, seeds):
-            if e["out"] in rows:
+            if e["out"] in rows or (keep is not None and e["method"] not in keep):
                 continue
             runs = e["run"] if isinstance(e["run"], list) else [e["run"]] * len(e["seeds"])
             key = evaluation_key(e["method"], e["difficulty"], e["profile"], e["episodes"], e["seeds"], runs,
                                  env_config=e["env_config"])
             rid = f"eval {e['method']}/{e['difficulty']}/{e['profile']}"
-            is_cached = cached_summary(e["out"], key) is not None
-            if not is_cached and any(by_dir.get(str(r)) in skipped for r in runs):
-                skipped.append(rid)
-                continue
-            row = rows[e["out"]] = Row(rid, key, Path(e["out"]), is_cached)
-            if row.cached:
-                continue
+            row = rows[e["out"]] = Row(rid, key, Path(e["out"]), cached_summary(e["out"], key) is not None)
             folder = Path(e["out"]) / "chunks" / config_hash(key)
             for s, r in zip(e["seeds"], runs):
-                deps = tuple(d for d in [by_dir.get(str(r))] if d and d not in cached)
-                for a in range(0, e["episodes"], chunk_episodes):
-                    b = min(a + chunk_episodes, e["episodes"])
-                    path = folder / f"s{s}_{a:05d}-{b:05d}.json"
-                    job = {"method": e["method"], "difficulty": e["difficulty"], "profile": e["profile"],
-                           "env_config": e["env_config"], "run": r, "eval_seed": s, "a": a, "b": b, "path": str(path)}
-                    row.chunks.append(Task(f"{rid} s{s} [{a}:{b})", "eval", job, deps, row.id))
+                jobs = [{"method": e["method"], "difficulty": e["difficulty"], "profile": e["profile"],
+                         "env_config": e["env_config"], "run": r, "eval_seed": s, "a": a,
+                         "b": min(a + chunk_episodes, e["episodes"]),
+                         "path": str(folder / f"s{s}_{a:05d}-{min(a + chunk_episodes, e['episodes']):05d}.json")}
+                        for a in range(0, e["episodes"], chunk_episodes)]
+                for j in jobs:  # with an archive: a chunk played here goes there, an archived one comes here
+                    if archive is not None and store(j, out, archive) is None:
+                        restore(j, out, archive)
+                have = all(Path(j["path"]).exists() for j in jobs)
+                if row.cached:
+                    continue
+                dep = by_dir.get(str(r))
+                if dep in skipped and not have:  # not trained here, not archived: the row waits for it
+                    row.partial = True
+                    continue
+                deps = () if have or not dep or dep in cached else (dep,)
+                row.chunks += [Task(f"{rid} s{s} [{j['a']}:{j['b']})", "eval", j, deps, row.id) for j in jobs]
+            if row.partial:
+                skipped.append(rid)
     return Plan(trainings, cached, list(rows.values()), skipped)
 
 
@@ -293,7 +323,8 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
              overrides: dict[str, Any] | None = None, chunk_episodes: int = 50, cpus_per_task: float = 1,
              gpus_per_run: float = 0, retries: int = 2, progress_interval: float = 30.0,
              profiles: dict[str, Sequence[str]] | None = None, log: TextIO | None = None,
-             trained_only: bool = False) -> dict[str, Any]:
+             trained_only: bool = False, archive: str | os.PathLike | None = None,
+             methods: Sequence[str] | None = None) -> dict[str, Any]:
     """Run (the missing part of) a grid; returns counts of done / cached / failed work.
 
     :param tables: ``main``, ``ablation``, ``profiles``, comma-separated or a list
@@ -312,15 +343,23 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
     :param profiles: evaluation delay profiles per grid kind
     :param log: where progress lines go (default stderr)
     :param trained_only: train nothing; evaluate the rows whose training runs are finished (see :func:`plan`)
+    :param archive: a folder of evaluation chunks shared with other machines (:mod:`darom.archive`,
+        e.g. committed): chunks are taken from it, and every chunk played goes into it
+    :param methods: only these methods' runs and rows (e.g. ``["linear-predictor"]``)
     """
     _check(tables, preset, seeds, backend, address, jobs, out, chunk_episodes, cpus_per_task, gpus_per_run, retries)
+    parse_methods(methods)
+    if archive is not None:
+        from darom.validation import check_output_dir
+
+        check_output_dir(archive, "--archive (the folder of evaluation chunks)")
     log = log or sys.stderr
-    p = plan(tables, preset, seeds, out, overrides, chunk_episodes, profiles, trained_only)
+    p = plan(tables, preset, seeds, out, overrides, chunk_episodes, profiles, trained_only, archive, methods)
     rows = {r.id: r for r in p.rows}
     tasks = {t.id: t for t in p.trainings + [c for r in p.rows for c in r.chunks]}
     state = {tid: "waiting" for tid in tasks}
     state.update({tid: "cached" for tid in p.cached_trainings})
-    row_state = {r.id: "cached" if r.cached else "waiting" for r in p.rows}
+    row_state = {r.id: "cached" if r.cached else "partial" if r.partial else "waiting" for r in p.rows}
     errors: dict[str, str] = {}
     start = time.time()
 
@@ -333,7 +372,8 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
     if p.skipped:
         rows_out = [s for s in p.skipped if s.startswith("eval ")]
         say(f"trained only: {len(p.skipped) - len(rows_out)} training runs not finished, so {len(rows_out)} "
-            f"rows skipped: {', '.join(r[5:] for r in rows_out)}")
+            f"rows skipped (the episodes of their trained seeds are played and kept): "
+            f"{', '.join(r[5:] for r in rows_out)}")
     runner = None
     in_flight: dict[Any, str] = {}
     try:
@@ -354,6 +394,10 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
                 try:
                     runner.result(handle)
                     state[tid] = "done"
+                    if archive is not None and tasks[tid].kind == "eval":
+                        from darom.archive import store
+
+                        store(tasks[tid].job, out, archive)
                     say(f"done {tid}")
                 except Exception as exc:  # a failed task is counted and named; the grid goes on
                     lines = [ln for ln in str(exc).splitlines() if ln.strip()] or [type(exc).__name__]
@@ -400,14 +444,15 @@ def _result(preset: str, tables: Any, backend: str, out: Any, p: Plan, state: di
 
     train_ids = [t.id for t in p.trainings] + p.cached_trainings
     training = {k: sum(state[t] == k for t in train_ids) for k in ("done", "cached", "failed")}
-    evaluation = {k: sum(v == k for v in row_state.values()) for k in ("done", "cached", "failed")}
+    evaluation = {k: sum(v == k for v in row_state.values()) for k in ("done", "cached", "failed", "partial")}
     failed = {tid: errors[tid] for tid in train_ids if state[tid] == "failed"}
     failed.update({rid: errors[rid] for rid, v in row_state.items() if v == "failed"})
     result = {"preset": preset, "tables": parse_tables(tables), "backend": backend,
               "training": {"total": len(train_ids), **training}, "evaluation": {"total": len(row_state), **evaluation},
               **{k: training[k] + evaluation[k] for k in ("done", "cached", "failed")},
               "failed_runs": failed, "skipped": p.skipped, "runs_dir": str(Path(out).absolute()),
-              "summaries": [str(r.out.absolute() / "summary.json") for r in p.rows if row_state[r.id] != "failed"],
+              "summaries": [str(r.out.absolute() / "summary.json") for r in p.rows
+                            if row_state[r.id] not in ("failed", "partial")],
               "wall_s": round(time.time() - start, 1)}
     name = f"grid-{preset}-{'+'.join(result['tables'])}.json"
     result["status_file"] = str(atomic_write_json(Path(out) / name, result).absolute())
@@ -446,6 +491,9 @@ def add_grid_arguments(p: Any) -> None:
     p.add_argument("--progress-interval", type=float, default=30.0, help="seconds between progress reports")
     p.add_argument("--trained-only", action="store_true",
                    help="train nothing: evaluate only the rows whose training runs are finished")
+    p.add_argument("--methods", default=None, help="comma-separated: only these methods' runs and rows")
+    p.add_argument("--archive", default=None, metavar="DIR",
+                   help="folder of evaluation chunks kept across machines (e.g. committed): taken from, added to")
     p.add_argument("--json", action="store_true", help="print the counts as one JSON line (last line)")
 
 
@@ -455,4 +503,4 @@ def grid_from_cli(args: Any) -> dict[str, Any]:
 
     return run_grid(args.tables, args.preset, args.seeds, args.backend, args.address, args.jobs, args.out,
                     parse_set(args.set), args.chunk_episodes, args.cpus_per_task, args.gpus_per_run, args.retries,
-                    args.progress_interval, trained_only=args.trained_only)
+                    args.progress_interval, trained_only=args.trained_only, archive=args.archive, methods=args.methods)

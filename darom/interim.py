@@ -16,6 +16,12 @@ says while the rest trains:
    committed ``figures/`` of the quick run), with ``interim.json`` listing the
    rows evaluated and the rows still missing.
 
+A sitting on a fresh machine has lost the last sitting's run folder. ``--carry FOLDER``
+(an earlier interim folder of the same preset and overrides, e.g. the committed one)
+keeps the rows it holds that are not evaluated here: their table rows and per-run scores
+are copied as they are, and ``interim.json`` names them under ``carried``. (Rows made with
+``grid --archive`` need no carrying: their episodes come back, :mod:`darom.archive`.)
+
 The tables and claims are computed by the same functions as the notebooks'.
 """
 from __future__ import annotations
@@ -31,8 +37,9 @@ KINDS = {"main": ("table_main_results", "main"), "ablation": ("table_ablation", 
 
 
 def evaluated_rows(preset: str, runs: str | os.PathLike = "runs", overrides: dict[str, Any] | None = None,
-                   seeds: Sequence[int] | None = None) -> dict[str, tuple[list[dict[str, Any]], list[str]]]:
-    """Per grid kind: the summaries of the rows evaluated so far (grid order) and the ids of the rest.
+                   seeds: Sequence[int] | None = None
+                   ) -> dict[str, tuple[list[dict[str, Any]], list[str], list[str]]]:
+    """Per grid kind: the summaries of the rows evaluated so far, the ids of the rest, the ids of all (grid order).
 
     :param preset: a name of :data:`darom.presets.PRESETS`
     :param runs: the run folder of the grid
@@ -42,16 +49,52 @@ def evaluated_rows(preset: str, runs: str | os.PathLike = "runs", overrides: dic
     from darom.evaluation import cached_summary
     from darom.grid import plan
 
-    out: dict[str, tuple[list[dict[str, Any]], list[str]]] = {}
+    out: dict[str, tuple[list[dict[str, Any]], list[str], list[str]]] = {}
     for kind in KINDS:
         p = plan([kind], preset, seeds, runs, overrides)
         found = [(r, cached_summary(r.out, r.key)) for r in p.rows]
-        out[kind] = ([s for _, s in found if s is not None], [r.id for r, s in found if s is None])
+        out[kind] = ([s for _, s in found if s is not None], [r.id for r, s in found if s is None],
+                     [r.id for r in p.rows])
     return out
 
 
+def row_id(method: str, difficulty: str, profile: str) -> str:
+    """A table row's id, as :func:`darom.grid.plan` names its evaluation."""
+    return f"eval {method}/{difficulty}/{profile}"
+
+
+def read_carry(folder: str | os.PathLike, preset: str, overrides: dict[str, Any] | None = None
+               ) -> dict[str, tuple[Any, Any]]:
+    """An earlier interim folder's tables and per-run scores: ``{table: (table rows, run scores)}``.
+
+    :raises ValueError: no ``interim.json`` there, or one of another preset or other overrides
+    """
+    import json
+
+    import pandas as pd
+
+    record = Path(folder) / "interim.json"
+    if not record.is_file():
+        raise ValueError(f"--carry {folder}: no interim.json there (an interim folder is needed)")
+    saved = json.loads(record.read_text())
+    if saved.get("preset") != preset or (saved.get("overrides") or {}) != (overrides or {}):
+        raise ValueError(f"--carry {folder} holds preset {saved.get('preset')!r} with overrides "
+                         f"{saved.get('overrides') or {}}, not preset {preset!r} with {overrides or {}}")
+    out = {}
+    for name, table_kind in KINDS.values():
+        table, scores = Path(folder) / f"{name}.csv", Path(folder) / f"run_scores_{table_kind}.csv"
+        if table.is_file():
+            out[name] = (pd.read_csv(table), pd.read_csv(scores) if scores.is_file() else None)
+    return out
+
+
+def _ids(df: Any) -> list[str]:
+    return [row_id(*k) for k in zip(df["method"], df["difficulty"], df["delay_profile"])]
+
+
 def write_interim(preset: str, runs: str | os.PathLike = "runs", folder: str | os.PathLike | None = None,
-                  overrides: dict[str, Any] | None = None, seeds: Sequence[int] | None = None) -> dict[str, Any]:
+                  overrides: dict[str, Any] | None = None, seeds: Sequence[int] | None = None,
+                  carry: str | os.PathLike | None = None) -> dict[str, Any]:
     """Write the tables, rliable statistics and claims of the rows evaluated so far.
 
     :param preset: the grid's preset, e.g. ``laptop``
@@ -59,37 +102,57 @@ def write_interim(preset: str, runs: str | os.PathLike = "runs", folder: str | o
     :param folder: where to write (default ``outputs/<preset>/interim``)
     :param overrides: the grid's preset overrides (``--set``)
     :param seeds: the grid's training seeds (default: the preset's)
-    :return: the content of ``interim.json``: rows evaluated and missing per table, verdicts
+    :param carry: an earlier interim folder (may be ``folder`` itself) whose rows not evaluated
+        here are kept (:func:`read_carry`)
+    :return: the content of ``interim.json``: rows evaluated, carried and missing per table, verdicts
     """
+    import pandas as pd
+
     from darom.claims import write_claims
     from darom.presets import get_preset
     from darom.stats import run_scores, write_reliable, write_scores
     from darom.tables import label_ablation, summaries_frame, write_table
 
     get_preset(preset)
+    carried = read_carry(carry, preset, overrides) if carry is not None else {}  # before stale files go
     folder = Path(folder) if folder is not None else Path("outputs") / preset / "interim"
     folder.mkdir(parents=True, exist_ok=True)
     for pattern in ("table_*", "run_scores_*", "fig_reliable_*"):  # nothing of an earlier call outlives it
         for stale in folder.glob(pattern):
             stale.unlink()
     result: dict[str, Any] = {"preset": preset, "runs": str(Path(runs).absolute()), "overrides": overrides or {},
-                              "tables": {}}
+                              "carried_from": str(carry) if carry is not None else None, "tables": {}}
     rows = evaluated_rows(preset, runs, overrides, seeds)
     for kind, (name, table_kind) in KINDS.items():
-        summaries, missing = rows[kind]
+        summaries, missing, ids = rows[kind]
+        order = {rid: i for i, rid in enumerate(ids)}
+        df = summaries_frame(summaries, preset) if summaries else None
+        scores = None
+        if df is not None:
+            scores = run_scores(kind, preset, runs, sorted(set(df["delay_profile"])), overrides, skip_missing=True)
+            evaluated = set(_ids(df))
+            scores = scores[[i in evaluated for i in _ids(scores)]]
+        old_table, old_scores = carried.get(name, (None, None))
+        take = [] if old_table is None else [i for i in _ids(old_table) if i in missing]
+        if take:
+            df = pd.concat([x for x in (df, old_table[[i in take for i in _ids(old_table)]]) if x is not None],
+                           ignore_index=True)
+            if old_scores is not None:
+                scores = pd.concat([x for x in (scores, old_scores[[i in take for i in _ids(old_scores)]])
+                                    if x is not None], ignore_index=True)
         result["tables"][name] = {"evaluated": [f"{s['method']}/{s['difficulty']}/{s['delay_profile']}"
-                                                for s in summaries], "missing": missing}
-        if not summaries:
+                                                for s in summaries], "carried": [i[5:] for i in take],
+                                  "missing": [i for i in missing if i not in take]}
+        if df is None:
             continue
-        df = summaries_frame(summaries, preset)
+        df = df.iloc[sorted(range(len(df)), key=lambda i: order[_ids(df)[i]])].reset_index(drop=True)
         if kind == "ablation":
             label_ablation(df)
         write_table(df, name, table_kind, folder, caption=f"{name} of preset {preset}, rows evaluated so far")
-        profiles = sorted(set(df["delay_profile"]))
-        scores = run_scores(kind, preset, runs, profiles, overrides, skip_missing=True)
-        keep = set(zip(df["method"], df["difficulty"], df["delay_profile"]))
-        scores = scores[[k in keep for k in zip(scores["method"], scores["difficulty"], scores["delay_profile"])]]
-        write_scores(scores, kind, folder)
+        if scores is not None:
+            write_scores(scores, kind, folder)
+        else:
+            continue
         hard = scores[(scores["difficulty"] == "hard") & (scores["delay_profile"] == "uniform")]
         if kind == "main" and "darom-gru" in set(hard["method"]) and hard["method"].nunique() > 1:
             write_reliable(hard, folder)

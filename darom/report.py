@@ -243,10 +243,10 @@ def _interim_cli(args: argparse.Namespace) -> dict[str, Any]:
         raise FileNotFoundError(f"run folder {args.runs} does not exist")
     if args.out is not None:
         check_output_dir(args.out, "--out")
-    result = write_interim(args.preset, args.runs, args.out, parse_set(args.set), args.seeds)
+    result = write_interim(args.preset, args.runs, args.out, parse_set(args.set), args.seeds, args.carry)
     return {**{f"claim {k}": v for k, v in result["claims"].items()},
-            **{f"{t} rows": f"{len(v['evaluated'])} evaluated, {len(v['missing'])} missing"
-               for t, v in result["tables"].items()}}
+            **{f"{t} rows": f"{len(v['evaluated'])} evaluated, {len(v['carried'])} carried, "
+                            f"{len(v['missing'])} missing" for t, v in result["tables"].items()}}
 
 
 def _publish_cli(args: argparse.Namespace) -> dict[str, Any]:
@@ -271,6 +271,8 @@ def register_commands(sub: Any, commands: dict[str, Any]) -> None:
     s.add_argument("--out", default=None, help="where to write (default: outputs/<preset>/interim)")
     s.add_argument("--seeds", type=int, nargs="+", default=None, help="the grid's training seeds")
     s.add_argument("--set", action="append", metavar="KEY=VALUE", help="the grid's preset overrides")
+    s.add_argument("--carry", default=None, metavar="FOLDER",
+                   help="an earlier interim folder: keep its rows that are not evaluated here (a fresh machine)")
     s.add_argument("--json", action="store_true", help="print the result as one JSON line")
     commands["interim"] = _interim_cli
     s = sub.add_parser("publish-notebooks", help="copy executed notebooks, made small, to a tutorials folder")

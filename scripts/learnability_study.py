@@ -30,7 +30,10 @@ Usage (nice it; all runs at once so that every seed advances; rerun the same com
 method and seed, the run of ``--steps`` or a longer one of the same config, whichever has been
 evaluated furthest, so a ``--collect-only`` at 30,000 shows the 50,000-step runs grown from them.
 ``--methods X`` rewrites the ``figures/learnability_*`` files with X alone: finish with a
-``--collect-only`` over every method wanted in them.
+``--collect-only`` over every method wanted in them. On a fresh machine (the runs of an earlier
+sitting gone) ``--carry`` keeps the rows of the existing ``learnability_evals.csv`` and
+``learnability_train.csv`` for each (method, variant, seed) with no run here, marked
+``carried = True``; a run trained here replaces the carried rows of its seed.
 """
 from __future__ import annotations
 
@@ -116,6 +119,26 @@ def collect(runs: dict[tuple[str, str, int], Path], bin_steps: int) -> tuple[pd.
     return ev, tr
 
 
+KEY = ["method", "variant", "seed"]
+
+
+def carry_rows(figures: Path, evals: pd.DataFrame, train: pd.DataFrame, wanted: set[tuple[str, str, int]]
+               ) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """``evals`` and ``train`` (runs here, ``carried`` False) plus the rows of the earlier files in
+    ``figures`` of the ``wanted`` (method, variant, seed) that have no rows here (``carried`` True)."""
+    here = {tuple(k) for df in (evals, train) if len(df) for k in df[KEY].itertuples(index=False)}
+    out = []
+    for df, name in ((evals, "learnability_evals.csv"), (train, "learnability_train.csv")):
+        old = pd.read_csv(figures / name) if (figures / name).exists() else pd.DataFrame()
+        if len(old):
+            keys = list(old[KEY].itertuples(index=False, name=None))
+            old = old[[k in wanted and k not in here for k in keys]].assign(carried=True)
+        frames = [x for x in (df.assign(carried=False) if len(df) else df, old) if len(x)]
+        out.append(pd.concat(frames, ignore_index=True).sort_values(KEY, kind="stable", ignore_index=True)
+                   if frames else pd.DataFrame())
+    return out[0], out[1]
+
+
 def summary(evals: pd.DataFrame) -> pd.DataFrame:
     """Held-out success per (method, variant) and env steps: mean, min and max over seeds, seeds counted."""
     if not len(evals):
@@ -169,6 +192,8 @@ def main(argv: list[str] | None = None) -> int:
                         "the laptop run's Hard runs are the study's)")
     p.add_argument("--figures", default=str(ROOT / "figures"))
     p.add_argument("--collect-only", action="store_true", help="only summarise the runs that exist")
+    p.add_argument("--carry", action="store_true",
+                   help="keep the existing figures' rows of the seeds with no run here (a fresh machine)")
     p.add_argument("--extend", action="store_true",
                    help="grow runs in steps: a new run starts from the final checkpoint of the same run with a "
                         "smaller --steps (darom.training.shorter_run); such a run equals a resumed one")
@@ -210,6 +235,8 @@ def main(argv: list[str] | None = None) -> int:
         runs[(j["method"], j["variant"], j["seed"])] = _run_to_collect(config, args.out)
     evals, train = collect(runs, args.eval_freq)
     figures = Path(args.figures)
+    if args.carry:
+        evals, train = carry_rows(figures, evals, train, set(runs))
     atomic_write(figures / "learnability_evals.csv", lambda tmp: evals.to_csv(tmp, index=False))
     atomic_write(figures / "learnability_train.csv", lambda tmp: train.to_csv(tmp, index=False))
     table = summary(evals)

@@ -61,7 +61,7 @@ def local_grid(tmp_path_factory):
 def test_local_grid_trains_then_evaluates_and_reports_counts(local_grid):
     out, result, log = local_grid
     assert result["training"] == {"total": 2, "done": 2, "cached": 0, "failed": 0}
-    assert result["evaluation"] == {"total": 5, "done": 5, "cached": 0, "failed": 0}
+    assert result["evaluation"] == {"total": 5, "done": 5, "cached": 0, "failed": 0, "partial": 0}
     table = _table(result)
     assert list(table["delay_profile"]) == ["uniform", "bimodal", "bursty", "triangular", "exponential"]
     assert set(table["n_seeds"]) == {2} and set(table["protocol"]) == {"independent training seeds"}
@@ -143,7 +143,7 @@ def test_a_failed_run_is_counted_and_named_and_the_grid_goes_on(local_grid):
     result = run_grid("profiles", "smoke", [0, 2], out=out, overrides=CUT, jobs=2,
                       profiles={"delay_profiles": ["uniform"]})
     assert result["training"] == {"total": 2, "done": 0, "cached": 1, "failed": 1}
-    assert result["evaluation"] == {"total": 1, "done": 0, "cached": 0, "failed": 1}
+    assert result["evaluation"] == {"total": 1, "done": 0, "cached": 0, "failed": 1, "partial": 0}
     assert set(result["failed_runs"]) == {"train darom-gru/hard/s2", "eval darom-gru/hard/uniform"}
     assert result["failed_runs"]["train darom-gru/hard/s2"]  # the error, in words
     assert result["summaries"] == [] and not (bad / "done.json").exists()
@@ -197,7 +197,88 @@ def test_trained_only_keeps_the_runs_an_equivalent_finished_run_gives(local_grid
     monkeypatch.setitem(PRESETS, "smoke-copy", copy.deepcopy(PRESETS["smoke"]))  # equal but for its name
     p = plan("profiles", "smoke-copy", [0, 1, 2], out, CUT, trained_only=True)
     assert [t.id for t in p.trainings] == ["train darom-gru/hard/s0", "train darom-gru/hard/s1"]  # linked, not trained
-    assert p.skipped[0] == "train darom-gru/hard/s2" and len(p.rows) == 0  # every row needs seed 2
+    assert p.skipped[0] == "train darom-gru/hard/s2" and p.skipped[1:] == [r.id for r in p.rows]  # all need s2
+    assert len(p.rows) == 5 and all(r.partial and not r.cached for r in p.rows)
+    # the trained seeds' episodes are still played (and kept for the day seed 2 is trained)
+    assert {c.job["eval_seed"] for r in p.rows for c in r.chunks} == {0, 1}
+    assert all(set(c.deps) <= {t.id for t in p.trainings} for r in p.rows for c in r.chunks)  # only the links
+
+
+def test_an_archive_brings_a_grids_rows_to_a_machine_that_lacks_its_runs(local_grid, tmp_path):
+    from darom.archive import identity, restore
+    from darom.interim import write_interim
+
+    out, first, _ = local_grid
+    archive = tmp_path / "archive"
+    profiles = {"delay_profiles": ["uniform", "triangular"]}  # rows no other test re-evaluates
+    plan("profiles", "smoke", [0, 1], out, CUT, profiles=profiles, archive=archive)  # stores, plays nothing
+    assert len(list(archive.glob("*.json"))) == 4  # 2 rows x 2 seeds, one chunk each
+    fresh = tmp_path / "fresh"  # another machine: no training run at all, a run folder at another path
+    result = run_grid("profiles", "smoke", [0, 1], out=fresh, overrides=CUT, jobs=1, trained_only=True,
+                      profiles=profiles, archive=archive)
+    assert result["training"]["done"] == 0 and not list(fresh.glob("*/*/s*/config.json"))
+    assert result["evaluation"] == {"total": 2, "done": 2, "cached": 0, "failed": 0, "partial": 0}
+    before = _table(first).set_index("delay_profile").loc[["uniform", "triangular"]].reset_index()
+    pd.testing.assert_frame_equal(_table(result)[before.columns], before)  # the same rows, from the archive
+
+    # an archive holding one seed of a row: the row stays partial and writes no summary
+    for f in archive.glob("*_s1_*.json"):
+        f.unlink()
+    other = tmp_path / "other"
+    part = run_grid("profiles", "smoke", [0, 1], out=other, overrides=CUT, jobs=1, trained_only=True,
+                    profiles=profiles, archive=archive)
+    assert part["evaluation"]["partial"] == 2 and part["summaries"] == []
+    assert not list(other.rglob("summary.json")) and len(list(other.rglob("s0_*.json"))) == 2
+    interim = write_interim("smoke", other, tmp_path / "interim", CUT, [0, 1])
+    assert "eval darom-gru/hard/triangular" in interim["tables"]["table_delay_profiles"]["missing"]
+
+    # an entry is named by what decides its episodes (no path); one that lies about it is refused
+    (entry,) = archive.glob("darom-gru_hard_uniform_s0_*.json")
+    saved = json.loads(entry.read_text())
+    assert saved["identity"]["run"].startswith("darom-gru/hard/s0-") and str(out) not in entry.read_text()
+    job = {**saved["identity"], "run": str(fresh / saved["identity"]["run"]), "path": str(tmp_path / "a.json")}
+    assert identity(job, fresh) == saved["identity"] and restore(job, fresh, archive)
+    assert json.loads((tmp_path / "a.json").read_text()) == saved["episodes"]
+    entry.write_text(json.dumps({**saved, "identity": {**saved["identity"], "eval_seed": 7}}))
+    with pytest.raises(ValueError, match="does not hold the chunk"):
+        restore({**job, "path": str(tmp_path / "b.json")}, fresh, archive)
+    assert not (tmp_path / "b.json").exists()
+
+
+def test_interim_carries_an_earlier_folders_rows_to_a_fresh_run_folder(local_grid, tmp_path):
+    from darom.interim import write_interim
+
+    out, _, _ = local_grid
+    folder = tmp_path / "interim"
+    write_interim("smoke", out, folder, CUT, [0, 1])
+    before = {f.name: f.read_text() for f in folder.glob("*.csv")}
+    assert "table_delay_profiles.csv" in before and "run_scores_delay_profiles.csv" in before
+    fresh = tmp_path / "fresh"
+    fresh.mkdir()
+    alone = write_interim("smoke", fresh, tmp_path / "alone", CUT, [0, 1])  # without carry: nothing
+    assert not list((tmp_path / "alone").glob("table_delay_profiles.*"))
+    assert alone["tables"]["table_delay_profiles"]["carried"] == []
+    again = write_interim("smoke", fresh, folder, CUT, [0, 1], carry=folder)  # into the folder it carries from
+    after = {f.name: f.read_text() for f in folder.glob("*.csv")}
+    for name in ("table_delay_profiles.csv", "run_scores_delay_profiles.csv", "table_ablation.csv"):
+        assert after[name] == before[name]  # carried rows are copied as they are
+    evaluated = json.loads((folder / "interim.json").read_text())
+    assert again["tables"]["table_delay_profiles"]["evaluated"] == [] and evaluated["carried_from"] == str(folder)
+    carried = again["tables"]["table_delay_profiles"]["carried"]
+    assert len(carried) == len(pd.read_csv(folder / "table_delay_profiles.csv")) >= 1
+    with pytest.raises(ValueError, match="preset 'smoke'"):
+        write_interim("laptop", fresh, tmp_path / "x", None, None, carry=folder)
+    with pytest.raises(ValueError, match="no interim.json"):
+        write_interim("smoke", fresh, tmp_path / "y", CUT, [0, 1], carry=tmp_path / "alone" / "nothing")
+
+
+def test_methods_narrow_a_grid_to_their_runs_and_rows(tmp_path):
+    every = plan("main,ablation", "smoke", [0], tmp_path, CUT)
+    some = plan("main,ablation", "smoke", [0], tmp_path, CUT, methods="mpc,linear-predictor")
+    assert {r.id.split("/")[0] for r in some.rows} == {"eval mpc", "eval linear-predictor"}
+    assert [t.id for t in some.trainings] == ["train linear-predictor/hard/s0"]
+    assert [r.id for r in every.rows if r.id.startswith(("eval mpc/", "eval linear-"))] == [r.id for r in some.rows]
+    assert len(every.trainings) > len(some.trainings) and not tmp_path.joinpath("eval").exists()
 
 
 def test_interim_refuses_a_missing_run_folder(tmp_path, capsys):
@@ -210,7 +291,8 @@ def test_interim_refuses_a_missing_run_folder(tmp_path, capsys):
     (["--tables", "main,bogus"], "bogus"), (["--backend", "spark"], "spark"), (["--jobs", "0"], "jobs"),
     (["--seeds", "-1"], "-1"), (["--preset", "huge"], "huge"), (["--address", "auto"], "--backend ray"),
     (["--chunk-episodes", "0"], "chunk_episodes"), (["--set", "bogus=1"], "bogus"),
-    (["--gpus-per-run", "-0.5"], "gpus_per_run"),
+    (["--gpus-per-run", "-0.5"], "gpus_per_run"), (["--archive", "/dev/null/chunks"], "--archive"),
+    (["--methods", "mpc,darom-gpt"], "darom-gpt"),
 ])
 def test_bad_grid_input_is_one_error_line_before_anything_is_written(argv, needle, tmp_path, capsys):
     out = tmp_path / "runs"

@@ -77,3 +77,23 @@ def test_collect_finds_a_run_trained_under_the_quick_name(study, tmp_path):
     assert study.main(["--collect-only", "--steps", "30000", "--methods", "no-encoder", "--seeds", "0", "--out", str(tmp_path / "runs"),
                        "--figures", str(figures)]) == 0
     assert pd.read_csv(figures / "learnability_summary.csv")["success_mean"].tolist() == [10.0, 40.0, 70.0]
+
+
+def test_carry_keeps_the_seeds_that_have_no_run_here(study, tmp_path):
+    figures = tmp_path / "figures"
+    figures.mkdir()
+    row = {"variant": "paper", "success_rate": 0.0, "collision_rate": 0.0, "no_merge_rate": 100.0}
+    pd.DataFrame([{**row, "method": "m", "seed": s, "env_steps": 5000} for s in (0, 1)]
+                 + [{**row, "method": "other", "seed": 0, "env_steps": 5000}]).to_csv(
+        figures / "learnability_evals.csv", index=False)
+    here = pd.DataFrame([{**row, "method": "m", "seed": 1, "env_steps": k, "success_rate": 50.0}
+                         for k in (5000, 10000)])
+    wanted = {("m", "paper", 0), ("m", "paper", 1)}
+    evals, train = study.carry_rows(figures, here, pd.DataFrame(), wanted)
+    got = {(r.seed, r.env_steps): (r.success_rate, r.carried) for r in evals.itertuples()}
+    # seed 0 has no run here: carried; seed 1 was trained here: its new rows replace the old; "other" not wanted
+    assert got == {(0, 5000): (0.0, True), (1, 5000): (50.0, False), (1, 10000): (50.0, False)}
+    assert len(train) == 0
+    # without earlier files there is nothing to carry
+    evals, _ = study.carry_rows(tmp_path / "none", here, pd.DataFrame(), wanted)
+    assert evals["carried"].tolist() == [False, False]
