@@ -156,8 +156,19 @@ def _verdict(claim: int, outcome: tuple[str, str], numbers: str, test: str) -> V
     return Verdict(claim, STATEMENTS[claim], outcome[0], numbers, outcome[1] + test, SOURCES[claim])
 
 
-def _missing(claim: int, what: str) -> Verdict:
-    return Verdict(claim, STATEMENTS[claim], INCONCLUSIVE, "–", f"{what} missing: nothing to test", SOURCES[claim])
+def _missing(claim: int, what: str, numbers: str = "–") -> Verdict:
+    return Verdict(claim, STATEMENTS[claim], INCONCLUSIVE, numbers, f"{what} missing: nothing to test",
+                   SOURCES[claim])
+
+
+def _absent(df: pd.DataFrame | None, methods: Sequence[str]) -> tuple[str, list[_Row]]:
+    """Which Hard uniform rows of ``methods`` a table lacks (words), and the rows it has."""
+    if df is None:
+        return f"all {len(methods)} rows", []
+    sel = df[(df["difficulty"] == "hard") & (df["delay_profile"] == "uniform")].set_index("method")
+    lacking = [m for m in methods if m not in sel.index]
+    return ("row " if len(lacking) == 1 else "rows ") + ", ".join(lacking), \
+        [_Row(sel.loc[m]) for m in methods if m in sel.index]
 
 
 def claim_1(main: pd.DataFrame | None) -> Verdict:
@@ -214,8 +225,10 @@ def claim_3(main: pd.DataFrame | None) -> Verdict:
 def claim_4(ablation: pd.DataFrame | None) -> Verdict:
     variants = ["delayed-only", "delayed-delay", "delayed-actions", "linear-predictor"]
     rows = _rows(ablation, ["darom-gru", *variants])
-    if rows is None:
-        return _missing(4, "table_ablation.csv (all five rows)")
+    if rows is None:  # say which rows are missing, and what the others show
+        lacking, have = _absent(ablation, ["darom-gru", *variants])
+        return _missing(4, f"table_ablation.csv ({lacking})",
+                        "success " + ", ".join(r.text("success_rate") for r in have) if have else "–")
     full = rows["darom-gru"]
     ok = all(above(full, rows[v], "success_rate") for v in variants)
     bad = any(below(full, rows[v], "success_rate") for v in variants)

@@ -99,6 +99,14 @@ def test_claim_4(table, verdict):
     assert claims.claim_4(table).verdict == verdict
 
 
+def test_claim_4_names_the_rows_it_lacks_and_shows_the_others():
+    table = _ablation(_row("darom-gru", s=16.7, s_ci=8.4))
+    v = claims.claim_4(table[table["method"] != "delayed-actions"])
+    assert v.verdict == INCONCLUSIVE and "(row delayed-actions) missing" in v.test
+    assert v.numbers.startswith("success ") and v.numbers.count(" %") == 4 and "16.7 ± 8.4" in v.numbers
+    assert "(all 5 rows) missing" in claims.claim_4(None).test and claims.claim_4(None).numbers == "–"
+
+
 def _profiles(uniform=(99.0, 0.5), **others):
     rows = [_row("darom-gru", *uniform, profile="uniform")]
     rows += [_row("darom-gru", *others.get(p, (98.0, 1.0)), profile=p)
