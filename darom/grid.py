@@ -95,6 +95,11 @@ def parse_methods(methods: str | Sequence[str] | None) -> set[str] | None:
     return set(names)
 
 
+def row_id(method: str, difficulty: str, profile: str) -> str:
+    """A table row's id: the name of its evaluation in a plan (``eval M/D/P``)."""
+    return f"eval {method}/{difficulty}/{profile}"
+
+
 def _default_profiles(kind: str) -> tuple[str, ...]:
     from darom.delay import PROFILES
 
@@ -152,15 +157,16 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
             runs = e["run"] if isinstance(e["run"], list) else [e["run"]] * len(e["seeds"])
             key = evaluation_key(e["method"], e["difficulty"], e["profile"], e["episodes"], e["seeds"], runs,
                                  env_config=e["env_config"])
-            rid = f"eval {e['method']}/{e['difficulty']}/{e['profile']}"
+            rid = row_id(e["method"], e["difficulty"], e["profile"])
             row = rows[e["out"]] = Row(rid, key, Path(e["out"]), cached_summary(e["out"], key) is not None)
             folder = Path(e["out"]) / "chunks" / config_hash(key)
             for s, r in zip(e["seeds"], runs):
-                jobs = [{"method": e["method"], "difficulty": e["difficulty"], "profile": e["profile"],
-                         "env_config": e["env_config"], "run": r, "eval_seed": s, "a": a,
-                         "b": min(a + chunk_episodes, e["episodes"]),
-                         "path": str(folder / f"s{s}_{a:05d}-{min(a + chunk_episodes, e['episodes']):05d}.json")}
-                        for a in range(0, e["episodes"], chunk_episodes)]
+                jobs = []
+                for a in range(0, e["episodes"], chunk_episodes):
+                    b = min(a + chunk_episodes, e["episodes"])
+                    jobs.append({"method": e["method"], "difficulty": e["difficulty"], "profile": e["profile"],
+                                 "env_config": e["env_config"], "run": r, "eval_seed": s, "a": a, "b": b,
+                                 "path": str(folder / f"s{s}_{a:05d}-{b:05d}.json")})
                 for j in jobs:  # with an archive: a chunk played here goes there, an archived one comes here
                     if archive is not None and store(j, out, archive) is None:
                         restore(j, out, archive)

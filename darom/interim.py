@@ -58,11 +58,6 @@ def evaluated_rows(preset: str, runs: str | os.PathLike = "runs", overrides: dic
     return out
 
 
-def row_id(method: str, difficulty: str, profile: str) -> str:
-    """A table row's id, as :func:`darom.grid.plan` names its evaluation."""
-    return f"eval {method}/{difficulty}/{profile}"
-
-
 def read_carry(folder: str | os.PathLike, preset: str, overrides: dict[str, Any] | None = None
                ) -> dict[str, tuple[Any, Any]]:
     """An earlier interim folder's tables and per-run scores: ``{table: (table rows, run scores)}``.
@@ -89,6 +84,8 @@ def read_carry(folder: str | os.PathLike, preset: str, overrides: dict[str, Any]
 
 
 def _ids(df: Any) -> list[str]:
+    from darom.grid import row_id
+
     return [row_id(*k) for k in zip(df["method"], df["difficulty"], df["delay_profile"])]
 
 
@@ -145,14 +142,14 @@ def write_interim(preset: str, runs: str | os.PathLike = "runs", folder: str | o
                                   "missing": [i for i in missing if i not in take]}
         if df is None:
             continue
-        df = df.iloc[sorted(range(len(df)), key=lambda i: order[_ids(df)[i]])].reset_index(drop=True)
+        keys = _ids(df)
+        df = df.iloc[sorted(range(len(df)), key=lambda i: order[keys[i]])].reset_index(drop=True)
         if kind == "ablation":
             label_ablation(df)
         write_table(df, name, table_kind, folder, caption=f"{name} of preset {preset}, rows evaluated so far")
-        if scores is not None:
-            write_scores(scores, kind, folder)
-        else:
+        if scores is None:
             continue
+        write_scores(scores, kind, folder)
         hard = scores[(scores["difficulty"] == "hard") & (scores["delay_profile"] == "uniform")]
         if kind == "main" and "darom-gru" in set(hard["method"]) and hard["method"].nunique() > 1:
             write_reliable(hard, folder)
