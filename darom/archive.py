@@ -23,6 +23,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from darom.evaluation import EVALUATION_FORMAT
 from darom.utils import atomic_write_json, atomic_write_text, config_hash
 
 
@@ -39,7 +40,7 @@ def identity(job: dict[str, Any], out: str | os.PathLike) -> dict[str, Any]:
         run = run.relative_to(base).as_posix() if run.is_relative_to(base) else run.name
     return {"method": job["method"], "difficulty": job["difficulty"], "profile": job["profile"],
             "env_config": job["env_config"] or {}, "run": run or None, "eval_seed": int(job["eval_seed"]),
-            "a": int(job["a"]), "b": int(job["b"])}
+            "a": int(job["a"]), "b": int(job["b"]), "format": EVALUATION_FORMAT}
 
 
 def entry_path(archive: str | os.PathLike, ident: dict[str, Any]) -> Path:

@@ -1,6 +1,6 @@
 """``darom/OnRampMerge-v0``: the paper's highway on-ramp merge as a Gymnasium env (SUMO via libsumo or TraCI).
 
-The ego enters the ramp after a warm-up, drives onto the acceleration lane
+The ego enters the ramp after a warm-up (10 s on the paper's road), drives onto the acceleration lane
 (merge-section lane 0, dead end at x = 383 m) and must merge left into the
 mainline and reach the end of the downstream edge (x = 629 m).
 
@@ -29,10 +29,17 @@ mainline and reach the end of the downstream edge (x = 629 m).
   ``timeout_terminates`` makes that limit terminal instead of truncated, and
   ``idle_limit_s`` > 0 ends the episode as a timeout (terminal, "no_merge",
   ``info["idle_end"]``) once the ego has stood still (v < 0.1 m/s) that long.
-* Seeding: ``reset(seed=s)`` seeds the env's numpy Generator, which draws the warm-state
-  bucket, the settling time U{0, Δt, .., settle_max_s} and every driver profile
-  after the restore; reset without a seed continues that stream. ``info`` reports
-  ``warm_bucket``, ``settle_s`` and ``entry_time`` (when the ego was added).
+* Roads (config ``road``, :mod:`darom.scenario.config`): ``"paper"`` (default, the release's) replays
+  10 s of traffic from an empty road at every reset and inserts the ego at t = 10 s; ``"steady"``
+  (this package's extension) restores a saved warm state of a road after 120 s
+  (:mod:`darom.scenario.warmstate`).
+* Seeding: ``reset(seed=s)`` seeds the env's numpy Generator, which draws the SUMO seed
+  (``"replay"``) or the warm-state bucket (``"restore"``), the settling time
+  U{0, Δt, .., settle_max_s}, the seed of the driver profiles drawn until the ego is in, and every
+  driver profile after that; reset without a seed continues that stream. ``info`` reports
+  ``sumo_seed``, ``warm_bucket`` (None on a replayed road), ``settle_s`` and ``entry_time``.
+  A SUMO fault while reset() sets up the road starts a fresh SUMO and sets up the same road again,
+  up to ``RESET_ATTEMPTS`` times, then raises ``RuntimeError``.
 * Backends (config ``backend``): ``libsumo`` runs SUMO in this process (fast, one
   simulation per process: a second live libsumo env raises ``RuntimeError``);
   ``traci`` runs it as a subprocess over a socket with its own connection label
@@ -87,6 +94,7 @@ IDLE_SPEED = 0.1  # m/s: below it the ego counts as standing still (config idle_
 _CONTEXT_MARGIN = 1.0  # m added to the subscription radius (SUMO's set is a superset); exact radius in numpy
 _MERGE_END_PREFIX = f":{MERGE_END_JUNCTION}_"
 _INSERT_GRACE_S = 60.0  # s after vehicle.add within which the ego must have been inserted
+RESET_ATTEMPTS = 3  # a SUMO fault while reset() sets up the road: this many fresh starts, then an error
 # every load can save its state exactly (RNG streams included, full precision)
 _SAVE_STATE_OPTIONS = ("--save-state.rng", "true", "--save-state.precision", "17", "--precision", "17")
 _LOW, _HIGH = tuple(float(v) for v in ACTION_LOW), tuple(float(v) for v in ACTION_HIGH)
@@ -324,11 +332,13 @@ class OnRampMergeEnv(gym.Env):
             self._ls.simulation.saveState(path)
 
     def prepare_warm_states(self, buckets: int | None = None) -> int:
-        """Build the missing warm states of buckets 0..``buckets``-1 (default: all); returns how many
-        buckets were built. Resets build on demand anyway: this moves the cost up front."""
+        """Build the missing warm states of the config's split's first ``buckets`` buckets (default: all;
+        ``warm_start`` "restore" only); returns how many were built. Resets build on demand anyway:
+        this moves the cost up front."""
         n = self.config["warm_state_buckets"] if buckets is None else int(buckets)
+        first = self.config["warm_state_buckets"] if self.config["warm_state_split"] == "heldout" else 0
         built = 0
-        for b in range(n):
+        for b in range(first, first + n):
             if not self._warm_cache.path(self.warm_state_key(b, self.warm_offsets() - 1)).is_file():
                 self._bring_to_warm_state(b, self.warm_offsets() - 1)
                 built += 1
@@ -363,6 +373,31 @@ class OnRampMergeEnv(gym.Env):
                 ls.vehicle.setSpeedMode(vid, profile.speed_mode)
 
     # ------------------------------------------------------------------ gym API
+    def _set_up_traffic(self, bucket: int | None, sumo_seed: int | None, settle_steps: int,
+                        rng: np.random.Generator) -> None:
+        """The road until the ego is in: replay ``warmup_s`` from an empty road with SUMO seed
+        ``sumo_seed`` (bucket None), or restore ``bucket``'s warm state; then ``settle_steps`` more
+        steps and the ego's insertion. Driver profiles until then come from ``rng``."""
+        cfg = self.config
+        if bucket is None:
+            self._start_traffic(sumo_seed)
+            steps = int(round(cfg["warmup_s"] / DT)) + settle_steps
+        else:
+            every = self._state_every_steps()
+            self._bring_to_warm_state(bucket, settle_steps // every)  # the saved state nearest below
+            steps = settle_steps % every  # seed-dependent settling: different seeds of a bucket differ
+        ls = self._ls
+        for _ in range(steps):
+            self._traffic_step(rng)
+        self._t_entry = ls.simulation.getTime()
+        self._deadline = self._t_entry + cfg["episode_limit_s"] - RELEASE_WARMUP_S
+        ls.vehicle.add(EGO, dm.EGO_ROUTE_ID, typeID=dm.EGO_TYPE, depart="now", departLane="0",
+                       departSpeed=str(cfg["ego_depart_speed"]))
+        deadline = self._t_entry + _INSERT_GRACE_S
+        while EGO not in self._traffic_step(rng):
+            if ls.simulation.getTime() > deadline:
+                raise RuntimeError(f"the ego could not be inserted within {_INSERT_GRACE_S} s")
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode: (re)load SUMO, run the warm-up, insert the ego.
@@ -374,21 +409,26 @@ class OnRampMergeEnv(gym.Env):
             raise RuntimeError("this OnRampMergeEnv is closed; create a new one")
         super().reset(seed=seed)
         cfg, rng = self.config, self.np_random
-        bucket = int(rng.integers(0, cfg["warm_state_buckets"]))
+        replay = cfg["warm_start"] == "replay"
+        if replay:  # the paper's road: this episode's own traffic from an empty road
+            bucket, sumo_seed = None, int(rng.integers(0, 2**31 - 1))
+        else:  # a saved warm state; evaluation episodes draw from buckets of their own
+            bucket = int(rng.integers(0, cfg["warm_state_buckets"]))
+            bucket += cfg["warm_state_buckets"] if cfg["warm_state_split"] == "heldout" else 0
         settle_steps = int(rng.integers(0, int(round(cfg["settle_max_s"] / DT)) + 1))
-        every = self._state_every_steps()
-        self._bring_to_warm_state(bucket, settle_steps // every)  # the saved state nearest below
+        traffic_seed = int(rng.integers(0, 2**63 - 1))  # driver profiles until the ego is in
+        for attempt in range(1, RESET_ATTEMPTS + 1):
+            try:
+                self._set_up_traffic(bucket, sumo_seed if replay else None, settle_steps,
+                                     np.random.default_rng(traffic_seed))
+                break
+            except _SIM_ERRORS as exc:  # SUMO died or failed: a fresh one replays the same set-up
+                self._sumo["dead"] = True
+                if attempt == RESET_ATTEMPTS:
+                    raise RuntimeError(f"SUMO failed in reset() {RESET_ATTEMPTS} times in a row (SUMO seed "
+                                       f"{self.sumo_seed}, warm bucket {bucket}); last error: "
+                                       f"{type(exc).__name__}: {' '.join(str(exc).split())}") from None
         ls = self._ls  # after the load: a TraCI backend may have started a fresh SUMO
-        for _ in range(settle_steps % every):  # seed-dependent settling: different seeds of a bucket differ
-            self._traffic_step()
-        self._t_entry = ls.simulation.getTime()
-        self._deadline = self._t_entry + cfg["episode_limit_s"] - RELEASE_WARMUP_S
-        ls.vehicle.add(EGO, dm.EGO_ROUTE_ID, typeID=dm.EGO_TYPE, depart="now", departLane="0",
-                       departSpeed=str(cfg["ego_depart_speed"]))
-        deadline = self._t_entry + _INSERT_GRACE_S
-        while EGO not in self._traffic_step():
-            if ls.simulation.getTime() > deadline:
-                raise RuntimeError(f"the ego could not be inserted within {_INSERT_GRACE_S} s")
         self.warm_bucket, self.settle_s = bucket, round(settle_steps * DT, 1)
         ls.vehicle.setSpeedMode(EGO, 32)
         ls.vehicle.setLaneChangeMode(EGO, 0)

@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 
 from darom.methods import check_difficulty, get_method
+from darom.scenario.config import heldout_config
 from darom.scoring import darom_reward, jerk_stats
 from darom.utils import atomic_write, atomic_write_json, config_hash
 
@@ -38,6 +39,9 @@ METRICS = ("success_rate", "collision_rate", "no_merge_rate", "avg_return", "avg
 EXTRA_METRICS = ("avg_abs_jerk", "merge_time", "safety_overrides", "sim_error_rate")
 # "sim_error": SUMO failed mid-episode (info["outcome"], see darom.env); counted, never dropped
 OUTCOMES = ("success", "collision", "no_merge", "sim_error")
+# part of every evaluation key: 2 = held-out warm-state buckets and the ``road`` key (older results
+# were played on the steady road with the training buckets, and are not reused)
+EVALUATION_FORMAT = 2
 
 
 def episode_seed(seed: int, index: int) -> int:
@@ -143,7 +147,8 @@ def run_episodes(policy: Any, method: str, difficulty: str, delay_profile: Any, 
                  max_delay: int = 20, env_config: dict[str, Any] | None = None, run: Any = None,
                  workers: int = 1, in_subprocess: bool = False,
                  on_rows: Callable[[list[dict[str, Any]]], None] | None = None) -> list[dict[str, Any]]:
-    """Play the episodes with the given environment seeds; one row each.
+    """Play the episodes with the given environment seeds; one row each. They are held out: on a
+    ``"restore"`` road their warm states are never those of training (:func:`darom.scenario.config.heldout_config`).
 
     :param policy: an object with SB3's ``predict``, or ``None`` to load it from ``run``
         (a training run directory, or a bare SB3 ``.zip`` model file)
@@ -153,7 +158,7 @@ def run_episodes(policy: Any, method: str, difficulty: str, delay_profile: Any, 
     :param on_rows: called with the rows of finished episodes as they finish (to save progress)
     """
     base = {"method": method, "difficulty": difficulty, "delay_profile": delay_profile,
-            "max_delay": max_delay, "env_config": env_config or {}, "run": run}
+            "max_delay": max_delay, "env_config": heldout_config(env_config), "run": run}
     seeds = [int(s) for s in seeds]
     if workers <= 1 and not in_subprocess:
         import torch
@@ -302,7 +307,7 @@ def evaluation_key(method: str, difficulty: str, delay_profile: Any, episodes: i
     """What names an evaluation's result (an ``out`` folder holding it is reused)."""
     return {"method": method, "difficulty": difficulty, "delay_profile": delay_profile, "episodes": int(episodes),
             "seeds": [int(s) for s in seeds], "runs": [str(r) if r else None for r in runs],
-            "max_delay": max_delay, "env_config": env_config or {}}
+            "max_delay": max_delay, "env_config": heldout_config(env_config), "format": EVALUATION_FORMAT}
 
 
 def cached_summary(out: str | os.PathLike | None, key: dict[str, Any]) -> dict[str, Any] | None:

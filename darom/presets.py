@@ -71,8 +71,10 @@ PRESETS: dict[str, dict[str, Any]] = {
         "table_episodes": 2,          # evaluation episodes per seed for the tables
         "table_repeats": 1,           # evaluation repeats of one model (paper: 3), paper protocol
         "table_protocol": "training_seeds",  # or "paper": re-runs of the first seed's model
-        "env": {"episode_limit_s": 40.0,  # s, shorter episodes keep smoke runs fast
-                "warm_state_buckets": 4},  # few warm states to build (each costs one 130 s warm-up)
+        "env": {"road": "paper",      # the release's road (darom.scenario.config.ROADS); named in every
+                                      # preset, so a run's config hash says which road it drove
+                "episode_limit_s": 40.0,  # s, shorter episodes keep smoke runs fast
+                "warm_state_buckets": 4},  # few warm states to build on road "steady" (each one warm-up)
         "train_env": {},              # env keys for the training env only (evaluations use "env")
     },
     "quick": {
@@ -90,7 +92,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "table_episodes": 10,
         "table_repeats": 3,
         "table_protocol": "training_seeds",
-        "env": {},
+        "env": {"road": "paper"},
         "train_env": {},
     },
     "paper": {
@@ -107,7 +109,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "table_episodes": 500,
         "table_repeats": 3,
         "table_protocol": "paper",
-        "env": {},
+        "env": {"road": "paper"},
         "train_env": {},
     },
 }

@@ -52,7 +52,8 @@ def run_episode(env, policy, seed: int, max_steps: int = 5000):
 # ----------------------------------------------------------------------------- API
 def test_config_and_bad_arguments(make_env) -> None:
     cfg = OnRampMergeEnv.default_config()
-    assert cfg["warmup_s"] == 120.0 and cfg["episode_limit_s"] == 200.0 and cfg["ego_max_speed"] == 32.0
+    assert cfg["road"] == "paper" and cfg["warmup_s"] == 10.0 and cfg["settle_max_s"] == 0.0
+    assert cfg["warm_start"] == "replay" and cfg["episode_limit_s"] == 200.0 and cfg["ego_max_speed"] == 32.0
     assert cfg["speed_limit"] == 60.0 and cfg["emergency_stop_terminates"] is True
     assert cfg["reward"]["events"]["collision"] == -1000.0 and cfg["reward_weights"]["event"] == 0.1
     with pytest.raises(ValueError, match="allowed: easy, medium, hard"):
@@ -65,6 +66,10 @@ def test_config_and_bad_arguments(make_env) -> None:
         make_env("easy", config={"episode_limit_s": 10.0})
     with pytest.raises(ValueError, match="warm_state_buckets"):
         make_env("easy", config={"warm_state_buckets": 0})
+    with pytest.raises(ValueError, match="unknown road 'release'; allowed: paper, steady"):
+        make_env("easy", config={"road": "release"})
+    with pytest.raises(ValueError, match="unknown warm_start 'cache'; allowed: replay, restore"):
+        make_env("easy", config={"warm_start": "cache"})
     env = make_env("hard", config={"warmup_s": 20.0, "reward": {"events": {"merge": 100.0}}})
     base = env.unwrapped
     assert base.config["warmup_s"] == 20.0 and base.config["reward"]["events"]["merge"] == 100.0
@@ -183,7 +188,7 @@ def test_reset_step_info_and_observation_is_exact(make_env) -> None:
     env = make_env("hard")
     obs, info = env.reset(seed=3)
     assert obs.dtype == np.float32 and env.observation_space.contains(obs)
-    assert info["entry_time"] == pytest.approx(120.0 + info["settle_s"]) and 0.0 <= info["settle_s"] <= 10.0
+    assert info["entry_time"] == pytest.approx(10.0) and info["settle_s"] == 0.0 and info["warm_bucket"] is None
     assert info["time"] == pytest.approx(info["entry_time"] + 0.1) and info["lane"] == -1 and not info["merged"]
     assert obs[0, 2] == pytest.approx(10.0) and obs[0, 1] < 0  # ego on the ramp at 10 m/s
     policy = GapMergePolicy()
@@ -259,7 +264,7 @@ def test_same_seed_same_episode_different_seed_different_traffic(make_env) -> No
         np.testing.assert_array_equal(x, y)
     c_obs, _ = _rollout(env, 12, actions)
     assert not np.array_equal(a_obs[0], c_obs[0])
-    assert env.unwrapped.warm_bucket is not None
+    assert env.unwrapped.warm_bucket is None  # the paper's road: no saved states, a SUMO seed per episode
     # reset without a seed continues the stream: reproducible from the first seed, yet a new episode
     first, _ = env.reset(seed=11)
     nxt, _ = env.reset()
@@ -466,3 +471,78 @@ def test_subproc_vec_env_two_workers() -> None:
         assert not np.array_equal(obs[0, 1:], obs[1, 1:])  # different seeds, different traffic
     finally:
         vec.close()
+
+
+# ----------------------------------------------------------------------------- roads
+def test_roads_name_a_set_of_keys_and_keys_beside_them_win() -> None:
+    from darom.scenario.config import ROADS, heldout_config, merge_config
+
+    assert {k: merge_config()[k] for k in ROADS["paper"]} == ROADS["paper"]
+    steady = merge_config({"road": "steady"})
+    assert steady["warmup_s"] == 120.0 and steady["settle_max_s"] == 10.0 and steady["warm_start"] == "restore"
+    assert merge_config({"road": "steady", "warmup_s": 60.0})["warmup_s"] == 60.0
+    assert merge_config({"warmup_s": 30.0})["warm_start"] == "replay"  # the paper's road, a longer replay
+    assert heldout_config({"road": "steady"}) == {"road": "steady", "warm_state_split": "heldout"}
+    assert heldout_config({"warm_state_split": "train"})["warm_state_split"] == "train"  # said, kept
+
+
+def test_paper_road_every_episode_has_its_own_traffic(make_env) -> None:
+    """The release's road: the ego enters at t = 10 s into traffic from an empty road, the SUMO seed
+    comes from the episode seed (not one of a few saved states), and the same seed gives the same road."""
+    env = make_env("hard")
+    seen = {}
+    for seed in range(6):
+        obs, info = env.reset(seed=seed)
+        assert info["entry_time"] == pytest.approx(10.0) and info["warm_bucket"] is None
+        seen[seed] = (info["sumo_seed"], obs)
+        assert ls.simulation.getTime() == pytest.approx(10.1)
+        # traffic started at t = 0 on an empty road: no mainline vehicle has driven more than 10 s
+        xs = [ls.vehicle.getPosition(v)[0] for v in ls.vehicle.getIDList() if v != "ego"]
+        assert xs and max(xs) < 10.1 * 60.0
+    assert len({s for s, _ in seen.values()}) == 6
+    obs, info = env.reset(seed=3)
+    assert info["sumo_seed"] == seen[3][0]
+    np.testing.assert_array_equal(obs, seen[3][1])
+
+
+def test_steady_road_heldout_buckets_are_not_trainings(make_env, tmp_path) -> None:
+    cfg = {"road": "steady", "warmup_s": 20.0, "settle_max_s": 0.0, "warm_state_buckets": 2,
+           "warm_state_dir": str(tmp_path)}
+    train = make_env("easy", config=cfg)
+    buckets = {train.reset(seed=s)[1]["warm_bucket"] for s in range(8)}
+    train.close()
+    held = make_env("easy", config={**cfg, "warm_state_split": "heldout"})
+    heldout = {held.reset(seed=s)[1]["warm_bucket"] for s in range(8)}
+    assert buckets == {0, 1} and heldout == {2, 3}
+    assert held.reset(seed=0)[1]["entry_time"] == pytest.approx(20.0)
+
+
+def test_sumo_killed_during_reset_is_restarted_then_fails_clearly(make_env, monkeypatch) -> None:
+    """The TraCI SUMO process killed in the middle of reset()'s warm-up: a fresh SUMO sets up the
+    same road; a SUMO that dies at every attempt ends in one RuntimeError naming the fault."""
+    ref = make_env("hard", config={"backend": "traci"})
+    want, _ = ref.reset(seed=5)
+    ref.close()
+    env = make_env("hard", config={"backend": "traci"})
+    base = env.unwrapped
+    env.reset(seed=1)  # a live SUMO to kill
+    real_step, calls, kill_at = base._traffic_step, [0], {50}
+
+    def step_then_kill(rng=None):
+        calls[0] += 1
+        if calls[0] in kill_at:
+            base.sumo_process.kill()
+            base.sumo_process.wait()
+        return real_step(rng)
+
+    monkeypatch.setattr(base, "_traffic_step", step_then_kill)
+    first = base.sumo_process.pid
+    obs, info = env.reset(seed=5)
+    assert base.sumo_process.pid != first
+    np.testing.assert_array_equal(obs, want)  # the same episode as without the fault
+    calls[0], kill_at = 0, {50, 150, 250, 350}
+    with pytest.raises(RuntimeError, match=r"SUMO failed in reset\(\) 3 times in a row .* last error: "):
+        env.reset(seed=5)
+    kill_at = set()
+    obs, _ = env.reset(seed=5)  # and the env recovers once SUMO runs again
+    np.testing.assert_array_equal(obs, want)

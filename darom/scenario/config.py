@@ -4,6 +4,18 @@
 overlays user overrides, recursing into nested dicts (``reward``,
 ``reward.events``, ``reward_weights``) and replacing ``profile_lanes`` as a
 whole. Unknown keys raise ``ValueError`` naming the allowed ones.
+
+Roads (:data:`ROADS`, config key ``road``). A road is the set of keys that say how the traffic
+around the ego came about (``warmup_s``, ``settle_max_s``, ``warm_start``); ``road`` picks a named
+set, and keys given beside it win over the set:
+
+* ``"paper"`` (the default): the authors' release. Traffic starts at t = 0 on an empty road and
+  the ego enters at t = 10 s; every reset replays those 10 s with a SUMO seed drawn from the
+  episode seed, so every episode has its own traffic. The paper's tables were computed here.
+* ``"steady"``: this package's extension beyond the paper. The ego enters after 120-130 s, when
+  the merge section holds its steady-state traffic (``docs/learnability.md``); resets restore
+  one of ``warm_state_buckets`` saved warm states (:mod:`darom.scenario.warmstate`), training
+  episodes from buckets 0..B-1 and evaluation episodes from B..2B-1 (``warm_state_split``).
 """
 from __future__ import annotations
 
@@ -17,14 +29,26 @@ from darom.validation import check_bool, check_choice, check_number
 COLLISION_ACTIONS: tuple[str, ...] = ("remove", "warn")
 BACKENDS: tuple[str, ...] = ("auto", "libsumo", "traci")
 RELEASE_WARMUP_S: float = 10.0  # s, the release's warm-up, counted in its 200 s episode limit
+WARM_STARTS: tuple[str, ...] = ("replay", "restore")
+WARM_STATE_SPLITS: tuple[str, ...] = ("train", "heldout")
+# road -> the keys it sets (see the module docstring); "paper" equals default_config's values
+ROADS: dict[str, dict[str, Any]] = {
+    "paper": {"warmup_s": RELEASE_WARMUP_S, "settle_max_s": 0.0, "warm_start": "replay"},
+    "steady": {"warmup_s": 120.0, "settle_max_s": 10.0, "warm_start": "restore"},
+}
 _REPLACED_WHOLE = frozenset({"profile_lanes", "demand_vph", "sumo_options"})
 
 
 def default_config() -> dict[str, Any]:
     """A fresh copy of the default configuration (units in the comments)."""
     return {
-        "warmup_s": 120.0,             # s, traffic from an empty road before the ego may enter (release: 10 s)
-        "settle_max_s": 10.0,          # s, extra settling after warmup_s, drawn U{0, Δt, .., settle_max_s} per episode
+        "road": "paper",               # a named set of the next three keys (ROADS): "paper" or "steady"
+        "warmup_s": RELEASE_WARMUP_S,  # s, traffic from an empty road before the ego enters (release: 10 s)
+        "settle_max_s": 0.0,           # s, extra settling after warmup_s, drawn U{0, Δt, .., settle_max_s} per episode
+        "warm_start": "replay",        # "replay": every reset replays the warm-up, SUMO seed from the episode
+                                       # seed; "restore": load one of warm_state_buckets saved warm states
+        "warm_state_split": "train",   # "restore" only: buckets 0..B-1 ("train") or B..2B-1 ("heldout",
+                                       # what darom.evaluation.run_episodes plays)
         "settle_state_every_s": 2.0,   # s, a saved state every this much settling: a reset replays < this
         "warm_state_buckets": 64,      # distinct warm states per scenario; the episode seed picks one
         "warm_state_cache": True,      # restore warm states from disk (False: replay the warm-up every reset)
@@ -80,6 +104,9 @@ def merge_config(override: Mapping[str, Any] | None = None) -> dict[str, Any]:
     if override:
         if not isinstance(override, Mapping):
             raise ValueError(f"config must be a dict, got {type(override).__name__}")
+        road = override.get("road", cfg["road"])
+        check_choice("road", road, tuple(ROADS))
+        cfg.update(ROADS[road])  # the road's set first, then every key the user gave beside it
         cfg = _merge(cfg, override, "")
     _check(cfg)
     return cfg
@@ -105,7 +132,7 @@ NUMBER_KEYS: dict[str, dict[str, Any]] = {
 }
 BOOL_KEYS: tuple[str, ...] = ("warm_state_cache", "emergency_stop_terminates", "timeout_terminates")
 # Keys checked by their own rule in _check (every key of default_config is in one of the two).
-OTHER_KEYS: tuple[str, ...] = ("demand_vph", "profile_lanes", "collision_action", "data_file", "sumo_options",
+OTHER_KEYS: tuple[str, ...] = ("road", "warm_start", "warm_state_split", "demand_vph", "profile_lanes", "collision_action", "data_file", "sumo_options",
                                "reward", "reward_weights", "backend", "speed_limit", "warm_state_dir")
 
 
@@ -117,6 +144,9 @@ def _check(cfg: dict[str, Any]) -> None:
         check_bool(f"config {key!r}", cfg[key])
     check_choice("collision_action", cfg["collision_action"], COLLISION_ACTIONS)
     check_choice("backend", cfg["backend"], BACKENDS)
+    check_choice("road", cfg["road"], tuple(ROADS))
+    check_choice("warm_start", cfg["warm_start"], WARM_STARTS)
+    check_choice("warm_state_split", cfg["warm_state_split"], WARM_STATE_SPLITS)
     if not cfg["episode_limit_s"] > RELEASE_WARMUP_S:
         raise ValueError(f"episode_limit_s ({cfg['episode_limit_s']}) must exceed the release's warm-up "
                          f"({RELEASE_WARMUP_S} s): the ego gets episode_limit_s - {RELEASE_WARMUP_S} s")
@@ -146,3 +176,12 @@ def _check(cfg: dict[str, Any]) -> None:
         check_number(f"config 'reward.events.{key}'", value)
     for key, value in cfg["reward_weights"].items():
         check_number(f"config 'reward_weights.{key}'", value)
+
+
+def heldout_config(env_config: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``env_config`` for evaluation episodes: on a ``"restore"`` road they come from warm-state buckets
+    B..2B-1, never those of training (``warm_state_split`` = ``"heldout"`` unless given).
+
+    :param env_config: env config overrides (``None``: the defaults)
+    """
+    return {"warm_state_split": "heldout", **(env_config or {})}
