@@ -12,6 +12,7 @@ what the config says.
 from __future__ import annotations
 
 import functools
+import math
 import os
 import shutil
 import time
@@ -34,7 +35,14 @@ _LOSS_KEYS = {"critic_loss": "train/critic_loss", "actor_loss": "train/actor_los
 
 
 def _save_model(model: SAC, path: Path) -> None:
-    atomic_write(path, lambda tmp: (model.save(tmp + ".zip"), os.replace(tmp + ".zip", tmp)))
+    def write(tmp: str) -> None:  # SB3 adds ".zip" to a name without it: write there, then move
+        try:
+            model.save(tmp + ".zip")
+            os.replace(tmp + ".zip", tmp)
+        finally:
+            if os.path.exists(tmp + ".zip"):  # a save that failed half-way (a full disk) leaves nothing
+                os.unlink(tmp + ".zip")
+    atomic_write(path, write)
 
 
 class CurvesCallback(BaseCallback):
@@ -77,7 +85,8 @@ class CurvesCallback(BaseCallback):
 class CheckpointAndEval(BaseCallback):
     """Every ``checkpoint_freq`` steps saves model, replay buffer and curves to
     ``checkpoint/``; every ``eval_freq`` steps evaluates ``eval_episodes``
-    deterministic episodes and keeps ``best_model.zip`` by success rate. A resumed
+    deterministic episodes and keeps the best as ``best_model.zip`` (:func:`selection_key`; its
+    evaluation, with its ``env_steps``, in ``best_model.json``). A resumed
     run first makes up an evaluation of its checkpoint's step that its killed part owed."""
 
     def __init__(self, run_dir: Path, config: dict[str, Any], curves: CurvesCallback) -> None:
@@ -85,7 +94,7 @@ class CheckpointAndEval(BaseCallback):
         self.run_dir, self.config, self.curves = run_dir, config, curves
         evals = run_dir / "evals.csv"  # a resumed run continues its evaluation history
         self.evals: list[dict[str, float]] = pd.read_csv(evals).to_dict("records") if evals.exists() else []
-        self.best_success = max((e["success_rate"] / 100 for e in self.evals), default=-1.0)
+        self.best = max(self.evals, key=selection_key, default=None)
 
     def _on_training_start(self) -> None:
         # a run killed after a checkpoint but during the evaluation of the same step resumes here:
@@ -124,9 +133,24 @@ class CheckpointAndEval(BaseCallback):
                            "avg_return": float(np.mean([r["return"] for r in rows])),
                            "avg_velocity": float(np.mean([r.get("velocity", np.nan) for r in rows]))})
         atomic_write(self.run_dir / "evals.csv", lambda tmp: pd.DataFrame(self.evals).to_csv(tmp, index=False))
-        if success > self.best_success:
-            self.best_success = success
+        if self.best is None or selection_key(self.evals[-1]) > selection_key(self.best):
+            self.best = self.evals[-1]
             _save_model(self.model, self.run_dir / "best_model.zip")
+            atomic_write_json(self.run_dir / "best_model.json", self.best)  # its env step: model_env_steps
+
+
+def selection_key(evaluation: dict[str, Any]) -> tuple[float, float, int]:
+    """The order of in-training evaluations by which a run keeps its best model (what the tables play).
+
+    Highest held-out success rate first (the release's rule); ties, such as a run that never merged
+    (0 % at every evaluation), go to the higher held-out return, the objective SAC maximises, and then
+    to the later checkpoint. The release's first-of-equals rule kept the 5,000-step model of every run
+    that never merged, to be compared with 50,000-step models of runs that did.
+
+    :param evaluation: a row of ``evals.csv`` (``success_rate``, ``avg_return``, ``env_steps``)
+    """
+    ret = float(evaluation["avg_return"])
+    return float(evaluation["success_rate"]), (ret if math.isfinite(ret) else -math.inf), int(evaluation["env_steps"])
 
 
 def _crossed(n: int, step: int, freq: int) -> bool:
@@ -142,16 +166,64 @@ def save_checkpoint(model: SAC, run_dir: Path, curves: CurvesCallback) -> Path:
     The replay buffer (1.09 GB for the paper preset) is written once per checkpoint, never more often."""
     n = int(model.num_timesteps)
     step = run_dir / "checkpoint" / f"step-{n:012d}"
-    step.mkdir(parents=True, exist_ok=True)
-    atomic_write(step / "replay_buffer.pkl", lambda tmp: model.save_replay_buffer(tmp))
-    _pause_for_tests(n)
-    atomic_write(step / "curves.csv", lambda tmp: curves.frame().to_csv(tmp, index=False))
-    _save_model(model, step / "model.zip")
-    atomic_write_json(step / "checkpoint.json", {"num_timesteps": n})
+    try:
+        step.mkdir(parents=True, exist_ok=True)
+        atomic_write(step / "replay_buffer.pkl", lambda tmp: model.save_replay_buffer(tmp))
+        _pause_for_tests(n)
+        atomic_write(step / "curves.csv", lambda tmp: curves.frame().to_csv(tmp, index=False))
+        _save_model(model, step / "model.zip")
+        atomic_write_json(step / "checkpoint.json", {"num_timesteps": n})
+    except OSError:  # a full disk: no half checkpoint is left (a kill may leave one: it is ignored)
+        if not (step / "checkpoint.json").exists():
+            shutil.rmtree(step, ignore_errors=True)
+        raise
     for old in step.parent.glob("step-*"):
         if old != step:
             shutil.rmtree(old, ignore_errors=True)
     return step
+
+
+def checkpoint_fix(ckpt: Path) -> str:
+    """The fix of a damaged checkpoint: remove it; the run then resumes from an earlier one or starts over."""
+    from darom.artifacts import quote
+
+    return (f"rm -r {quote(ckpt)}, then run the same python -m darom train (or grid) command again "
+            f"(the run resumes from an earlier checkpoint, or starts over)")
+
+
+def checkpoint_steps(ckpt: Path) -> int:
+    """The env steps of a complete checkpoint (its ``checkpoint.json``, checked).
+
+    :raises DamagedArtifact: a damaged or missing ``checkpoint.json``
+    """
+    from darom.artifacts import DamagedArtifact, has_keys, read_json
+
+    info = read_json(Path(ckpt) / "checkpoint.json", fix=checkpoint_fix(ckpt), check=has_keys("num_timesteps"))
+    if info is None:
+        raise DamagedArtifact(Path(ckpt) / "checkpoint.json", "missing", checkpoint_fix(ckpt))
+    return int(info["num_timesteps"])
+
+
+def load_checkpoint(ckpt: Path, config: dict[str, Any], env: Any, device: str) -> tuple[SAC, list[dict[str, Any]]]:
+    """The model (with its replay buffer) and the curve rows of a checkpoint, each file checked first.
+
+    :raises DamagedArtifact: a damaged file of the checkpoint (it names the file and the fix)
+    """
+    from darom.artifacts import DamagedArtifact, load_checked, read_csv
+    from darom.fast_sac import sac_class
+
+    fix = checkpoint_fix(ckpt)
+    steps = checkpoint_steps(ckpt)
+    model = load_checked(ckpt / "model.zip", lambda p: sac_class(sac_kwargs(config)[0]).load(p, env=env,
+                                                                                               device=device), fix)
+    if int(model.num_timesteps) != steps:
+        raise DamagedArtifact(ckpt / "model.zip", f"holds the model of step {model.num_timesteps}, not of step "
+                              f"{steps} (checkpoint.json)", fix)
+    load_checked(ckpt / "replay_buffer.pkl", model.load_replay_buffer, fix, kind="pickle")
+    curves = read_csv(ckpt / "curves.csv", fix=fix, columns=("env_steps",))
+    if curves is None:
+        raise DamagedArtifact(ckpt / "curves.csv", "missing", fix)
+    return model, curves.to_dict("records")
 
 
 def latest_checkpoint(run_dir: Path) -> Path | None:
@@ -233,9 +305,11 @@ def run_training(config: dict[str, Any], run_dir: Path, progress_bar: bool = Tru
     rows: list[dict[str, Any]] = []
     resumed_from = 0
     if ckpt is not None:
-        model = sac_class(sac_kwargs(config)[0]).load(ckpt / "model.zip", env=env, device=device)
-        model.load_replay_buffer(ckpt / "replay_buffer.pkl")
-        rows = pd.read_csv(ckpt / "curves.csv").to_dict("records")
+        try:
+            model, rows = load_checkpoint(ckpt, config, env, device)
+        except BaseException:
+            env.close()
+            raise
         resumed, resumed_from = True, int(model.num_timesteps)
     else:
         model = _build_model(config, env, device)

@@ -8,8 +8,11 @@ tables ``table_iqm_hard.csv`` and ``table_probability_of_improvement.csv`` of
 :mod:`darom.stats`). The output is ``table_claims.md`` (and ``.csv``).
 
 Intervals. A row's interval is ``[mean - ci95, mean + ci95]`` as its table
-prints it (1.96·sd/√n over its n runs). "A above B" means A's lower end exceeds
-B's upper end; "A below B" the reverse; anything else is an overlap.
+prints it: under the ``training_seeds`` protocol (the only one that can decide a
+claim, below) Student-t, t_{0.975, n-1}·sd/√n over its n training seeds
+(:func:`darom.evaluation.half_width`); claim 2 (b) uses rliable's stratified
+bootstrap. "A above B" means A's lower end exceeds B's upper end; "A below B"
+the reverse; anything else is an overlap.
 
 Precondition (every claim). Every row a claim reads must come from independent
 training seeds (``protocol == "independent training seeds"``) with at least
@@ -273,8 +276,10 @@ def claims_frame(verdicts: Sequence[Verdict], claims: Sequence[int] | None = Non
 def claims_markdown(verdicts: Sequence[Verdict], claims: Sequence[int] | None = None) -> str:
     """The verdict table in Markdown, with the rule that decided each verdict."""
     df = claims_frame(verdicts, claims).rename(columns=str.capitalize)
-    note = (f"\nVerdicts by `darom.claims` (tests in its docstring). Intervals are mean ± ci95 of the tables; "
-            f"a verdict needs rows from >= {MIN_SEEDS} independent training seeds, else it is inconclusive.\n")
+    note = (f"\nVerdicts by `darom.claims` (tests in its docstring). Intervals are the tables' 95 % intervals "
+            f"(Student-t over training seeds, t(0.975, n−1)·sd/√n); claim 2 (b) uses rliable's stratified "
+            f"bootstrap. A verdict needs rows from >= {MIN_SEEDS} independent training seeds, else it is "
+            f"inconclusive.\n")
     return df.to_markdown(index=False, disable_numparse=True) + "\n" + note
 
 

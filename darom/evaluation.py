@@ -10,7 +10,9 @@
 - Metrics per episode: outcome, DAROM return (whatever the method trained
   on), mean ego speed, mean signed and mean absolute jerk (from ego speed
   differences), merge time, safety overrides. Per seed: the paper's rates and
-  means; across seeds: mean and 95% interval half-width 1.96·sd/√n.
+  means; across seeds: mean and 95 % interval half-width (:func:`half_width`): Student-t
+  (t_{0.975, n-1}·sd/√n) by default, or the paper's 1.96·sd/√n (``interval="normal"``), which
+  with n = 3 seeds is 2.2 times too narrow; the summary's ``interval`` says which.
 - An episode that SUMO failed (outcome ``sim_error``) is kept in
   ``episodes.csv`` with its error, counted in ``sim_error_rate`` (the four
   rates add up to 100%) and in ``sim_errors``, and left out of the means of
@@ -21,6 +23,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 from concurrent.futures import as_completed
@@ -30,10 +33,13 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import pandas as pd
 
+from darom.artifacts import has_keys, load_checked, read_csv, read_json, rerun_fix, zip_problem
+from darom.locks import writer
 from darom.methods import check_difficulty, get_method
 from darom.scenario.config import heldout_config
 from darom.scoring import darom_reward, jerk_stats
 from darom.utils import atomic_write, atomic_write_json, config_hash
+from darom.validation import check_choice
 
 METRICS = ("success_rate", "collision_rate", "no_merge_rate", "avg_return", "avg_velocity", "avg_jerk")
 EXTRA_METRICS = ("avg_abs_jerk", "merge_time", "safety_overrides", "sim_error_rate")
@@ -42,6 +48,9 @@ OUTCOMES = ("success", "collision", "no_merge", "sim_error")
 # part of every evaluation key: 2 = held-out warm-state buckets and the ``road`` key (older results
 # were played on the steady road with the training buckets, and are not reused)
 EVALUATION_FORMAT = 2
+# the 95 % interval of a mean over n seeds: "t" (Student-t, t_{0.975, n-1}·sd/√n: n = 3 training
+# seeds give t = 4.30) or "normal" (1.96·sd/√n, the paper's, kept where a table follows its protocol)
+INTERVALS: dict[str, str] = {"t": "t(0.975, n−1)·sd/√n", "normal": "1.96·sd/√n (the paper's)"}
 
 
 def episode_seed(seed: int, index: int) -> int:
@@ -90,10 +99,26 @@ def load_policy(method: str, run: str | os.PathLike | None, max_delay: int = 20,
         raise ValueError(f"method {method!r} is learned: pass a training run directory (--run DIR)")
     run = Path(run)
     _check_run(method, run)
-    path = run / "best_model.zip" if best and (run / "best_model.zip").exists() else run / "model.zip"
     from stable_baselines3 import SAC
 
-    return DeterministicActor(SAC.load(path, device="cpu"))
+    return DeterministicActor(load_checked(model_file(run, best)[0], lambda p: SAC.load(p, device="cpu"),
+                                           fix=rerun_fix(run)))
+
+
+def model_file(run: str | os.PathLike, best: bool = True) -> tuple[Path, int | None]:
+    """(the model a run's evaluation plays, the env step it was saved at: ``model_env_steps``).
+
+    :param run: a training run directory
+    :param best: ``best_model.zip`` when there is one (its step from ``best_model.json``), else
+        ``model.zip`` (the run's final step, from ``done.json``)
+    """
+    run = Path(run)
+    if best and (run / "best_model.zip").exists():
+        info = run / "best_model.json"
+        return run / "best_model.zip", int(json.loads(info.read_text())["env_steps"]) if info.exists() else None
+    done = run / "done.json"
+    steps = json.loads(done.read_text()).get("num_timesteps") if done.exists() else None
+    return run / "model.zip", int(steps) if steps is not None else None
 
 
 def play_episode(env: Any, policy: Any, seed: int) -> dict[str, Any]:
@@ -130,12 +155,14 @@ def _worker(job: dict[str, Any], on_rows: Callable[[list[dict[str, Any]]], None]
         policy = DeterministicActor(SAC.load(job["run"], device="cpu"))
     elif policy is None:
         policy = load_policy(job["method"], job["run"], job["max_delay"])
+    learned_run = job["run"] is not None and get_method(job["method"]).learned and not str(job["run"]).endswith(".zip")
+    steps = {"model_env_steps": model_file(job["run"])[1]} if learned_run else {}
     env = make_env(job["method"], job["difficulty"], job["delay_profile"], job["max_delay"],
                    job["env_config"], train_reward=False)
     rows = []
     try:
         for s in job["seeds"]:
-            rows.append(play_episode(env, policy, s))
+            rows.append({**play_episode(env, policy, s), **steps})
             if on_rows is not None:
                 on_rows(rows[-1:])
         return rows
@@ -192,26 +219,41 @@ def per_seed_metrics(episodes: pd.DataFrame) -> pd.DataFrame:
         row.update(avg_return=g["return"].mean(), avg_velocity=g["velocity"].mean(), avg_jerk=g["jerk"].mean(),
                    avg_abs_jerk=g["abs_jerk"].mean(), merge_time=g["merge_time"].mean(),
                    safety_overrides=g["safety_overrides"].mean())
+        if "model_env_steps" in g:  # the env step of the model this seed played (learned methods)
+            row["model_env_steps"] = g["model_env_steps"].max()
         per_seed.append(row)
     return pd.DataFrame(per_seed)
 
 
-def summarize(episodes: pd.DataFrame) -> dict[str, dict[str, float]]:
-    """Paper metrics per evaluation seed, then mean and 95% half-width across seeds."""
+def half_width(values: Sequence[float], interval: str = "t") -> float:
+    """The half-width of the 95 % interval of the mean of ``values`` (NaN for fewer than 2).
+
+    :param values: one value per seed
+    :param interval: a key of :data:`INTERVALS`
+    """
+    from scipy.stats import t
+
+    if interval not in INTERVALS:
+        raise ValueError(f"unknown interval {interval!r}; allowed: {', '.join(INTERVALS)}")
+    x = np.asarray(values, dtype=float)
+    n = len(x)
+    if n < 2:
+        return float("nan")
+    q = float(t.ppf(0.975, n - 1)) if interval == "t" else 1.96
+    return q * float(x.std(ddof=1)) / float(np.sqrt(n))
+
+
+def summarize(episodes: pd.DataFrame, interval: str = "t") -> dict[str, dict[str, float]]:
+    """Paper metrics per evaluation seed, then mean and 95 % half-width across seeds (:func:`half_width`)."""
     df = per_seed_metrics(episodes)
-    n = len(df)
-    out = {}
-    for key in METRICS + EXTRA_METRICS:
-        values = df[key].astype(float)
-        sd = float(values.std(ddof=1)) if n > 1 else float("nan")
-        out[key] = {"mean": float(values.mean()), "ci95": 1.96 * sd / np.sqrt(n) if n > 1 else float("nan")}
-    return out
+    return {key: {"mean": float(df[key].astype(float).mean()), "ci95": half_width(df[key], interval)}
+            for key in METRICS + EXTRA_METRICS}
 
 
 def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, episodes: int = 20,
              seeds: Sequence[int] = (0, 1, 2), run: str | os.PathLike | Sequence[str | os.PathLike] | None = None,
              workers: int = 1, max_delay: int | None = None, env_config: dict[str, Any] | None = None,
-             out: str | os.PathLike | None = None) -> dict[str, Any]:
+             out: str | os.PathLike | None = None, interval: str = "t") -> dict[str, Any]:
     """Evaluate a method and return the summary (see module docstring).
 
     A learned method's run supplies what is not given: its delay profile, its Ω_max
@@ -227,6 +269,7 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
     :param workers: worker processes
     :param max_delay: Ω_max in steps; ``None``: the run's (20 for the MPC)
     :param env_config: merge-env overrides (on top of the run's env config)
+    :param interval: the ± of the summary, a key of :data:`INTERVALS` (Student-t by default)
     :param out: folder for ``episodes.csv`` and ``summary.json``; an existing
         complete result there for the same inputs is reused, and an interrupted
         evaluation keeps its finished episodes (``episodes.partial.json``) and plays only the rest
@@ -239,6 +282,7 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
     m = get_method(method)
     check_difficulty(difficulty)
     episodes = check_number("episodes", episodes, integer=True, low=1)
+    check_choice("interval", interval, tuple(INTERVALS))
     workers = check_number("workers", workers, integer=True, low=1)
     if isinstance(seeds, (str, bytes)) or not isinstance(seeds, Sequence) or not seeds:
         raise ValueError(f"seeds must be a non-empty list of evaluation seeds, got {seeds!r}")
@@ -254,7 +298,9 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
             if r is None:
                 raise ValueError(f"method {method!r} is learned: pass a training run directory (--run DIR)")
             _check_run(method, r)
-        configs = [json.loads((Path(r) / "config.json").read_text()) for r in runs]
+        from darom.training import read_run_config
+
+        configs = [read_run_config(r) for r in runs]
         trained = configs[0]
         if len({c["max_delay"] for c in configs}) > 1:
             raise ValueError(f"the runs were trained with different Ω_max: {[c['max_delay'] for c in configs]}")
@@ -269,53 +315,75 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
     delay_profile = profile_spec(delay_profile, max_delay, saved=out is not None)
     env_config = _overlay(trained["env"] if trained else {}, env_config or {})
     merge_config(env_config)  # checks every key and value
-    key = evaluation_key(method, difficulty, delay_profile, episodes, seeds, runs, max_delay, env_config)
-    cached = cached_summary(out, key)
-    if cached is not None:
-        return cached
-    partial_file = Path(out) / "episodes.partial.json" if out is not None else None
-    done: dict[tuple[int, int], dict[str, Any]] = {}
-    if partial_file is not None and partial_file.exists():
-        saved = json.loads(partial_file.read_text())
-        if saved.get("key") == key:
+    key = evaluation_key(method, difficulty, delay_profile, episodes, seeds, runs, max_delay, env_config, interval)
+    with writer(out) if out is not None else contextlib.nullcontext():  # one writer per evaluation folder
+        cached = cached_summary(out, key)
+        if cached is not None:
+            return cached
+        partial_file = Path(out) / "episodes.partial.json" if out is not None else None
+        done: dict[tuple[int, int], dict[str, Any]] = {}
+        saved = read_json(partial_file, fix=None, check=has_keys("key", "rows")) if partial_file else None
+        if saved is not None and saved["key"] == key:  # a damaged one is moved aside: its episodes play again
             done = {(row["eval_seed"], row["seed"]): row for row in saved["rows"]}
-    resumed = len(done)
+        resumed = len(done)
 
-    def keep(rows: list[dict[str, Any]], eval_seed: int, r: Any) -> None:
-        for row in rows:
-            done[(eval_seed, row["seed"])] = {**row, "eval_seed": eval_seed, "run": str(r) if r else ""}
+        def keep(rows: list[dict[str, Any]], eval_seed: int, r: Any) -> None:
+            for row in rows:
+                done[(eval_seed, row["seed"])] = {**row, "eval_seed": eval_seed, "run": str(r) if r else ""}
+            if partial_file is not None:
+                atomic_write_json(partial_file, {"key": key, "rows": list(done.values())})
+
+        order = []
+        for s, r in zip(seeds, runs):
+            ep_seeds = [episode_seed(s, i) for i in range(int(episodes))]
+            order += [(s, e) for e in ep_seeds]
+            todo = [e for e in ep_seeds if (s, e) not in done]
+            if todo:
+                run_episodes(None, method, difficulty, delay_profile, todo, max_delay, env_config, run=r,
+                             workers=workers, on_rows=lambda rows, s=s, r=r: keep(rows, s, r))
+        summary = write_summary(key, pd.DataFrame([done[k] for k in order]), out, resumed=resumed)
         if partial_file is not None:
-            atomic_write_json(partial_file, {"key": key, "rows": list(done.values())})
-
-    order = []
-    for s, r in zip(seeds, runs):
-        ep_seeds = [episode_seed(s, i) for i in range(int(episodes))]
-        order += [(s, e) for e in ep_seeds]
-        todo = [e for e in ep_seeds if (s, e) not in done]
-        if todo:
-            run_episodes(None, method, difficulty, delay_profile, todo, max_delay, env_config, run=r,
-                         workers=workers, on_rows=lambda rows, s=s, r=r: keep(rows, s, r))
-    summary = write_summary(key, pd.DataFrame([done[k] for k in order]), out, resumed=resumed)
-    if partial_file is not None:
-        partial_file.unlink(missing_ok=True)
-    return summary
+            partial_file.unlink(missing_ok=True)
+        return summary
 
 
 def evaluation_key(method: str, difficulty: str, delay_profile: Any, episodes: int, seeds: Sequence[int],
-                   runs: Sequence[Any], max_delay: int = 20, env_config: dict[str, Any] | None = None
-                   ) -> dict[str, Any]:
+                   runs: Sequence[Any], max_delay: int = 20, env_config: dict[str, Any] | None = None,
+                   interval: str = "t") -> dict[str, Any]:
     """What names an evaluation's result (an ``out`` folder holding it is reused)."""
     return {"method": method, "difficulty": difficulty, "delay_profile": delay_profile, "episodes": int(episodes),
             "seeds": [int(s) for s in seeds], "runs": [str(r) if r else None for r in runs],
-            "max_delay": max_delay, "env_config": heldout_config(env_config), "format": EVALUATION_FORMAT}
+            "max_delay": max_delay, "env_config": heldout_config(env_config), "interval": interval,
+            "format": EVALUATION_FORMAT}
 
 
 def cached_summary(out: str | os.PathLike | None, key: dict[str, Any]) -> dict[str, Any] | None:
-    """The ``summary.json`` in ``out`` when it is the result of ``key``, else ``None``."""
-    if out is None or not (Path(out) / "summary.json").exists():
+    """The ``summary.json`` in ``out`` when it is the result of ``key``, else ``None``.
+
+    A damaged ``summary.json`` is moved aside with a warning (:mod:`darom.artifacts`) and rebuilt from
+    ``episodes.csv`` when that holds exactly ``key``'s episodes (else ``None``: the evaluation plays again).
+    """
+    if out is None:
         return None
-    cached = json.loads((Path(out) / "summary.json").read_text())
-    return cached if cached.get("key") == key else None
+    path = Path(out) / "summary.json"
+    had = path.exists()
+    cached = read_json(path, fix=None, check=has_keys("key", *METRICS))
+    if cached is not None:
+        return cached if cached["key"] == key else None
+    if not had:
+        return None
+    episodes = read_csv(Path(out) / "episodes.csv", fix=None, columns=("eval_seed", "seed", "run", "outcome"))
+    if episodes is None or not _holds_episodes(episodes, key):
+        return None
+    return write_summary(key, episodes, out)
+
+
+def _holds_episodes(episodes: pd.DataFrame, key: dict[str, Any]) -> bool:
+    """Whether an ``episodes.csv`` holds exactly the episodes of ``key``, in its order."""
+    want = [(int(s), episode_seed(s, i), str(r) if r else "") for s, r in zip(key["seeds"], key["runs"])
+            for i in range(int(key["episodes"]))]
+    have = list(zip(episodes["eval_seed"], episodes["seed"], episodes["run"].fillna("").astype(str)))
+    return have == want
 
 
 def episode_frame(rows: Sequence[dict[str, Any]], eval_seed: int, run: Any) -> pd.DataFrame:
@@ -342,7 +410,10 @@ def write_summary(key: dict[str, Any], table: pd.DataFrame, out: str | os.PathLi
                "sim_errors": int((table["outcome"] == "sim_error").sum()),
                "protocol": "independent training seeds" if independent else
                ("re-runs of one model" if m.learned else "deterministic controller, different episodes"),
-               **summarize(table)}
+               "interval": INTERVALS[key.get("interval", "t")], **summarize(table, key.get("interval", "t"))}
+    if "model_env_steps" in table:  # the env step of the model each seed played, in seed order
+        steps = per_seed_metrics(table)["model_env_steps"]
+        summary["model_env_steps"] = "/".join(str(int(v)) if pd.notna(v) else "?" for v in steps)
     if out is not None:
         atomic_write(Path(out) / "episodes.csv", lambda tmp: table.to_csv(tmp, index=False))
         atomic_write_json(Path(out) / "summary.json", summary)
@@ -360,14 +431,23 @@ def _overlay(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
 
 
 def _check_run(method: str, run: str | os.PathLike) -> None:
+    from darom.artifacts import DamagedArtifact
+    from darom.training import read_done, read_run_config
+
     run = Path(run)
     if not (run / "config.json").exists():
         raise FileNotFoundError(f"{run} is not a training run (no config.json)")
-    trained = json.loads((run / "config.json").read_text())["method"]["name"]
+    trained = read_run_config(run)["method"]["name"]
     if trained != method:
         raise ValueError(f"run {run} trained method {trained!r}, not {method!r}")
     if not (run / "model.zip").exists() and not (run / "best_model.zip").exists():
         raise FileNotFoundError(f"no model in {run}: train it first")
+    read_done(run)  # what names the models' steps (model_file), checked
+    read_json(run / "best_model.json", fix=rerun_fix(run), check=has_keys("env_steps"))
+    for name in ("best_model.zip", "model.zip"):  # checked before an episode is played
+        problem = zip_problem(run / name) if (run / name).exists() else None
+        if problem is not None:
+            raise DamagedArtifact(run / name, problem, rerun_fix(run))
 
 
 def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
@@ -385,6 +465,8 @@ def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=None, help="folder for episodes.csv and summary.json")
     p.add_argument("--env", action="append", metavar="KEY=VALUE",
                    help="merge-env config override on top of the run's, e.g. episode_limit_s=60 (repeatable)")
+    p.add_argument("--interval", default="t", help="the ± across seeds: t (Student-t, default) or normal "
+                                                   "(1.96·sd/√n, the paper's)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line (last line)")
 
 
@@ -396,7 +478,8 @@ def evaluate_from_cli(args: argparse.Namespace) -> dict[str, Any]:
     run = args.run[0] if args.run and len(args.run) == 1 else (args.run or None)
     profile = None if args.delay_profile is None else parse_profile_arg(args.delay_profile)
     summary = evaluate(args.method, args.difficulty, profile, args.episodes, args.seeds, run,
-                       args.workers, args.max_delay, env_config=_nest(parse_set(args.env)), out=args.out)
+                       args.workers, args.max_delay, env_config=_nest(parse_set(args.env)), out=args.out,
+                       interval=args.interval)
     summary.pop("key", None)
     return summary
 

@@ -64,7 +64,9 @@ def evaluation_jobs(kind: str, preset: str, out: str | os.PathLike = "runs", pro
     training seed evaluated once, or (the paper's protocol, and any single seed)
     ``table_repeats`` evaluation seeds re-running the first seed's model.
     ``seeds`` replaces the preset's ``train_seeds``; ``overrides`` apply to the
-    protocol too (``env.*``, ``table_episodes``).
+    protocol too (``env.*``, ``table_episodes``). The interval (``interval``,
+    :data:`darom.evaluation.INTERVALS`) is the paper's 1.96·sd/√n under its protocol,
+    else Student-t.
     """
     from darom.presets import apply_overrides
     from darom.training import resolve_config, run_dir_for
@@ -72,7 +74,7 @@ def evaluation_jobs(kind: str, preset: str, out: str | os.PathLike = "runs", pro
     cfg = apply_overrides(get_preset(preset), overrides)
     if seeds is not None:
         cfg["train_seeds"] = list(seeds)
-    seeds, eval_seeds, _ = table_seeds(cfg)
+    seeds, eval_seeds, protocol = table_seeds(cfg)
     todo = []
     for method, difficulty in grid(kind):
         runs = [str(run_dir_for(resolve_config(method, difficulty, s, preset, overrides=overrides), out))
@@ -81,6 +83,7 @@ def evaluation_jobs(kind: str, preset: str, out: str | os.PathLike = "runs", pro
             todo.append({"method": method, "difficulty": difficulty, "profile": profile,
                          "episodes": cfg["table_episodes"], "seeds": eval_seeds,
                          "run": runs if len(runs) > 1 else runs[0], "env_config": cfg["env"],
+                         "interval": "normal" if protocol == "paper" else "t",
                          "out": str(Path(out) / "eval" / preset / method / difficulty / profile)})
     return todo
 

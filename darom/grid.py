@@ -156,7 +156,7 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
                 continue
             runs = e["run"] if isinstance(e["run"], list) else [e["run"]] * len(e["seeds"])
             key = evaluation_key(e["method"], e["difficulty"], e["profile"], e["episodes"], e["seeds"], runs,
-                                 env_config=e["env_config"])
+                                 env_config=e["env_config"], interval=e["interval"])
             rid = row_id(e["method"], e["difficulty"], e["profile"])
             row = rows[e["out"]] = Row(rid, key, Path(e["out"]), cached_summary(e["out"], key) is not None)
             folder = Path(e["out"]) / "chunks" / config_hash(key)
@@ -170,7 +170,7 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
                 for j in jobs:  # with an archive: a chunk played here goes there, an archived one comes here
                     if archive is not None and store(j, out, archive) is None:
                         restore(j, out, archive)
-                have = all(Path(j["path"]).exists() for j in jobs)
+                have = all(read_chunk(j["path"]) is not None for j in jobs)  # a damaged one is set aside
                 if row.cached:
                     continue
                 dep = by_dir.get(str(r))
@@ -184,21 +184,39 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
     return Plan(trainings, cached, list(rows.values()), skipped)
 
 
-def run_task(kind: str, job: dict[str, Any], threads: int) -> str:
-    """Run one task in a worker (local process or Ray task); returns the path it wrote."""
+def read_chunk(path: str | os.PathLike) -> list[dict[str, Any]] | None:
+    """The episodes of a chunk file, or ``None`` when it is missing or damaged (then it is moved aside
+    with a warning, :func:`darom.artifacts.read_json`, and played again)."""
+    from darom.artifacts import read_json
+
+    def check(value: Any) -> str | None:
+        if not isinstance(value, list) or not all(isinstance(r, dict) and "seed" in r and "outcome" in r
+                                                  for r in value):
+            return "not a list of episodes"
+        return None
+    return read_json(path, fix=None, check=check)
+
+
+def run_task(kind: str, job: dict[str, Any], threads: int) -> str | dict[str, str]:
+    """Run one task in a worker (local process or Ray task); returns the path it wrote, or
+    ``{"elsewhere": holder}`` for a training run that another process is writing (:mod:`darom.locks`)."""
     from darom.workers import limit_threads
 
     limit_threads(threads)
     if kind == "train":
+        from darom.locks import Busy, describe
         from darom.training import train
 
-        return str(train(job["method"], job["difficulty"], job["seed"], preset=job["preset"], out=job["out"],
-                         overrides=job["overrides"], progress_bar=False,
-                         progress_file=Path(job["run_dir"]) / "progress.json"))
+        try:
+            return str(train(job["method"], job["difficulty"], job["seed"], preset=job["preset"], out=job["out"],
+                             overrides=job["overrides"], progress_bar=False,
+                             progress_file=Path(job["run_dir"]) / "progress.json", wait=False))
+        except Busy as busy:
+            return {"elsewhere": describe(busy.holder)}
     from darom.evaluation import episode_seed, run_episodes
     from darom.utils import atomic_write_text
 
-    if not Path(job["path"]).exists():  # a retried chunk that had finished
+    if read_chunk(job["path"]) is None:  # else a retried chunk that had finished
         seeds = [episode_seed(job["eval_seed"], i) for i in range(job["a"], job["b"])]
         rows = run_episodes(None, job["method"], job["difficulty"], job["profile"], seeds,
                             env_config=job["env_config"], run=job["run"], workers=1)
@@ -210,14 +228,25 @@ def merge_chunks(row: Row) -> dict[str, Any]:
     """Merge a row's chunk files into ``episodes.csv`` and ``summary.json`` (:func:`darom.evaluation.write_summary`)."""
     import pandas as pd
 
-    from darom.evaluation import episode_frame, write_summary
+    from darom.evaluation import cached_summary, episode_frame, write_summary
+    from darom.locks import writer
 
-    frames = []
-    for s, r in zip(row.key["seeds"], row.key["runs"]):
-        chunks = sorted((c for c in row.chunks if c.job["eval_seed"] == s), key=lambda c: c.job["a"])
-        rows = [ep for c in chunks for ep in json.loads(Path(c.job["path"]).read_text())]
-        frames.append(episode_frame(rows, s, r))
-    return write_summary(row.key, pd.concat(frames, ignore_index=True), row.out)
+    with writer(row.out):  # one writer per evaluation folder; another driver may have merged it meanwhile
+        cached = cached_summary(row.out, row.key)
+        if cached is not None:
+            return cached
+        frames = []
+        for s, r in zip(row.key["seeds"], row.key["runs"]):
+            chunks = sorted((c for c in row.chunks if c.job["eval_seed"] == s), key=lambda c: c.job["a"])
+            rows = []
+            for c in chunks:
+                episodes = read_chunk(c.job["path"])
+                if episodes is None:
+                    raise RuntimeError(f"chunk {c.job['path']} went missing or was damaged after it was played; "
+                                       f"run the same grid command again to play it again")
+                rows += episodes
+            frames.append(episode_frame(rows, s, r))
+        return write_summary(row.key, pd.concat(frames, ignore_index=True), row.out)
 
 
 class _Local:
@@ -386,7 +415,9 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
         if tasks:
             runner = _Ray(address, jobs, cpus_per_task, gpus_per_run, retries) if backend == "ray" else _Local(jobs)
         last_report = time.time()
-        while any(s in ("waiting", "queued") for s in state.values()):
+        elsewhere: dict[str, float] = {}  # training runs another process writes: when they were last looked at
+        while any(s in ("waiting", "queued", "elsewhere") for s in state.values()):
+            _look_elsewhere(tasks, state, elsewhere, say)
             for tid, task in tasks.items():
                 if state[tid] != "waiting":
                     continue
@@ -398,7 +429,12 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
             for handle in runner.wait(list(in_flight), timeout=1.0):
                 tid = in_flight.pop(handle)
                 try:
-                    runner.result(handle)
+                    result = runner.result(handle)
+                    if isinstance(result, dict) and "elsewhere" in result:
+                        state[tid], elsewhere[tid] = "elsewhere", time.time()
+                        say(f"running elsewhere: {tid} is being trained by {result['elsewhere']}; moving on, "
+                            f"and taking it over if that process ends without finishing it")
+                        continue
                     state[tid] = "done"
                     if archive is not None and tasks[tid].kind == "eval":
                         from darom.archive import store
@@ -419,10 +455,35 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
             if time.time() - last_report >= progress_interval:
                 last_report = time.time()
                 _report(say, p, state, start)
+            if not in_flight:  # only runs elsewhere to wait for
+                time.sleep(1.0)
     finally:
         if runner is not None:
             runner.close()
     return _result(preset, tables, backend, out, p, state, row_state, errors, start)
+
+
+def _look_elsewhere(tasks: dict[str, Task], state: dict[str, str], elsewhere: dict[str, float], say: Any,
+                    every_s: float = 2.0) -> None:
+    """Look again at the training runs another process writes (every ``every_s``): one it finished
+    is cached; one it left unfinished (killed) waits to be submitted again, and is taken over."""
+    from darom.locks import busy
+    from darom.training import is_done
+
+    for tid, seen in list(elsewhere.items()):
+        if time.time() - seen < every_s:
+            continue
+        run_dir = tasks[tid].job["run_dir"]
+        if busy(run_dir) is not None:
+            elsewhere[tid] = time.time()
+            continue
+        del elsewhere[tid]
+        if is_done(run_dir):
+            state[tid] = "cached"
+            say(f"done {tid} (trained elsewhere)")
+        else:
+            state[tid] = "waiting"
+            say(f"{tid}: its other writer ended without finishing it; taking it over")
 
 
 def _report(say: Any, p: Plan, state: dict[str, str], start: float) -> None:
@@ -439,7 +500,9 @@ def _report(say: Any, p: Plan, state: dict[str, str], start: float) -> None:
         f"{counts['waiting']} waiting, {len(p.cached_trainings)} cached, {counts['failed']} failed; "
         f"evaluation chunks: {sum(state[c.id] == 'done' for c in chunks)}/{len(chunks)} done, "
         f"{sum(state[c.id] == 'queued' for c in chunks)} in flight, "
-        f"{sum(state[c.id] == 'failed' for c in chunks)} failed")
+        f"{sum(state[c.id] == 'failed' for c in chunks)} failed"
+        + (f"; {sum(state[t.id] == 'elsewhere' for t in p.trainings)} training runs running elsewhere"
+           if any(state[t.id] == "elsewhere" for t in p.trainings) else ""))
     for line in running:
         say("  " + line)
 

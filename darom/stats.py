@@ -49,7 +49,8 @@ def run_scores(kind: str, preset: str, out: str | os.PathLike = "runs", profiles
     :param skip_missing: leave out the rows not evaluated yet (else ``FileNotFoundError``), as
         :mod:`darom.interim` does for a grid that is part-way
     :return: one row per (method, difficulty, delay profile, run) with ``run`` (the
-        evaluation seed), ``protocol`` and :data:`SCORE_COLUMNS`
+        evaluation seed), ``protocol``, :data:`SCORE_COLUMNS` and ``model_env_steps`` (the env step
+        of the model that run played; empty for a controller)
     """
     from darom.evaluation import per_seed_metrics
     from darom.experiments import evaluation_jobs
@@ -66,11 +67,13 @@ def run_scores(kind: str, preset: str, out: str | os.PathLike = "runs", profiles
             raise FileNotFoundError(f"{path} is missing: evaluate the {kind} grid of preset {preset!r} first")
         per_run = per_seed_metrics(pd.read_csv(path)).rename(columns={"eval_seed": "run"})
         learned = get_method(job["method"]).learned
-        frames.append(per_run[["run", *SCORE_COLUMNS]].assign(
+        if "model_env_steps" not in per_run:  # a controller, or episodes played before it was recorded
+            per_run["model_env_steps"] = np.nan
+        frames.append(per_run[["run", *SCORE_COLUMNS, "model_env_steps"]].assign(
             method=job["method"], label=get_method(job["method"]).label, difficulty=job["difficulty"],
             delay_profile=job["profile"],
             protocol=protocol if learned else "deterministic controller, different episodes"))
-    cols = ["method", "label", "difficulty", "delay_profile", "protocol", "run", *SCORE_COLUMNS]
+    cols = ["method", "label", "difficulty", "delay_profile", "protocol", "run", *SCORE_COLUMNS, "model_env_steps"]
     return pd.concat(frames, ignore_index=True)[cols] if frames else pd.DataFrame(columns=cols)
 
 

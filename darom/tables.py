@@ -44,7 +44,8 @@ def summaries_frame(summaries: Iterable[dict[str, Any]], preset: str | None = No
     rows = []
     for s in summaries:
         row = {k: s.get(k) for k in ("method", "label", "difficulty", "delay_profile", "n_episodes",
-                                      "n_seeds", "protocol")}
+                                      "n_seeds", "protocol", "interval")}
+        row["model_env_steps"] = s.get("model_env_steps")  # per seed, "/"-joined: which model each played
         if cfg is not None:
             row["preset"] = preset
             row["timesteps"] = steps_for(cfg, s["method"], s["difficulty"]) if get_method(s["method"]).learned \
@@ -83,7 +84,8 @@ def protocol_note(df: pd.DataFrame) -> str:
     protocols = "; ".join(sorted(set(df["protocol"].dropna().astype(str))))
     seeds = sorted(set(df["n_seeds"].dropna().astype(int))) if "n_seeds" in df else []
     episodes = sorted(set(df["n_episodes"].dropna().astype(int))) if "n_episodes" in df else []
-    return (f"\nMean ± 1.96·sd/√n over n = {'/'.join(map(str, seeds))} evaluation seeds of "
+    intervals = "; ".join(sorted(set(df["interval"].dropna().astype(str)))) if "interval" in df else ""
+    return (f"\nMean ± {intervals or '1.96·sd/√n'} over n = {'/'.join(map(str, seeds))} evaluation seeds of "
             f"{'/'.join(map(str, episodes))} episodes each; seeds are: {protocols}.\n")
 
 

@@ -6,7 +6,8 @@ A run is a pure function of its resolved config. Its directory
 
 - ``config.json``: the whole resolved config (written first);
 - ``model.zip``: the final SB3 model (``SAC.load`` reloads it);
-- ``best_model.zip``: best in-training success rate, when evaluation runs;
+- ``best_model.zip``: the best in-training evaluation (:func:`darom._sac.selection_key`), when
+  evaluation runs; ``best_model.json``: that evaluation, its ``env_steps`` included;
 - ``curves.csv``: per training episode: env steps, DAROM return, success,
   critic loss, actor loss, entropy coefficient (the learning-curve figures);
 - ``logs/``: SB3's human-readable ``log.txt`` and ``progress.csv``;
@@ -34,6 +35,7 @@ atomically (temp file, then rename).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
@@ -44,9 +46,11 @@ from typing import Any
 
 import pandas as pd
 
+from darom.artifacts import DamagedArtifact, has_keys, read_csv, read_json, rerun_fix
+from darom.locks import LOCK_FILES, writer
 from darom.methods import check_difficulty, get_method
 from darom.presets import PRESETS, apply_overrides, check_run_config, get_preset, parse_set, steps_for
-from darom.utils import atomic_write, atomic_write_json, config_hash
+from darom.utils import DiskFull, atomic_write, atomic_write_json, config_hash, is_disk_full
 from darom.validation import check_number, check_output_dir
 
 DEFAULT_OUT = Path(os.environ.get("DAROM_RUNS", "runs"))
@@ -112,8 +116,10 @@ def related_runs(config: dict[str, Any], out: str | os.PathLike | None = None,
     found = []
     for other in sorted(folder.glob(f"s{config['seed']}-*")) if folder.is_dir() else []:
         try:
-            theirs = json.loads((other / "config.json").read_text())
-        except (OSError, ValueError):
+            theirs = read_run_config(other)
+        except (OSError, DamagedArtifact):  # a damaged run is never used (its own train names it)
+            continue
+        if theirs is None:
             continue
         if {k: v for k, v in theirs.items() if k not in ignore} == want:
             found.append((other, theirs))
@@ -140,10 +146,10 @@ def _reuse(source: Path, run_dir: Path, config: dict[str, Any]) -> None:
     atomic_write_json(run_dir / "config.json", config)
     for path in sorted(source.rglob("*")):
         rel = path.relative_to(source)
-        if rel.parts[0] in ("checkpoint", "config.json", "done.json") or path.is_dir():
+        if rel.parts[0] in ("checkpoint", "config.json", "done.json", *LOCK_FILES) or path.is_dir():
             continue
         _link(path, run_dir / rel)
-    done = json.loads((source / "done.json").read_text())
+    done = read_done(source)
     atomic_write_json(run_dir / "done.json", {**done, "reused_from": str(source)})
 
 
@@ -154,7 +160,7 @@ def shorter_run(config: dict[str, Any], out: str | os.PathLike | None = None) ->
     :param config: a resolved config (:func:`resolve_config`)
     :param out: root folder of runs
     """
-    from darom._sac import latest_checkpoint
+    from darom._sac import checkpoint_steps, latest_checkpoint
 
     best: tuple[int, Path, Path] | None = None
     for other, theirs in related_runs(config, out, ignore=("preset", "timesteps")):
@@ -162,7 +168,7 @@ def shorter_run(config: dict[str, Any], out: str | os.PathLike | None = None) ->
         if not (is_done(other) and isinstance(steps, int) and steps < config["timesteps"]):
             continue
         ckpt = latest_checkpoint(other)
-        if ckpt is None or json.loads((ckpt / "checkpoint.json").read_text())["num_timesteps"] != steps:
+        if ckpt is None or checkpoint_steps(ckpt) != steps:
             continue
         if best is None or steps > best[0]:
             best = (steps, other, ckpt)
@@ -189,16 +195,42 @@ def _extend(source: Path, ckpt: Path, run_dir: Path, config: dict[str, Any]) -> 
     atomic_write_json(run_dir / "config.json", config)
     for path in sorted((p for p in ckpt.iterdir() if p.is_file()), key=lambda p: p.name == "checkpoint.json"):
         _link(path, run_dir / "checkpoint" / ckpt.name / path.name)
-    for name in ("evals.csv", "best_model.zip"):
+    for name in ("evals.csv", "best_model.zip", "best_model.json"):
         if (source / name).exists():
             _link(source / name, run_dir / name)
-    steps = json.loads((ckpt / "checkpoint.json").read_text())["num_timesteps"]
+    from darom._sac import checkpoint_steps
+
+    steps = checkpoint_steps(ckpt)
     atomic_write_json(run_dir / "extended_from.json", {"run": str(source), "num_timesteps": steps})
 
 
 def is_done(run_dir: str | os.PathLike) -> bool:
-    """Whether a run finished (its ``done.json`` exists)."""
-    return (Path(run_dir) / "done.json").exists()
+    """Whether a run finished (its ``done.json`` exists).
+
+    :raises DamagedArtifact: a ``done.json`` that is not a complete JSON object
+    """
+    return read_done(run_dir) is not None
+
+
+def read_done(run_dir: str | os.PathLike) -> dict[str, Any] | None:
+    """A run's ``done.json`` (checked), or ``None`` when it has none."""
+    return read_json(Path(run_dir) / "done.json", fix=rerun_fix(run_dir), check=has_keys("num_timesteps"))
+
+
+def read_run_config(run_dir: str | os.PathLike) -> dict[str, Any] | None:
+    """A run's ``config.json`` (checked: a JSON object whose hash is the one in the folder's name),
+    or ``None`` when it has none.
+
+    :raises DamagedArtifact: a torn or edited ``config.json``
+    """
+    run_dir = Path(run_dir)
+
+    def check(value: Any) -> str | None:
+        problem = has_keys("method", "difficulty", "seed")(value)
+        if problem is None and not run_dir.name.endswith(f"-{config_hash(value)}"):
+            return f"holds a config whose hash {config_hash(value)} is not the one in the folder's name"
+        return problem
+    return read_json(run_dir / "config.json", fix=rerun_fix(run_dir), check=check)
 
 
 def is_failed(run_dir: str | os.PathLike) -> bool:
@@ -207,6 +239,11 @@ def is_failed(run_dir: str | os.PathLike) -> bool:
 
 
 def _mark_failed(run_dir: Path, exc: BaseException) -> None:
+    with contextlib.suppress(OSError):  # the run's own error is the one to report
+        _write_failed(run_dir, exc)
+
+
+def _write_failed(run_dir: Path, exc: BaseException) -> None:
     atomic_write_json(run_dir / "failed.json", {
         "failed": time.strftime("%Y-%m-%dT%H:%M:%S"), "error": f"{type(exc).__name__}: {exc}",
         "traceback": traceback.format_exc()})
@@ -215,14 +252,15 @@ def _mark_failed(run_dir: Path, exc: BaseException) -> None:
 def _clear_failed(run_dir: Path) -> None:
     """Remove every file of a failed run except its config, so the rerun starts clean."""
     for child in run_dir.iterdir():
-        if child.name != "config.json":
+        if child.name not in ("config.json", *LOCK_FILES):
             shutil.rmtree(child) if child.is_dir() and not child.is_symlink() else child.unlink()
 
 
 def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int | None = None,
           preset: str = "quick", out: str | os.PathLike | None = None, delay_profile: str = "uniform",
           max_delay: int = 20, overrides: dict[str, Any] | None = None, progress_bar: bool = True,
-          device: str = "auto", progress_file: str | os.PathLike | None = None, extend: bool = False) -> Path:
+          device: str = "auto", progress_file: str | os.PathLike | None = None, extend: bool = False,
+          wait: bool = True) -> Path:
     """Train (or resume, or reuse) one agent and return its run directory.
 
     Parameters as :func:`resolve_config`, plus:
@@ -242,14 +280,27 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
         differs only in a smaller budget (:func:`shorter_run`), so a study can grow in steps; such a
         run equals a resumed one, not an uninterrupted one, and says so (``extended_from.json``,
         ``done.json``). Off by default: a run is then a function of its config alone
+    :param wait: when another process writes the run (:mod:`darom.locks`), wait for it (then
+        reuse what it finished), else raise :class:`darom.locks.Busy` (the grid moves on)
+    :raises DamagedArtifact: a damaged file of the run (it names the file and the fix)
+    :raises DiskFull: no space left to write a file of the run (no part of it is left)
     """
-    from darom._sac import latest_checkpoint
     from darom.fast_sac import check_device
 
     config = resolve_config(method, difficulty, seed, preset, timesteps, delay_profile, max_delay, overrides)
     check_output_dir(out if out is not None else DEFAULT_OUT, "out (the root folder of runs)")
     check_device(device)
     run_dir = run_dir_for(config, out)
+    with writer(run_dir, wait=wait):  # one writer per run, for the whole write
+        return _train_here(config, run_dir, out, progress_bar, device, progress_file, extend)
+
+
+def _train_here(config: dict[str, Any], run_dir: Path, out: str | os.PathLike | None, progress_bar: bool,
+                device: str, progress_file: str | os.PathLike | None, extend: bool) -> Path:
+    """The body of :func:`train`, run by the run's only writer."""
+    from darom._sac import latest_checkpoint
+
+    read_run_config(run_dir)  # a damaged config.json is named (its hash is the folder's: the config)
     if is_done(run_dir):
         return run_dir
     if is_failed(run_dir):
@@ -273,19 +324,30 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
         callbacks.append(sb3_callback(progress_file, config["timesteps"]))
     try:
         info = run_training(config, run_dir, progress_bar=progress_bar, device=device, callbacks=callbacks)
-    except Exception as exc:  # an interruption (KeyboardInterrupt, a kill) stays resumable instead
+    except Exception as exc:  # an interruption (KeyboardInterrupt, a kill, a full disk) stays resumable instead
+        if isinstance(exc, (DiskFull, DamagedArtifact)):  # not the run's fault: its error line says what to do
+            raise
+        if is_disk_full(exc):  # a write of SB3's own (its logger): name the file, or else the run
+            raise DiskFull(getattr(exc, "filename", None) or run_dir) from exc
         _mark_failed(run_dir, exc)
         raise
-    extended = run_dir / "extended_from.json"
-    if extended.exists():
-        info["extended_from"] = json.loads(extended.read_text())["run"]
+    extended = read_json(run_dir / "extended_from.json", fix=rerun_fix(run_dir), check=has_keys("run"))
+    if extended is not None:
+        info["extended_from"] = extended["run"]
     atomic_write_json(run_dir / "done.json", {"finished": time.strftime("%Y-%m-%dT%H:%M:%S"), **info})
     return run_dir
 
 
 def load_curves(run_dir: str | os.PathLike) -> pd.DataFrame:
-    """The ``curves.csv`` of a run as a DataFrame (columns in :data:`darom._sac.CURVE_COLUMNS`)."""
-    return pd.read_csv(Path(run_dir) / "curves.csv")
+    """The ``curves.csv`` of a run as a DataFrame (columns in :data:`darom._sac.CURVE_COLUMNS`).
+
+    :raises FileNotFoundError: the run has no ``curves.csv``
+    :raises DamagedArtifact: a damaged one
+    """
+    df = read_csv(Path(run_dir) / "curves.csv", fix=rerun_fix(run_dir), columns=("env_steps",))
+    if df is None:
+        raise FileNotFoundError(f"{Path(run_dir) / 'curves.csv'} does not exist: train the run first")
+    return df
 
 
 def load_evals(run_dir: str | os.PathLike) -> pd.DataFrame:
@@ -326,4 +388,4 @@ def train_from_cli(args: argparse.Namespace) -> dict[str, Any]:
     run_dir = train(args.method, args.difficulty, args.seed, args.timesteps, args.preset, args.out,
                     parse_profile_arg(args.delay_profile), args.max_delay, parse_set(args.set), not args.no_progress,
                     args.device)
-    return {"run_dir": str(run_dir), "config": json.loads((run_dir / "config.json").read_text())["method"]["name"]}
+    return {"run_dir": str(run_dir), "config": read_run_config(run_dir)["method"]["name"]}

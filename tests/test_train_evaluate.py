@@ -203,10 +203,11 @@ def test_evaluate_reads_the_runs_env_config_max_delay_and_delay_profile(runs, tm
     summary = evaluate("darom-mlp", "easy", episodes=1, seeds=[0], run=run_dir)
     assert summary["max_delay"] == 8 and summary["delay_profile"] == [0, 2, 8, 1]
     smoke_env = get_preset("smoke")["env"]
-    assert summary["key"]["env_config"] == {**smoke_env, "episode_limit_s": 30.0}
+    held = {"warm_state_split": "heldout"}  # evaluation episodes are held out (darom.scenario.config.heldout_config)
+    assert summary["key"]["env_config"] == {**held, **smoke_env, "episode_limit_s": 30.0}
     told = evaluate("darom-mlp", "easy", "bursty", episodes=1, seeds=[0], run=run_dir, env_config={"warmup_s": 5.0})
     assert told["delay_profile"] == "bursty"
-    assert told["key"]["env_config"] == {**smoke_env, "episode_limit_s": 30.0, "warmup_s": 5.0}
+    assert told["key"]["env_config"] == {**held, **smoke_env, "episode_limit_s": 30.0, "warmup_s": 5.0}
     with pytest.raises(ValueError, match="trained with Ω_max = 8 steps"):
         evaluate("darom-mlp", "easy", episodes=1, seeds=[0], run=run_dir, max_delay=20)
     csv = tmp_path / "latency.csv"
@@ -356,6 +357,14 @@ def test_in_training_evaluation_keeps_the_best_model(runs):
     assert evals["env_steps"].tolist() == [150, 300]
     assert (run_dir / "best_model.zip").exists()
     assert 0.0 <= evals["success_rate"].max() <= 100.0
+    # the kept model is the best evaluation by (success, return, step), and the tables say its step
+    best = json.loads((run_dir / "best_model.json").read_text())
+    assert best == max(evals.to_dict("records"), key=_sac.selection_key)
+    summary = evaluate("darom-mlp", "easy", episodes=1, seeds=[0, 1], run=run_dir)
+    assert summary["model_env_steps"] == f"{best['env_steps']}/{best['env_steps']}"
+    from darom.evaluation import model_file
+
+    assert model_file(run_dir, best=False) == (run_dir / "model.zip", 300)
     from darom.training import load_evals
 
     pd.testing.assert_frame_equal(load_evals(run_dir), evals)
@@ -382,3 +391,30 @@ def test_train_env_reaches_the_training_env_only(tmp_path):
     assert "idle_limit_s" not in job["env_config"] and "timeout_terminates" not in job["env_config"]
     with pytest.raises(ValueError, match="idle_limit_s"):
         resolve_config("no-encoder", "easy", 0, "smoke", overrides={"train_env.idle_limit_s": -1})
+
+
+def test_selection_breaks_ties_toward_the_higher_return_then_the_later_step():
+    def ev(step, success, ret):
+        return {"env_steps": step, "success_rate": success, "avg_return": ret}
+
+    never_merged = [ev(5000, 0.0, -120.0), ev(10000, 0.0, -80.0), ev(15000, 0.0, -80.0), ev(20000, 0.0, -95.0)]
+    assert max(never_merged, key=_sac.selection_key)["env_steps"] == 15000  # not the first of equals
+    assert max([ev(5000, 10.0, -300.0), ev(10000, 0.0, 150.0)], key=_sac.selection_key)["env_steps"] == 5000
+    assert max([ev(5000, 0.0, float("nan")), ev(10000, 0.0, -500.0)], key=_sac.selection_key)["env_steps"] == 10000
+
+
+def test_intervals_student_t_over_training_seeds_normal_only_under_the_papers_protocol():
+    from scipy.stats import t
+
+    from darom.evaluation import half_width
+    from darom.experiments import evaluation_jobs
+
+    assert half_width([0.0, 10.0, 20.0], "t") == pytest.approx(t.ppf(0.975, 2) * 10.0 / np.sqrt(3))
+    assert half_width([0.0, 10.0, 20.0], "t") == pytest.approx(24.84, abs=0.01)  # t = 4.30, 2.2x 1.96's
+    assert half_width([0.0, 10.0, 20.0], "normal") == pytest.approx(1.96 * 10.0 / np.sqrt(3))
+    assert np.isnan(half_width([5.0], "t"))
+    with pytest.raises(ValueError, match="unknown interval 'wide'; allowed: t, normal"):
+        half_width([1.0, 2.0], "wide")
+    assert {j["interval"] for j in evaluation_jobs("main", "laptop")} == {"t"}  # 3 training seeds
+    assert {j["interval"] for j in evaluation_jobs("main", "quick")} == {"normal"}  # one model, 3 re-runs
+    assert {j["interval"] for j in evaluation_jobs("main", "paper")} == {"normal"}

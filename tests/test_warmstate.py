@@ -12,7 +12,7 @@ from darom._sumo import require_libsumo
 from darom.scenario import warmstate as ws
 
 ls = require_libsumo()
-WARM = {"warmup_s": 30.0, "settle_max_s": 2.0, "warm_state_buckets": 4}
+WARM = {"road": "steady", "warmup_s": 30.0, "settle_max_s": 2.0, "warm_state_buckets": 4}
 
 
 def _snapshot() -> list[tuple]:
@@ -44,8 +44,9 @@ def test_key_and_cache_file_handling(tmp_path) -> None:
     with pytest.raises(RuntimeError):
         cache.get("k", failing)
     assert not any((tmp_path / "c").iterdir())  # no half file left behind, no temp file either
-    path = cache.get("k", lambda p: (calls.append(p), open(p, "w").write("<state/>")))
-    assert path.read_text() == "<state/>" and cache.get("k", lambda p: calls.append(p)) == path
+    state = '<?xml version="1.0"?>\n<snapshot>\n</snapshot>\n'  # what SUMO's saveState writes, in short
+    path = cache.get("k", lambda p: (calls.append(p), open(p, "w").write(state)))
+    assert path.read_text() == state and cache.get("k", lambda p: calls.append(p)) == path
     assert len(calls) == 1 and calls[0].endswith(".xml") and os.path.dirname(calls[0]) == str(path.parent)
 
 

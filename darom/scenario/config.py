@@ -120,7 +120,7 @@ NUMBER_KEYS: dict[str, dict[str, Any]] = {
     "ego_depart_speed": dict(low=0),
     "ego_max_speed": dict(low=0, low_open=True),
     "ego_max_accel": dict(low=0, low_open=True),
-    "lane_change_duration": dict(low=0, low_open=True),
+    "lane_change_duration": dict(low=0),  # 0: the release's
     "emergency_stop_tolerance": dict(low=0),
     "depart_speed": dict(low=0),
     "render_px_per_m": dict(low=0, low_open=True),
