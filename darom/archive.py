@@ -53,31 +53,48 @@ def entry_path(archive: str | os.PathLike, ident: dict[str, Any]) -> Path:
 def store(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathLike) -> Path | None:
     """Copy a played chunk (``job["path"]``) into the archive; returns the entry, or ``None``
     when the chunk has not been played. An entry already there is left as it is."""
-    src = Path(job["path"])
-    if not src.exists():
+    from darom.grid import read_chunk
+
+    episodes = read_chunk(job["path"])  # a damaged chunk is set aside (and played again), never archived
+    if episodes is None:
         return None
     ident = identity(job, out)
     dst = entry_path(archive, ident)
-    if not dst.exists():
-        atomic_write_json(dst, {"identity": ident, "episodes": json.loads(src.read_text())})
+    if _read_entry(dst) is None:  # missing, or damaged and set aside
+        atomic_write_json(dst, {"identity": ident, "episodes": episodes})
     return dst
+
+
+def _read_entry(path: Path) -> dict[str, Any] | None:
+    """An archive entry, or ``None`` when it is missing or damaged (then moved aside with a warning)."""
+    from darom.artifacts import has_keys, read_json
+
+    def check(value: Any) -> str | None:
+        problem = has_keys("identity", "episodes")(value)
+        return problem or (None if isinstance(value["episodes"], list) else "its episodes are not a list")
+    return read_json(path, fix=None, check=check)
 
 
 def restore(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathLike) -> bool:
     """Write a chunk's file (``job["path"]``) from the archive when the archive holds it.
 
     :return: whether the chunk's file now exists (it may have existed before)
-    :raises ValueError: an archive file whose identity is not the chunk's (edited or corrupt)
+    A torn archive file is moved aside with a warning (the chunk is then played where its run is).
+
+    :raises DamagedArtifact: an archive file whose identity is not the chunk's (edited)
     """
+    from darom.artifacts import DamagedArtifact, quote
+    from darom.grid import read_chunk
+
     dst = Path(job["path"])
-    if dst.exists():
+    if read_chunk(dst) is not None:
         return True
     ident = identity(job, out)
     src = entry_path(archive, ident)
-    if not src.exists():
+    saved = _read_entry(src)
+    if saved is None:
         return False
-    saved = json.loads(src.read_text())
-    if saved.get("identity") != ident or not isinstance(saved.get("episodes"), list):
-        raise ValueError(f"archive file {src} does not hold the chunk it is named after; delete it")
+    if saved["identity"] != ident:
+        raise DamagedArtifact(src, "it does not hold the chunk it is named after", f"rm {quote(src)}")
     atomic_write_text(dst, json.dumps(saved["episodes"]))
     return True

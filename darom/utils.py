@@ -1,9 +1,11 @@
 """Small shared helpers: atomic writes, config hashing, seeding."""
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
 from typing import Any, Callable
@@ -21,18 +23,52 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], None]) -> Path:
     :param write: callable that writes the whole content to the given temp path
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
+    tmp = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        os.close(fd)
         write(tmp)
         os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the file the usual permissions
         os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
+    except BaseException as exc:
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.errno in _NO_SPACE:
+            raise DiskFull(path) from exc
         raise
     return path
+
+
+_NO_SPACE = (errno.ENOSPC, errno.EDQUOT)
+
+
+class DiskFull(OSError):
+    """A write that failed for lack of space (nothing of it is left on disk); names the file.
+
+    :param path: the file that could not be written
+    """
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        path = Path(path)
+        try:
+            free = f"{shutil.disk_usage(path.parent).free / 2**20:.1f} MiB free"
+        except OSError:
+            free = "its space unknown"
+        super().__init__(errno.ENOSPC, f"no space left on the device to write {path} ({free} in {path.parent}); "
+                                       f"nothing of it was written: free some space and run the command again")
+        self.path = path
+
+    def __str__(self) -> str:
+        return str(self.strerror)
+
+    def __reduce__(self) -> tuple[Any, ...]:  # crosses process pools and Ray intact
+        return DiskFull, (self.path,)
+
+
+def is_disk_full(exc: BaseException) -> bool:
+    """Whether an error is a lack of space (ENOSPC, EDQUOT), raised as :class:`DiskFull` or not."""
+    return isinstance(exc, OSError) and exc.errno in _NO_SPACE
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:

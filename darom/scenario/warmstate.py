@@ -122,6 +122,23 @@ def build_states(cache: "WarmStateCache", targets: list[Path], build: Callable[[
                 tmp.unlink()
 
 
+def state_problem(path: str | os.PathLike) -> str | None:
+    """What is wrong with a saved SUMO state file (``None``: it is missing, or whole: an XML
+    declaration first and the closing ``</snapshot>`` last)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(64)
+            fh.seek(max(0, os.fstat(fh.fileno()).st_size - 64))
+            tail = fh.read()
+    except FileNotFoundError:
+        return None
+    if not head.lstrip().startswith(b"<?xml"):
+        return f"not a SUMO saved state ({len(head)} bytes: no XML declaration at its start)"
+    if not tail.rstrip().endswith(b"</snapshot>"):
+        return "cut off: it does not end with </snapshot>"
+    return None
+
+
 class WarmStateCache:
     """Warm states on disk, one XML file per key.
 
@@ -132,8 +149,16 @@ class WarmStateCache:
         self.directory = Path(directory)
 
     def path(self, key: str) -> Path:
-        """Where the state of ``key`` lives (it may not exist yet)."""
-        return self.directory / f"warm-{key}.xml"
+        """Where the state of ``key`` lives (it may not exist yet). A file there that is not a
+        complete saved state (a torn copy) is moved aside with a warning first, so that it is
+        built again (:func:`darom.artifacts.set_aside`), never loaded."""
+        target = self.directory / f"warm-{key}.xml"
+        problem = state_problem(target)
+        if problem is not None:
+            from darom.artifacts import set_aside
+
+            set_aside(target, problem)
+        return target
 
     def get(self, key: str, build: Callable[[str], None]) -> Path:
         """The state file of ``key``, calling ``build(tmp_path)`` to write it first if missing.
