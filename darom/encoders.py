@@ -54,6 +54,7 @@ from torch.nn import functional as F
 
 from darom import spec
 from darom.delay.layout import AugmentedLayout, check_view
+from darom.fused_gru import gru_packed
 
 OBS_HIDDEN: int = 64  # observation stream width (mlp, gru)
 FUSION_HIDDEN: tuple[int, int] = (128, 256)  # fusion widths (mlp, gru)
@@ -181,6 +182,20 @@ class GRUEncoder(_DelayAwareEncoder):
         use_gru = lay.has_actions and lay.buffer_len > 0
         self.gru = nn.GRUCell(input_size=lay.action_dim, hidden_size=GRU_HIDDEN) if use_gru else None
         self.fusion = fusion_net(OBS_HIDDEN + (GRU_HIDDEN if use_gru else 0) + int(lay.has_delay))
+        self.gru_kernel = "cell"  # or "fused" (set by the fast trainer): see action_summary
+
+    def _live_order(self, u: th.Tensor) -> tuple[th.Tensor, th.Tensor, list[int]]:
+        """Rows sorted by live length, the sequences oldest first with the all-zero row 0 in front,
+        and the active rows per step (row 0 included)."""
+        k = u.shape[1]
+        steps = th.arange(1, k + 1, device=u.device)
+        # live length L = 1 + index of the oldest non-zero action (0: all zero)
+        live_len = ((u != 0).any(dim=-1) * steps).amax(dim=1)
+        live_len, order = th.sort(live_len, descending=True)
+        # row 0: the all-zero sequence (its state after s steps is h_zero[s]); then the sorted rows
+        seq = th.cat([u.new_zeros(1, k, u.shape[-1]), th.flip(u[order], dims=(1,))])  # oldest first
+        n_rows = (1 + (live_len[None, :] >= (k - steps + 1)[:, None]).sum(dim=1)).tolist()  # per step
+        return order, seq, n_rows
 
     def action_summary(self, u: th.Tensor) -> th.Tensor:
         """Final hidden state h_K of the GRU run over a_(t-K), ..., a_(t-1) (oldest to newest), h_0 = 0.
@@ -192,19 +207,35 @@ class GRUEncoder(_DelayAwareEncoder):
         row's all-zero oldest entries (the i >= ω_t padding) lead to the state
         h_zero[s] of an all-zero sequence, carried as one extra row of zeros.
         The result depends only on where u_t is exactly zero, not on ω_t.
+        ``gru_kernel`` picks the implementation: ``"cell"`` (the reference
+        ``nn.GRUCell`` loop, :meth:`action_summary_cell`) or ``"fused"``
+        (:func:`darom.fused_gru.gru_packed`, same equations, fewer operations
+        and a hand-written backward; the fast trainer's).
+
+        :param u: action buffer u_t, shape (B, K, action_dim), index 0 the newest a_(t-1)
+        :return: shape (B, 64)
+        """
+        if self.gru_kernel == "cell":
+            return self.action_summary_cell(u)
+        assert self.gru is not None
+        order, seq, n_rows = self._live_order(u)
+        active = th.arange(seq.shape[0], device=u.device)[None, :] < th.tensor(n_rows, device=u.device)[:, None]
+        x = seq.transpose(0, 1)[active]  # packed step by step (oldest first)
+        cell = self.gru
+        final = gru_packed(x, cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh, n_rows)
+        position = th.empty_like(order)
+        position[order] = th.arange(1, u.shape[0] + 1, device=u.device)  # row i's place behind row 0
+        return final[th.where(position < n_rows[-1], position, 0)]  # all-zero rows end at h_zero[K]
+
+    def action_summary_cell(self, u: th.Tensor) -> th.Tensor:
+        """:meth:`action_summary` as an ``nn.GRUCell`` loop over the growing set of live rows (the reference).
 
         :param u: action buffer u_t, shape (B, K, action_dim), index 0 the newest a_(t-1)
         :return: shape (B, 64)
         """
         assert self.gru is not None
-        batch, k, _ = u.shape
-        steps = th.arange(1, k + 1, device=u.device)
-        # live length L = 1 + index of the oldest non-zero action (0: all zero)
-        live_len = ((u != 0).any(dim=-1) * steps).amax(dim=1)
-        live_len, order = th.sort(live_len, descending=True)
-        # row 0: the all-zero sequence (its state after s steps is h_zero[s]); then the sorted rows
-        seq = th.cat([u.new_zeros(1, k, u.shape[-1]), th.flip(u[order], dims=(1,))])  # oldest first
-        n_rows = (1 + (live_len[None, :] >= (k - steps + 1)[:, None]).sum(dim=1)).tolist()  # per step
+        batch = u.shape[0]
+        order, seq, n_rows = self._live_order(u)
         h = u.new_zeros(1, GRU_HIDDEN)
         for s, n in enumerate(n_rows):
             if n > h.shape[0]:  # rows whose first non-zero action is at step s start from h_zero[s]

@@ -172,6 +172,7 @@ FAST_OPTIONS: dict[str, bool | None] = {
     "foreach_polyak": True,  # one _foreach Polyak update (off: SB3's polyak_update loop)
     "one_sync": True,  # losses read back once per train() call (off: .item() per gradient step, as SB3)
     "compile": False,  # torch.compile of the fixed-shape networks (measured no faster on the CPU: off)
+    "fused_gru": True,  # the GRU encoder's packed kernel with a hand-written backward (off: the GRUCell loop)
 }
 
 
@@ -201,8 +202,15 @@ class FastSAC(SAC):
     def _setup_model(self) -> None:
         super()._setup_model()
         self._fuse_optimizers()
+        self._set_kernels()
         if self._option("compile"):
             self._compile()
+
+    def _set_kernels(self) -> None:
+        """The encoders' fast kernels where their options are on (:mod:`darom.fused_gru`)."""
+        for module in self.policy.modules():
+            if hasattr(module, "gru_kernel"):
+                module.gru_kernel = "fused" if self._option("fused_gru") else "cell"
 
     def _compile(self) -> None:
         """``torch.compile`` every fixed-shape network in place (``nn.Module.compile``): the

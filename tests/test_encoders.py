@@ -145,6 +145,72 @@ def test_gru_zero_skip_is_exact_for_any_zero_pattern() -> None:
     assert th.allclose(enc.action_summary(u), ref(th.flip(u, dims=(1,)))[1][-1], atol=1e-5)
 
 
+@pytest.mark.parametrize("kernel", ["cell", "fused"])
+def test_gru_kernels_match_nn_gru_for_any_zero_pattern(kernel: str) -> None:
+    """Both kernels of action_summary equal nn.GRU over u_t flipped (values and weight gradients)."""
+    th.manual_seed(2)
+    enc = make("gru")
+    enc.gru_kernel = kernel
+    ref = _reference_gru(enc.gru)
+    u = th.randn(40, K, 2)
+    u[::3] = 0.0
+    u[1::4, 5:] = 0.0
+    u[2::5, :7] = 0.0
+    u[4] = 0.0
+    u[5, :-1] = 0.0  # only the oldest action live
+    weight = th.randn(40, 64)
+    got = enc.action_summary(u)
+    (got * weight).sum().backward()
+    expected = ref(th.flip(u, dims=(1,)))[1][-1]
+    (expected * weight).sum().backward()
+    th.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+    for a, b in (("weight_ih_l0", "weight_ih"), ("weight_hh_l0", "weight_hh"), ("bias_ih_l0", "bias_ih"),
+                 ("bias_hh_l0", "bias_hh")):
+        th.testing.assert_close(getattr(enc.gru, b).grad, getattr(ref, a).grad, rtol=1e-4, atol=1e-5)
+
+
+def test_fused_gru_forward_is_bit_identical_and_its_backward_is_autograds() -> None:
+    """The fused kernel's states equal the GRUCell loop's bit for bit; in float64 its hand-written
+    backward equals autograd of the GRUCell loop (weights and inputs) to 1e-10."""
+    th.manual_seed(4)
+    enc = make("gru")
+    x = batch(layout(), n=64, seed=3)
+    _, u, _ = enc.layout.split(x)
+    enc.gru_kernel = "cell"
+    reference = enc.action_summary(u)
+    enc.gru_kernel = "fused"
+    assert th.equal(enc.action_summary(u), reference)
+    enc = enc.double()
+    u = u.double().requires_grad_(True)
+    weight = th.randn(64, 64, dtype=th.float64)
+    grads = {}
+    for kernel in ("cell", "fused"):
+        enc.gru_kernel = kernel
+        enc.zero_grad()
+        u.grad = None
+        (enc.action_summary(u) * weight).sum().backward()
+        grads[kernel] = [p.grad.clone() for p in enc.gru.parameters()] + [u.grad.clone()]
+    for a, b in zip(grads["cell"], grads["fused"]):
+        th.testing.assert_close(b, a, rtol=1e-10, atol=1e-12)
+    assert grads["fused"][-1].abs().sum() > 0
+
+
+def test_gru_packed_gradcheck_and_bad_rows() -> None:
+    from darom.fused_gru import gru_packed
+
+    th.manual_seed(5)
+    n_rows = (1, 1, 3, 3, 6)  # rows join at steps 2 and 4
+    args = [th.randn(sum(n_rows), 2), th.randn(12, 2), th.randn(12, 4) * 0.5, th.randn(12), th.randn(12)]
+    args = [a.double().requires_grad_(True) for a in args]
+    assert th.autograd.gradcheck(lambda *a: gru_packed(*a, n_rows), args)
+    with th.no_grad():
+        assert gru_packed(*args, n_rows).shape == (6, 4)
+    with pytest.raises(ValueError, match="non-decreasing"):
+        gru_packed(*args, (1, 3, 2, 3, 5))
+    with pytest.raises(ValueError, match="rows"):
+        gru_packed(*args, (1, 1, 3, 3, 5))
+
+
 def test_transformer_ego_token_and_padding_mask() -> None:
     th.manual_seed(3)
     enc = make("transformer")

@@ -62,13 +62,38 @@ def _assert_same_step(stock: SAC, fast: SAC, gradient_steps: int = 1, lr_slack: 
     assert any("actor" in k for k in moved) and any(k.startswith("critic.") for k in moved)
     assert any(k.startswith("critic_target.") for k in moved) and "log_ent_coef" in moved
     lr = stock.lr_schedule(1.0)
+    cancelling = _cancelling_gradients(stock)
     for key in after_stock:
         # 1e-5 of the tensor's scale, plus 1e-3 lr: Adam's step lr * g / (|g| + eps) turns float32
         # noise on a gradient that is zero in exact arithmetic (the attention's key bias: softmax
         # is shift-invariant) into steps of up to lr, whatever the summation order
         scale = float(after_stock[key].abs().max())
-        diff = float((after_fast[key] - after_stock[key]).abs().max())
-        assert diff <= 1e-5 * scale + lr_slack * lr, (key, diff, scale)
+        diff = (after_fast[key] - after_stock[key]).abs()
+        over = diff > 1e-5 * scale + lr_slack * lr
+        if key in cancelling:  # there Adam's step is float32 noise over eps: bounded by lr per step
+            excused = over & cancelling[key]
+            assert int(excused.sum()) <= max(1, diff.numel() // 100), key  # a few elements, not the tensor
+            assert float(th.cat([diff[excused], diff.new_zeros(1)]).max()) <= 2 * lr * gradient_steps, key
+            over &= ~excused
+        assert not over.any(), (key, float(diff.max()), scale)
+
+
+def _cancelling_gradients(model: SAC, threshold: float = 1e-6) -> dict[str, th.Tensor]:
+    """Per Adam-trained parameter, the elements whose gradient (root mean square over the steps
+    taken) is under ``threshold`` (100 x Adam's eps) though others' are larger: gradients that
+    cancel to about zero, where lr * g / (|g| + eps) is float32 noise over eps (one element of a
+    GRU input weight at 1e-8 against a median of 6e-4, measured: the fused GRU sums its weight
+    gradient over all steps in one product, the GRUCell loop step by step)."""
+    out = {}
+    optimizers = [o for o in (model.actor.optimizer, model.critic.optimizer) if isinstance(o, th.optim.Adam)]
+    for name, param in model.policy.named_parameters(remove_duplicate=False):  # a shared extractor twice
+        for optimizer in optimizers:
+            state = optimizer.state.get(param, {})
+            if "exp_avg_sq" in state:
+                beta2 = optimizer.param_groups[0]["betas"][1]
+                rms = (state["exp_avg_sq"] / (1 - beta2 ** float(state["step"]))).sqrt()
+                out[name] = (rms < threshold) & (rms > 0)  # exact zeros are zero in both
+    return out
 
 
 @pytest.mark.parametrize("encoder", ENCODERS)
@@ -99,6 +124,16 @@ def test_critic_ensemble_keeps_the_math(encoder):
     sgd = {"optimizer_class": th.optim.SGD}
     stock, fast = _pair(encoder, fast_options={"critic_ensemble": True}, policy_extra=sgd)
     assert fast._option("critic_ensemble") and not FastSAC._option(stock, "critic_ensemble")
+    _assert_same_step(stock, fast, lr_slack=0.0)
+
+
+@pytest.mark.parametrize("share", [False, True])
+def test_fused_gru_gives_sb3s_gradients(share):
+    # with SGD the update is lr * gradient: the fused GRU kernel's hand-written backward against
+    # autograd of SB3's GRUCell loop, without Adam's amplification of float32 noise near eps
+    stock, fast = _pair("gru", share=share, policy_extra={"optimizer_class": th.optim.SGD})
+    kernels = {m.gru_kernel for m in fast.policy.modules() if hasattr(m, "gru_kernel")}
+    assert kernels == {"fused"} and {m.gru_kernel for m in stock.policy.modules() if hasattr(m, "gru_kernel")} == {"cell"}
     _assert_same_step(stock, fast, lr_slack=0.0)
 
 
