@@ -118,6 +118,53 @@ def fig_heldout_curves(evals: pd.DataFrame, paths: Iterable[str | os.PathLike], 
     return save_figure(fig, paths)
 
 
+def fig_heldout_per_method(evals: pd.DataFrame, paths: Iterable[str | os.PathLike], title: str | None = None,
+                           ncols: int = 5) -> list[Path]:
+    """Small multiples of in-training held-out evaluations: one panel per ``label`` (a method), one
+    line per training seed of its success rate, and the mean collision rate over the seeds (dashed).
+
+    :param evals: rows with ``label``, ``seed``, ``env_steps``, ``success_rate`` and ``collision_rate`` (%)
+    :param paths: files to write (format from the suffix)
+    :param title: figure title
+    :param ncols: panels per row
+    """
+    groups = list(evals.groupby("label", sort=False)) if len(evals) else []
+    n = max(len(groups), 1)
+    ncols = min(ncols, n)
+    nrows = -(-n // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(2.9 * ncols, 2.4 * nrows + 0.9), sharex=True, sharey=True,
+                             squeeze=False)
+    seeds = sorted(evals["seed"].unique()) if len(evals) else []
+    palette = dict(zip(seeds, sns.color_palette("tab10", max(len(seeds), 1))))
+    for ax, (label, g) in zip(axes.flat, groups):
+        for seed, gs in g.groupby("seed"):
+            gs = gs.sort_values("env_steps")
+            ax.plot(gs["env_steps"] / 1e3, gs["success_rate"], color=palette[seed], marker="o", ms=3, lw=1.2,
+                    label=f"success, seed {seed}")
+        coll = g.groupby("env_steps")["collision_rate"].mean()
+        ax.plot(coll.index / 1e3, coll.values, color="0.4", ls="--", lw=1, label="collisions, mean of seeds")
+        ax.set_title(f"{label} ({g['seed'].nunique()} seeds)", fontsize="small")
+        ax.set_ylim(-3, 103)
+        ax.grid(alpha=0.3)
+    for ax in axes.flat[len(groups):]:
+        ax.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel("env steps (thousands)")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("held-out rate (%)")
+    if groups:
+        handles, labels = {}, {}
+        for ax in axes.flat[:len(groups)]:
+            for h, lab in zip(*ax.get_legend_handles_labels()):
+                handles.setdefault(lab, h)
+        fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=len(handles), fontsize="small",
+                   frameon=False)
+    if title:
+        fig.suptitle(title, fontsize="medium")
+    fig.tight_layout(rect=(0, 0.5 / (2.4 * nrows + 0.9), 1, 1))
+    return save_figure(fig, paths)
+
+
 def fig_main_performance(curves: Mapping[tuple[str, str], pd.DataFrame], labels: Mapping[str, str],
                          paths: Iterable[str | os.PathLike], difficulties: Sequence[str] = ("easy", "medium", "hard"),
                          window: int = 20) -> list[Path]:

@@ -85,6 +85,13 @@ def _run_to_collect(config: dict[str, Any], out: str) -> Path:
     return max(runs, key=lambda r: (r[0], r[1]))[2] if runs else run_dir_for(config, out)
 
 
+def _road() -> str:
+    """The road the study's runs drive (the laptop preset's)."""
+    from darom.presets import get_preset
+
+    return get_preset(PRESET)["env"].get("road", "paper")
+
+
 def _label(job: dict[str, Any]) -> str:
     return f"{job['method']}-{job['variant']}-s{job['seed']}"
 
@@ -163,20 +170,19 @@ def summary_markdown(table: pd.DataFrame) -> str:
             "written by `scripts/learnability_study.py`.\n\n" + pivot.reset_index().to_markdown(index=False) + "\n")
 
 
-def figure(evals: pd.DataFrame, path: Path) -> None:
-    """Held-out success / collision / no-merge against env steps per (method, variant), bands over seeds."""
+def figure(evals: pd.DataFrame, path: Path, road: str) -> None:
+    """Held-out success per seed and mean collisions against env steps: one small panel per (method, variant)."""
     from darom.methods import get_method
-    from darom.plots import fig_heldout_curves
+    from darom.plots import fig_heldout_per_method
 
     def label(method: str, variant: str) -> str:
         m = get_method(method)
-        return f"{m.label} ({'with' if m.safety else 'without'} SC), {variant}"
+        return m.label + ("" if variant == "paper" else f", {variant}")
 
     labelled = evals.assign(label=[label(m, v) for m, v in zip(evals["method"], evals["variant"])]) if len(evals) \
         else evals
-    fig_heldout_curves(labelled, [path], title=f"Learning curves on Hard: {EVAL_EPISODES} fixed held-out episodes "
-                       "per evaluation, under the paper's rules (SC: the safety controller)\nline: mean over the "
-                       "seeds evaluated at that step; band: min to max over them")
+    fig_heldout_per_method(labelled, [path], title=f"Learning curves on Hard, road = {road!r}: {EVAL_EPISODES} "
+                           "fixed held-out episodes per evaluation, under the paper's rules")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -242,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
     table = summary(evals)
     atomic_write(figures / "learnability_summary.csv", lambda tmp: table.to_csv(tmp, index=False, float_format="%.1f"))
     atomic_write(figures / "learnability_summary.md", lambda tmp: Path(tmp).write_text(summary_markdown(table)))
-    figure(evals, figures / "fig_learnability.png")
+    figure(evals, figures / "fig_learnability.png", _road())
     print(f"[learnability] {len(evals)} evaluations of {len(runs)} runs -> {figures}/learnability_*.csv, "
           f"fig_learnability.png")
     return 0

@@ -16,7 +16,8 @@ pytestmark = [pytest.mark.sumo, pytest.mark.slow]
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
 ORDER = ["00_formulation", "01_environment", "02_training", "03_main_results", "04_ablations", "05_delay_profiles"]
 EXTRA = {"00_formulation": {"PRESET": "smoke", "N_DELAY_SAMPLES": 2000},
-         "01_environment": {"MAX_STEPS": 60, "GIF_EVERY": 10, "WARMUP_SEEDS": 1, "WARMUP_HORIZON_S": 130.0},
+         "01_environment": {"MAX_STEPS": 60, "GIF_EVERY": 10, "WARMUP_SEEDS": 1, "WARMUP_HORIZON_S": 130.0,
+                            "ROAD_SEEDS": 2},
          "02_training": {"PRESET": "smoke", "DIFFICULTY": "easy"}}
 
 
@@ -63,7 +64,9 @@ def test_environment_numbers(executed):
     n = _numbers(executed, "01_environment")
     assert n["demand_vph"] == [720, 684, 684, 684, 684]  # the paper's Medium flows
     assert n["scripted_steps"] == 60
-    assert n["warmup_s"] == 120.0 and set(n["converged_s"]) == {"easy", "medium", "hard"}
+    assert n["warmup_s"] == {"paper": 10.0, "steady": 120.0} and set(n["converged_s"]) == {"easy", "medium", "hard"}
+    at_entry = n["road_vehicles_at_entry"]  # vehicles in the merge section as the ego enters, per road
+    assert at_entry["steady"]["hard"] > 2 * at_entry["paper"]["hard"]
     flow = n["entry_flow_vph"]  # the filled road carries about the demand: Hard ~7,100 veh/h, Easy ~1,800
     assert flow["easy"] < flow["medium"] < flow["hard"] and 4000 < flow["hard"] < 10000
 
