@@ -96,6 +96,13 @@ def _one_line(exc: BaseException) -> str:
     return text if isinstance(exc, expected) and not isinstance(exc, KeyError) else f"{type(exc).__name__}: {text}"
 
 
+def _cmd_steady_table(args: argparse.Namespace) -> Any:
+    from darom.extension import write_steady_table
+
+    df = write_steady_table(args.carried, args.evals, args.choices, args.out)
+    return {"rows": len(df), "out": str(Path(args.out) / "table_steady_road.md")}
+
+
 def _cmd_grid(args: argparse.Namespace) -> Any:
     from darom.grid import grid_from_cli
 
@@ -126,6 +133,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--device", default="cpu", help="train: torch device, cpu or cuda")
     s.add_argument("--ablate", action="store_true",
                    help="train: also time the fast trainer with each idea flipped from its default (torch.compile on)")
+    s.add_argument("--encoders", nargs="+", default=None, help="train: encoders (default: none mlp gru transformer)")
+    s.add_argument("--batch-sizes", nargs="+", type=int, default=None, help="train: batch sizes (default: 512 128)")
+    s.add_argument("--updates", type=int, default=20,
+                   help="train: gradient steps per timing round of train() alone (updates/s, fraction_of_limit)")
     s.add_argument("--method", default=None, help="bench evaluate: darom-gru (default) or mpc")
     s.add_argument("--json", action="store_true", help="print the figures as one JSON line (last line)")
     _COMMANDS["bench"] = _cmd_bench
@@ -149,6 +160,13 @@ def build_parser() -> argparse.ArgumentParser:
     from darom.report import register_commands
 
     register_commands(sub, _COMMANDS)  # report, claims, interim, publish-notebooks
+    s = sub.add_parser("steady-table", help="the steady road's table (beyond the paper) from carried per-run scores")
+    s.add_argument("--carried", default="figures/laptop-interim", help="folder of the carried run_scores_*.csv")
+    s.add_argument("--evals", default="figures/steady/learnability_evals.csv", help="held-out evaluations of its Hard runs")
+    s.add_argument("--choices", default="figures/scenario_choices.csv", help="the steady variant's MPC rows")
+    s.add_argument("--out", default="figures/steady")
+    s.add_argument("--json", action="store_true")
+    _COMMANDS["steady-table"] = _cmd_steady_table
     from darom.grid import add_grid_arguments
 
     s = sub.add_parser("grid", help="train and evaluate the tables' grid (local processes or a Ray cluster)")
