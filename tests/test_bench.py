@@ -92,6 +92,9 @@ def test_env_bench_reports_env_and_sumo_speed():
     # reset cost before (replayed 10 s warm-up) and after (restored steady state), and a scripted run
     assert out["reset_ms_before"] > 0 and out["reset_ms_after"] > 0 and out["resets"] == 20
     assert out["reset_ratio"] == pytest.approx(out["reset_ms_after"] / out["reset_ms_before"], rel=1e-6)
+    # the paper's road (the default) resets by replaying the release's 10 s, in the same run
+    assert out["reset_ms_paper"] > 0
+    assert out["reset_paper_ratio"] == pytest.approx(out["reset_ms_paper"] / out["reset_ms_before"], rel=1e-6)
     assert out["scripted_episodes"] == 1 and sum(out["scripted_outcomes"].values()) == 1
     assert out["scripted_mean_episode_steps"] > 50  # a real-length episode: ramp, merge, downstream
 

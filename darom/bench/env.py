@@ -28,7 +28,12 @@ Measured in one process (one libsumo at a time), wall clock and process CPU time
   the steady-state road (restore the cached warm state, settle 0..10 s, insert
   the ego), the cache filled beforehand (``reset_ms_cold``: the first resets,
   which build the states, reported apart); ``reset_ratio = after / before``,
-  and the same from process CPU time (``reset_cpu_*``).
+  and the same from process CPU time (``reset_cpu_*``). ``reset_ms_paper``: ``env.reset`` of the
+  paper's road (the default, ``road = "paper"``: a SUMO seed per episode, 10 s replayed from an empty
+  road, the ego inserted), timed in the same run; ``reset_paper_ratio = paper / before`` (about 1: the
+  paper's reset is the release's).
+* Everything else runs on the steady road (``road = "steady"``), whose saved warm states give bare
+  SUMO a filled road to step.
 """
 from __future__ import annotations
 
@@ -134,6 +139,26 @@ def _reset_costs(env: Any, keep_dir: str, seed: int) -> dict[str, float]:
             "reset_cpu_ratio": after.cpu / before.cpu}
 
 
+def _paper_reset_cost(difficulty: str, seed: int, before_ms: float) -> dict[str, float]:
+    """Milliseconds per ``env.reset`` of the paper's road, against the release's replayed reset (``before_ms``)."""
+    import gymnasium as gym
+
+    import darom
+
+    env = gym.make(darom.ENV_ID, difficulty=difficulty, config={"road": "paper"})
+    try:
+        env.reset(seed=seed)  # untimed: starts SUMO
+        clock = _Clock()
+        with clock:
+            for i in range(RESETS):
+                env.reset(seed=seed + 1000 + i)
+    finally:
+        env.close()
+    ms = clock.wall * 1000.0 / RESETS
+    return {"reset_ms_paper": ms, "reset_cpu_ms_paper": clock.cpu * 1000.0 / RESETS,
+            "reset_paper_ratio": ms / before_ms}
+
+
 def _scripted(env: Any, episodes: int, seed: int) -> dict[str, Any]:
     """Real-length episodes of GapMergePolicy; only env.reset/env.step are timed."""
     from darom.policies import GapMergePolicy
@@ -174,7 +199,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         raise ValueError(f"--steps must be > 0, got {steps}")
     ls = require_libsumo()
     actions = np.random.default_rng(seed).uniform(-5.0, 5.0, size=(steps, 2)).astype(np.float32)
-    env = gym.make(darom.ENV_ID, difficulty=args.difficulty)
+    env = gym.make(darom.ENV_ID, difficulty=args.difficulty, config={"road": "steady"})
     base = env.unwrapped
     keep_dir = tempfile.mkdtemp(prefix="darom-bench-")
     try:
@@ -195,6 +220,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         resets = _reset_costs(env, keep_dir, seed)
         warmup_steps = base._state_every_steps() // 2 + 1  # mean settling after a saved state + insertion
         env.close()
+        resets.update(_paper_reset_cost(args.difficulty, seed, resets["reset_ms_before"]))
         _bare(ls, sumo_args, steps - steps // 2, bare, started=False)
         same = _Clock()  # bare replay of the env run's episode structure
         for k, length in enumerate(lengths + ([n] if n else [])):
