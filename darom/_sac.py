@@ -93,7 +93,9 @@ class CheckpointAndEval(BaseCallback):
         super().__init__()
         self.run_dir, self.config, self.curves = run_dir, config, curves
         evals = run_dir / "evals.csv"  # a resumed run continues its evaluation history
-        self.evals: list[dict[str, float]] = pd.read_csv(evals).to_dict("records") if evals.exists() else []
+        from darom.training import load_evals
+
+        self.evals: list[dict[str, float]] = load_evals(run_dir).to_dict("records") if evals.exists() else []
         self.best = max(self.evals, key=selection_key, default=None)
 
     def _on_training_start(self) -> None:

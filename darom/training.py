@@ -354,9 +354,9 @@ def load_evals(run_dir: str | os.PathLike) -> pd.DataFrame:
     """A run's in-training evaluations on its fixed held-out episodes (``evals.csv``: ``env_steps``,
     ``success_rate``, ``collision_rate``, ``no_merge_rate`` (%), ``avg_return``, ``avg_velocity`` (m/s));
     empty when the run has none (``eval_episodes`` = 0)."""
-    path = Path(run_dir) / "evals.csv"
-    return pd.read_csv(path) if path.exists() else pd.DataFrame(columns=["env_steps", "success_rate",
-                                                                         "collision_rate", "no_merge_rate"])
+    df = read_csv(Path(run_dir) / "evals.csv", fix=rerun_fix(run_dir), columns=("env_steps", "success_rate"))
+    return df if df is not None else pd.DataFrame(columns=["env_steps", "success_rate", "collision_rate",
+                                                           "no_merge_rate"])
 
 
 def write_csv(df: pd.DataFrame, path: str | os.PathLike) -> Path:

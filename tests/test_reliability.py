@@ -155,6 +155,11 @@ def test_a_cut_off_csv_and_a_broken_zip_are_named(tmp_path):
     csv.write_bytes(csv.read_bytes()[:-1])
     with pytest.raises(artifacts.DamagedArtifact, match="cut off: its last line"):
         artifacts.read_csv(csv, fix="f")
+    from darom.training import load_evals  # a run's in-training evaluations, read when it resumes
+
+    (tmp_path / "evals.csv").write_text("env_steps,success_rate\n100,0")
+    with pytest.raises(artifacts.DamagedArtifact, match=f"{tmp_path / 'evals.csv'} is damaged .*rm -r {tmp_path}"):
+        load_evals(tmp_path)
     model = tmp_path / "model.zip"
     model.write_bytes(b"PK\x03\x04 not really")
     with pytest.raises(artifacts.DamagedArtifact, match=r"model.zip is damaged \(not a zip file"):
