@@ -99,8 +99,11 @@ def _one_line(exc: BaseException) -> str:
 def _cmd_steady_table(args: argparse.Namespace) -> Any:
     from darom.extension import write_steady_table
 
+    from darom.extension import update_roads_page
+
     df = write_steady_table(args.carried, args.evals, args.choices, args.out)
-    return {"rows": len(df), "out": str(Path(args.out) / "table_steady_road.md")}
+    changed = update_roads_page(args.roads_page, args.choices, Path(args.out) / "bucket_spread.csv")
+    return {"rows": len(df), "out": str(Path(args.out) / "table_steady_road.md"), "roads_page_changed": changed}
 
 
 def _cmd_grid(args: argparse.Namespace) -> Any:
@@ -160,11 +163,13 @@ def build_parser() -> argparse.ArgumentParser:
     from darom.report import register_commands
 
     register_commands(sub, _COMMANDS)  # report, claims, interim, publish-notebooks
-    s = sub.add_parser("steady-table", help="the steady road's table (beyond the paper) from carried per-run scores")
+    s = sub.add_parser("steady-table", help="the steady road's table (beyond the paper) from carried per-run scores, "
+                                                "and the measured blocks of docs/roads.md")
     s.add_argument("--carried", default="figures/laptop-interim", help="folder of the carried run_scores_*.csv")
     s.add_argument("--evals", default="figures/steady/learnability_evals.csv", help="held-out evaluations of its Hard runs")
     s.add_argument("--choices", default="figures/scenario_choices.csv", help="the steady variant's MPC rows")
     s.add_argument("--out", default="figures/steady")
+    s.add_argument("--roads-page", default="docs/roads.md", help="the page whose measured blocks are regenerated")
     s.add_argument("--json", action="store_true")
     _COMMANDS["steady-table"] = _cmd_steady_table
     from darom.grid import add_grid_arguments

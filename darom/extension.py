@@ -88,12 +88,14 @@ def mpc_rows(choices: pd.DataFrame) -> pd.DataFrame:
 
 
 def roads_at_entry(difficulties: tuple[str, ...] = ("easy", "medium", "hard"), seeds: range = range(5),
-                   roads: tuple[str, ...] = ("paper", "steady")) -> pd.DataFrame:
+                   roads: tuple[str, ...] = ("paper", "steady"), config: dict | None = None) -> pd.DataFrame:
     """The merge section as the ego enters, on each road: vehicles and mean speed per mainline lane.
 
     One reset per (road, difficulty, seed), on held-out episodes (as evaluations play them).
 
-    :return: one row per (road, difficulty, seed, lane 1..5): ``entry_time``, ``vehicles``, ``speed_mps``
+    :param config: more env config keys (e.g. ``warm_state_buckets``)
+    :return: one row per (road, difficulty, seed, lane 1..5): ``entry_time``, ``warm_bucket``, ``vehicles``,
+        ``speed_mps``
     """
     import gymnasium as gym
 
@@ -104,7 +106,7 @@ def roads_at_entry(difficulties: tuple[str, ...] = ("easy", "medium", "hard"), s
     rows = []
     for road in roads:
         for difficulty in difficulties:
-            env = gym.make("darom/OnRampMerge-v0", difficulty=difficulty, config=heldout_config({"road": road}))
+            env = gym.make("darom/OnRampMerge-v0", difficulty=difficulty, config=heldout_config({**(config or {}), "road": road}))
             try:
                 ls = env.unwrapped._ls
                 for seed in seeds:
@@ -113,11 +115,39 @@ def roads_at_entry(difficulties: tuple[str, ...] = ("easy", "medium", "hard"), s
                         ids = [v for v in ls.lane.getLastStepVehicleIDs(f"{MERGE_EDGE}_{lane}") if v != "ego"]
                         speed = float(np.mean([ls.vehicle.getSpeed(v) for v in ids])) if ids else np.nan
                         rows.append({"road": road, "difficulty": difficulty, "seed": int(seed),
-                                     "entry_time": info["entry_time"], "lane": lane, "vehicles": len(ids),
+                                     "entry_time": info["entry_time"], "warm_bucket": info["warm_bucket"],
+                                     "lane": lane, "vehicles": len(ids),
                                      "speed_mps": speed})
             finally:
                 env.close()
     return pd.DataFrame(rows)
+
+
+def bucket_spread(difficulty: str = "hard", seeds: range = range(60), buckets: int = 64) -> pd.DataFrame:
+    """How different two steady-road episodes of one warm-state bucket are, against two of different buckets.
+
+    Resets ``seeds`` on the held-out buckets (:func:`roads_at_entry`'s lanes at the ego's entry) and
+    compares every pair of episodes: the mean absolute difference of the vehicles in the merge section,
+    of lane 1's mean speed and of the entry time, over pairs in one bucket and pairs across buckets.
+
+    :return: one row per kind of pair (``"same bucket"``, ``"different buckets"``) with ``pairs``,
+        ``vehicles_diff``, ``lane1_speed_diff_mps``, ``entry_time_diff_s``
+    """
+    import itertools
+
+    entry = roads_at_entry((difficulty,), seeds, ("steady",), {"warm_state_buckets": buckets})
+    per = entry.groupby("seed").agg(vehicles=("vehicles", "sum"), entry_time=("entry_time", "first"),
+                                    bucket=("warm_bucket", "first"))
+    per["lane1_speed"] = entry[entry["lane"] == 1].set_index("seed")["speed_mps"]
+    out = {"same bucket": [], "different buckets": []}
+    for a, b in itertools.combinations(per.index, 2):
+        x, y = per.loc[a], per.loc[b]
+        out["same bucket" if x["bucket"] == y["bucket"] else "different buckets"].append(
+            (abs(x["vehicles"] - y["vehicles"]), abs(x["lane1_speed"] - y["lane1_speed"]),
+             abs(x["entry_time"] - y["entry_time"])))
+    return pd.DataFrame([{"pair": kind, "pairs": len(d), **dict(zip(
+        ("vehicles_diff", "lane1_speed_diff_mps", "entry_time_diff_s"),
+        np.nanmean(np.array(d, dtype=float), axis=0) if d else [np.nan] * 3))} for kind, d in out.items()])
 
 
 def write_steady_table(carried: str | os.PathLike = "figures/laptop-interim",
@@ -152,3 +182,52 @@ def write_steady_table(carried: str | os.PathLike = "figures/laptop-interim",
         "one seed: the old selection kept the first of equally good evaluations. Made by "
         "`python -m darom steady-table`.\n"))
     return df
+
+
+def roads_mpc_markdown(choices: pd.DataFrame) -> str:
+    """The MPC (with delay, without, v_ref = 20 m/s) and the scripted policy on both roads, as a table."""
+    rows = choices[choices["variant"].isin(["default", "steady", "release_hard_demand", "release_lane_change_0"])]
+    if not len(rows):
+        return "_Not measured yet: run `scripts/scenario_choices.py` (command above)._"
+    cell = {(r["variant"], r["difficulty"], r["policy"]): f"{float(r['success_rate']):.0f} / "
+            f"{float(r['collision_rate']):.0f} / {float(r['avg_velocity']):.1f}" for _, r in rows.iterrows()}
+    policies = {"mpc_delay": "MPC", "mpc_no_delay": "MPC, no delay", "mpc_vref20": "MPC, v_ref 20 m/s",
+                "scripted": "scripted (no delay)"}
+    names = {"default": "paper (default)", "steady": "steady (extension)",
+             "release_hard_demand": "paper, the release's Hard demand",
+             "release_lane_change_0": "paper, lane-change duration 0 (release)"}
+    lines = ["| road | difficulty | " + " | ".join(policies.values()) + " | episodes |",
+             "|---|---|" + "---|" * len(policies) + "---|"]
+    for variant, name in names.items():
+        for difficulty in ("easy", "medium", "hard"):
+            cells = [cell.get((variant, difficulty, p), "–") for p in policies]
+            if any(c != "–" for c in cells):
+                n = rows[(rows["variant"] == variant) & (rows["difficulty"] == difficulty)]["episodes"].max()
+                lines.append(f"| {name} | {difficulty.title()} | " + " | ".join(cells) + f" | {int(n)} |")
+    return "\n".join(lines) + "\n\nEach cell: success % / collision % / mean ego speed (m/s)."
+
+
+def bucket_spread_markdown(spread: pd.DataFrame) -> str:
+    """:func:`bucket_spread`'s rows as a table."""
+    lines = ["| pair of episodes | pairs | vehicles in the merge section (mean abs. difference) | "
+             "lane 1 mean speed (m/s) | entry time (s) |", "|---|---|---|---|---|"]
+    for _, r in spread.iterrows():
+        lines.append(f"| {r['pair']} | {int(r['pairs'])} | {r['vehicles_diff']:.1f} | "
+                     f"{r['lane1_speed_diff_mps']:.2f} | {r['entry_time_diff_s']:.1f} |")
+    return "\n".join(lines)
+
+
+def update_roads_page(page: str | os.PathLike = "docs/roads.md",
+                      choices: str | os.PathLike = "figures/scenario_choices.csv",
+                      spread: str | os.PathLike = "figures/steady/bucket_spread.csv") -> bool:
+    """Regenerate the measured blocks of the roads page from the committed CSVs; returns whether it changed."""
+    from darom.report import replace_block
+
+    page = Path(page)
+    text = page.read_text()
+    new = replace_block(text, "roads-mpc", roads_mpc_markdown(pd.read_csv(choices, keep_default_na=False)))
+    if Path(spread).is_file():
+        new = replace_block(new, "bucket-spread", bucket_spread_markdown(pd.read_csv(spread)))
+    if new != text:
+        atomic_write_text(page, new)
+    return new != text

@@ -74,3 +74,31 @@ def test_the_two_roads_at_the_egos_entry_with_real_sumo() -> None:
     assert entry.max()["paper"] == pytest.approx(10.0) and entry.min()["steady"] >= 120.0
     per_road = df.groupby("road")["vehicles"].sum()
     assert per_road["steady"] > 2 * per_road["paper"]
+
+
+def test_two_episodes_of_one_bucket_are_closer_than_two_of_different_buckets() -> None:
+    from darom.extension import bucket_spread
+
+    spread = bucket_spread("hard", range(8), buckets=2).set_index("pair")
+    assert spread["pairs"].sum() == 8 * 7 // 2 and spread.loc["same bucket", "pairs"] > 0
+    # a bucket's episodes differ only by 0..10 s of settling: their roads are far closer than other buckets'
+    assert spread.loc["same bucket", "lane1_speed_diff_mps"] < spread.loc["different buckets", "lane1_speed_diff_mps"]
+
+
+def test_the_roads_page_is_what_the_committed_measurements_generate(tmp_path) -> None:
+    import shutil
+    from pathlib import Path
+
+    from darom.extension import update_roads_page
+
+    root = Path(__file__).resolve().parents[1]
+    page = tmp_path / "roads.md"
+    shutil.copy(root / "docs" / "roads.md", page)
+    assert update_roads_page(page, root / "figures" / "scenario_choices.csv",
+                             root / "figures" / "steady" / "bucket_spread.csv") is False
+    choices = pd.read_csv(root / "figures" / "scenario_choices.csv", keep_default_na=False)
+    choices.loc[choices["variant"] == "default", "success_rate"] = 12.5
+    choices.to_csv(tmp_path / "choices.csv", index=False)
+    if (choices["variant"] == "default").any():
+        assert update_roads_page(page, tmp_path / "choices.csv", tmp_path / "none.csv") is True
+        assert "| paper (default) | Hard | 12 / " in page.read_text()
