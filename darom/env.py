@@ -25,7 +25,7 @@ mainline and reach the end of the downstream edge (x = 629 m).
 * terminated on success, collision (or emergency stop, above); truncated when the ego
   has driven ``episode_limit_s`` − 10 s since its entry (the release's 200 s limit
   counted its 10 s warm-up) -> outcome "no_merge". Options beyond the paper (off by
-  default; the learnability study of ``docs/learnability.md`` uses them in training):
+  default; the learnability study of ``docs/steady_road_study.md`` uses them in training):
   ``timeout_terminates`` makes that limit terminal instead of truncated, and
   ``idle_limit_s`` > 0 ends the episode as a timeout (terminal, "no_merge",
   ``info["idle_end"]``) once the ego has stood still (v < 0.1 m/s) that long.

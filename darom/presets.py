@@ -27,13 +27,13 @@ training seeds; ``"paper"`` re-runs the first seed's model ``table_repeats``
 times (the paper's "repeated 3 times", which says nothing about training
 variance). With a single training seed both are the paper's protocol.
 
-Budgets of ``quick`` and ``laptop`` (issue 11; ``docs/learnability.md`` has the curves they are
+Budgets of ``quick`` and ``laptop`` (issue 11; ``docs/steady_road_study.md`` has the curves they are
 read from and the per-run costs). Every claim is checked on Hard, so Hard gets the steps. The
 curves do not saturate within reach (No Encoder level at about 30 % from 15,000 steps on, DAROM-GRU
 at 0-7 % up to 30,000 and 33 % at 50,000, still rising), so ``quick`` spends what its 2-hour limit
 on 2 cores allows: 10,000 env steps for every Hard row, the same for every row so that the rows compare (25,000 did not fit:
 seven of the ten Hard rows run a GRU at 9-13 env steps/s; the per-run costs are in
-docs/learnability.md), 5,000 on Easy and Medium (the main table's other columns; no claim).
+docs/steady_road_study.md), 5,000 on Easy and Medium (the main table's other columns; no claim).
 Its runs are evaluated on 10 fixed held-out episodes every 5,000 steps, so each Hard row has a
 learning curve. ``laptop`` runs every table with 3 training seeds, 50,000 steps on Hard (where the
 study's curves show DAROM-GRU learning: it starts after 30,000 and is even with No Encoder at 50,000;

@@ -13,7 +13,7 @@ set, and keys given beside it win over the set:
   the ego enters at t = 10 s; every reset replays those 10 s with a SUMO seed drawn from the
   episode seed, so every episode has its own traffic. The paper's tables were computed here.
 * ``"steady"``: this package's extension beyond the paper. The ego enters after 120-130 s, when
-  the merge section holds its steady-state traffic (``docs/learnability.md``); resets restore
+  the merge section holds its steady-state traffic (``docs/steady_road_study.md``); resets restore
   one of ``warm_state_buckets`` saved warm states (:mod:`darom.scenario.warmstate`), training
   episodes from buckets 0..B-1 and evaluation episodes from B..2B-1 (``warm_state_split``).
 """
