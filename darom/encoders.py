@@ -287,6 +287,7 @@ class TransformerEncoder(_DelayAwareEncoder):
         self.delay_proj = nn.Linear(1, D_MODEL) if lay.has_delay else None
         n_in = D_MODEL * (1 + int(self.action_proj is not None) + int(self.delay_proj is not None))
         self.out = nn.Sequential(nn.Linear(n_in, TRANSFORMER_OUT), nn.ReLU())
+        self.attention_kernel = "keys"  # or "folded" (set by the fast trainer): see ego_summary
 
     def ego_summary(self, o: th.Tensor) -> th.Tensor:
         """Ego token output of the attention layer over the entity rows.
@@ -296,6 +297,12 @@ class TransformerEncoder(_DelayAwareEncoder):
         all-zero rows, but cheaper: only the ego query is evaluated (post-norm,
         1 head), and since the neighbour tokens enter only through their keys
         and values, entity_proj is folded into the key/value projection.
+        ``attention_kernel = "folded"`` (the fast trainer's) goes one step further
+        and never forms the (B, rows, d) keys and values: the ego query is
+        folded into the key projection, q·(A_k row + c_k) = (q A_k)·row + q·c_k,
+        and the value projection is applied once to the weighted sum of rows,
+        Σ w_r (A_v row_r + c_v) = A_v Σ w_r row_r + (Σ w_r) c_v (same result up
+        to float rounding, 1/d of the row-wise products).
 
         :param o: received observation o_t, shape (B, rows, features)
         :return: shape (B, 32)
@@ -306,13 +313,23 @@ class TransformerEncoder(_DelayAwareEncoder):
         (w_q, w_k, w_v), (b_q, b_k, b_v) = w.split(d), b.split(d)
         q, k_ego, v_ego = F.linear(ego, w_q, b_q), F.linear(ego, w_k, b_k), F.linear(ego, w_v, b_v)
         rows, e_w, e_b = o[:, 1:], self.entity_proj.weight, self.entity_proj.bias
-        k_rows = F.linear(rows, w_k @ e_w, F.linear(e_b, w_k, b_k))  # (B, rows - 1, d)
-        v_rows = F.linear(rows, w_v @ e_w, F.linear(e_b, w_v, b_v))
+        a_k, c_k = w_k @ e_w, F.linear(e_b, w_k, b_k)  # key of a row: a_k · row + c_k
+        a_v, c_v = w_v @ e_w, F.linear(e_b, w_v, b_v)
         padding = (rows == 0).all(dim=-1)  # (B, rows - 1), True = no vehicle; the ego is never padding
-        scores_rows = th.einsum("bd,brd->br", q, k_rows).masked_fill(padding, float("-inf"))
+        if self.attention_kernel == "folded":  # q·(a_k row + c_k) = (q a_k)·row + q·c_k: no (B, rows, d) keys
+            scores_rows = th.einsum("bf,brf->br", q @ a_k, rows) + (q @ c_k).unsqueeze(-1)
+        else:
+            k_rows = F.linear(rows, a_k, c_k)  # (B, rows - 1, d)
+            scores_rows = th.einsum("bd,brd->br", q, k_rows)
+        scores_rows = scores_rows.masked_fill(padding, float("-inf"))
         scores = th.cat([(q * k_ego).sum(dim=-1, keepdim=True), scores_rows], dim=-1) * d ** -0.5
         weights = th.softmax(scores, dim=-1)
-        mixed = weights[:, :1] * v_ego + th.einsum("br,brd->bd", weights[:, 1:], v_rows)
+        w_rows = weights[:, 1:]
+        if self.attention_kernel == "folded":  # Σ w (a_v row + c_v) = a_v (Σ w row) + (Σ w) c_v
+            mixed_rows = F.linear(th.einsum("br,brf->bf", w_rows, rows), a_v) + w_rows.sum(-1, keepdim=True) * c_v
+        else:
+            mixed_rows = th.einsum("br,brd->bd", w_rows, F.linear(rows, a_v, c_v))
+        mixed = weights[:, :1] * v_ego + mixed_rows
         h = layer.norm1(ego + layer.dropout1(layer.self_attn.out_proj(mixed)))
         ff = layer.linear2(layer.dropout(layer.activation(layer.linear1(h))))
         return layer.norm2(h + layer.dropout2(ff))

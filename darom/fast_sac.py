@@ -173,6 +173,7 @@ FAST_OPTIONS: dict[str, bool | None] = {
     "one_sync": True,  # losses read back once per train() call (off: .item() per gradient step, as SB3)
     "compile": False,  # torch.compile of the fixed-shape networks (measured no faster on the CPU: off)
     "fused_gru": True,  # the GRU encoder's packed kernel with a hand-written backward (off: the GRUCell loop)
+    "folded_attention": True,  # the Transformer's ego query folded into the key/value projections
 }
 
 
@@ -206,11 +207,20 @@ class FastSAC(SAC):
         if self._option("compile"):
             self._compile()
 
-    def _set_kernels(self) -> None:
-        """The encoders' fast kernels where their options are on (:mod:`darom.fused_gru`)."""
+    def _set_kernels(self, training: bool = False) -> None:
+        """The encoders' fast kernels where their options are on: the fused GRU
+        (:mod:`darom.fused_gru`, bit-identical states, so always) and, inside :meth:`train`
+        only, the Transformer's folded ego attention
+        (:meth:`darom.encoders.TransformerEncoder.ego_summary`, equal up to rounding): actions
+        chosen in ``learn()`` stay bit-identical to those of the saved model loaded by SB3.
+
+        :param training: inside :meth:`train`
+        """
         for module in self.policy.modules():
             if hasattr(module, "gru_kernel"):
                 module.gru_kernel = "fused" if self._option("fused_gru") else "cell"
+            if hasattr(module, "attention_kernel"):
+                module.attention_kernel = "folded" if training and self._option("folded_attention") else "keys"
 
     def _compile(self) -> None:
         """``torch.compile`` every fixed-shape network in place (``nn.Module.compile``): the
@@ -284,6 +294,14 @@ class FastSAC(SAC):
         if self.ent_coef_optimizer is not None:
             optimizers += [self.ent_coef_optimizer]
         self._update_learning_rate(optimizers)
+        self._set_kernels(training=True)
+        try:
+            self._gradient_steps(gradient_steps, batch_size)
+        finally:
+            self._set_kernels(training=False)
+
+    def _gradient_steps(self, gradient_steps: int, batch_size: int) -> None:
+        """The loop of :meth:`train` (kernels set, learning rates updated)."""
         actor, critic, critic_target = self.actor, self.critic, self.critic_target
         logs: list[th.Tensor] = []  # per step: ent_coef, actor loss, critic loss[, ent_coef loss]
         for gradient_step in range(gradient_steps):

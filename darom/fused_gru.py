@@ -32,43 +32,49 @@ import torch
 from torch import Tensor
 
 
-def _offsets(n_rows: Sequence[int]) -> list[int]:
-    out = [0]
-    for n in n_rows:
-        out.append(out[-1] + n)
-    return out
+def _carry_sizes(n_rows: Sequence[int]) -> list[int]:
+    """Row counts that split a packed state buffer into step 0's block, then per later step its
+    rows carried from the step before and the rows that join (possibly 0)."""
+    sizes = [n_rows[0]]
+    for before, now in zip(n_rows, n_rows[1:]):
+        sizes += [before, now - before]
+    return sizes
 
 
 def _forward(x: Tensor, w_ih: Tensor, w_hh: Tensor, b_ih: Tensor, b_hh: Tensor,
              n_rows: Sequence[int], keep: bool) -> tuple[Tensor, tuple[Tensor, ...]]:
     """Final states (n_rows[-1], H) and, with ``keep``, the packed buffers the backward needs."""
     hidden = w_hh.shape[1]
-    off = _offsets(n_rows)
-    total = off[-1]
+    total = sum(n_rows)
     gi = x.new_empty(total, 3 * hidden)  # the input gates of every live (row, step)
-    h_prev = x.new_empty(total, hidden)  # state before step s, packed per step
     gh = x.new_empty(total, 3 * hidden)
     rz = x.new_empty(total, 2 * hidden)
     new = x.new_empty(total, hidden)
-    h_prev[: n_rows[0]].zero_()
+    h_prev = x.new_empty(total, hidden)  # state before step s, packed per step
+    # per-step views, each made by one split (a slice per step and buffer costs more than the step)
+    xs, gis, ghs, rzs, news, hs = (t.split(n_rows) for t in (x, gi, gh, rz, new, h_prev))
+    gi_rz, gi_n = gi[:, : 2 * hidden].split(n_rows), gi[:, 2 * hidden:].split(n_rows)
+    gh_rz, gh_n = gh[:, : 2 * hidden].split(n_rows), gh[:, 2 * hidden:].split(n_rows)
+    rs, zs = rz[:, :hidden].split(n_rows), rz[:, hidden:].split(n_rows)
+    blocks = h_prev.split(_carry_sizes(n_rows))  # step 0, then (carried, joining) per step
+    blocks[0].zero_()
     w_ih_t, w_hh_t = w_ih.t(), w_hh.t()
+    last = len(n_rows) - 1
     out = h_prev
-    for s, n in enumerate(n_rows):
-        a, b = off[s], off[s] + n
-        h = h_prev[a:b]
-        g_h, g_i, rz_s, n_s = gh[a:b], gi[a:b], rz[a:b], new[a:b]
-        torch.addmm(b_ih, x[a:b], w_ih_t, out=g_i)  # per step: BLAS rounds small products by their size
-        torch.addmm(b_hh, h, w_hh_t, out=g_h)
-        torch.add(g_i[:, : 2 * hidden], g_h[:, : 2 * hidden], out=rz_s).sigmoid_()
-        # the operations and their order of ATen's CPU GRU cell, so the states are bit-identical
-        torch.add(g_i[:, 2 * hidden:], g_h[:, 2 * hidden:] * rz_s[:, :hidden], out=n_s).tanh_()
-        if s + 1 < len(n_rows):
-            nxt = h_prev[off[s + 1]: off[s + 1] + n_rows[s + 1]]
-            torch.sub(h, n_s, out=nxt[:n]).mul_(rz_s[:, hidden:]).add_(n_s)
-            if n_rows[s + 1] > n:  # rows whose live part starts at step s + 1 take row 0's state
-                nxt[n:] = nxt[:1]
+    for s in range(last + 1):
+        h = hs[s]
+        # the operations and their order of ATen's CPU GRU cell on products of the step's size
+        # (BLAS rounds a small product by its size), so the states are bit-identical to it
+        torch.addmm(b_ih, xs[s], w_ih_t, out=gis[s])
+        torch.addmm(b_hh, h, w_hh_t, out=ghs[s])
+        torch.add(gi_rz[s], gh_rz[s], out=rzs[s]).sigmoid_()
+        torch.add(gi_n[s], gh_n[s] * rs[s], out=news[s]).tanh_()
+        if s < last:
+            torch.sub(h, news[s], out=blocks[2 * s + 1]).mul_(zs[s]).add_(news[s])
+            if n_rows[s + 1] > n_rows[s]:  # rows whose live part starts at step s + 1 take row 0's state
+                blocks[2 * s + 2].copy_(blocks[2 * s + 1][:1].expand_as(blocks[2 * s + 2]))
         else:
-            out = (h - n_s).mul_(rz_s[:, hidden:]).add_(n_s)
+            out = (h - news[s]).mul_(zs[s]).add_(news[s])
     return out, ((x, w_ih, w_hh, h_prev, gh, rz, new) if keep else ())
 
 
@@ -86,33 +92,32 @@ class _GRUPacked(torch.autograd.Function):
         x, w_ih, w_hh, h_prev, gh, rz, new = ctx.saved_tensors
         n_rows = ctx.n_rows
         hidden = w_hh.shape[1]
-        off = _offsets(n_rows)
+        total = h_prev.shape[0]
         r, z, ghn = rz[:, :hidden], rz[:, hidden:], gh[:, 2 * hidden:]
         # d(pre-activation of n)/dh', then per gate block the factor from dh' to d(gh): all steps at once
         a_n = (1 - z) * (1 - new * new)
-        factor = torch.empty_like(gh).view(-1, 3, hidden)
+        factor = torch.empty_like(gh).view(total, 3, hidden)
         torch.mul(a_n * ghn, r * (1 - r), out=factor[:, 0])  # reset gate
         torch.mul((h_prev - new) * z, 1 - z, out=factor[:, 1])  # update gate
         torch.mul(a_n, r, out=factor[:, 2])  # W_hn h + b_hn
         d_gh = torch.empty_like(gh)
         d_h = torch.empty_like(h_prev)  # gradient w.r.t. each step's output, packed like h_prev
+        dhs, zs, factors = d_h.split(n_rows), z.split(n_rows), factor.split(n_rows)
+        dghs, dgh3s = d_gh.split(n_rows), d_gh.view(total, 3, hidden).split(n_rows)
         last = len(n_rows) - 1
-        d_h[off[last]: off[last + 1]] = grad_out
+        dhs[last].copy_(grad_out)
         for s in range(last, -1, -1):
-            a, b, n = off[s], off[s + 1], n_rows[s]
-            dh = d_h[a:b]
-            dgh = d_gh[a:b]
-            torch.mul(dh.unsqueeze(1), factor[a:b], out=dgh.view(n, 3, hidden))
+            dh = dhs[s]
+            torch.mul(dh.unsqueeze(1), factors[s], out=dgh3s[s])
             if s == 0:
                 break  # the initial states are zeros: no gradient to pass on
-            m = n_rows[s - 1]
-            prev = d_h[off[s - 1]: off[s]]
-            if m == n:
-                torch.addmm(dh * z[a:b], dgh, w_hh, out=prev)
+            if n_rows[s - 1] == n_rows[s]:
+                torch.addmm(dh * zs[s], dghs[s], w_hh, out=dhs[s - 1])
             else:  # rows that joined at step s took row 0's state: their gradient goes to row 0
-                d_prev = torch.addmm(dh * z[a:b], dgh, w_hh)
-                prev.copy_(d_prev[:m])
-                prev[0] += d_prev[m:].sum(dim=0)
+                carried, joined = torch.addmm(dh * zs[s], dghs[s], w_hh).split(
+                    [n_rows[s - 1], n_rows[s] - n_rows[s - 1]])
+                dhs[s - 1].copy_(carried)
+                dhs[s - 1][:1].add_(joined.sum(dim=0, keepdim=True))
         d_gi = d_gh.clone()
         d_gi[:, 2 * hidden:] = d_h * a_n
         grads: list[Tensor | None] = [None] * 6

@@ -211,9 +211,11 @@ def test_gru_packed_gradcheck_and_bad_rows() -> None:
         gru_packed(*args, (1, 1, 3, 3, 5))
 
 
-def test_transformer_ego_token_and_padding_mask() -> None:
+@pytest.mark.parametrize("kernel", ["keys", "folded"])
+def test_transformer_ego_token_and_padding_mask(kernel: str) -> None:
     th.manual_seed(3)
     enc = make("transformer")
+    enc.attention_kernel = kernel
     o, _, _ = enc.layout.split(batch(layout(), n=32, seed=3))
     tokens = th.cat([enc.ego_proj(o[:, :1]), enc.entity_proj(o[:, 1:])], dim=1)
     padding = (o == 0).all(-1)
@@ -233,6 +235,23 @@ def test_transformer_ego_token_and_padding_mask() -> None:
     moved[:, 1:] = th.where(moved[:, 1:] != 0, moved[:, 1:] + 1.0, moved[:, 1:])
     has_vehicle = ~padding[:, 1:].all(1)
     assert not th.allclose(enc.ego_summary(o)[has_vehicle], enc.ego_summary(moved)[has_vehicle], atol=1e-4)
+
+
+def test_folded_attention_gives_the_same_gradients() -> None:
+    """The folded ego attention against the row-wise keys and values: outputs and every gradient."""
+    th.manual_seed(6)
+    enc = make("transformer").double()
+    x = batch(layout(), n=32, seed=6).double()
+    weight = th.randn(32, 128, dtype=th.float64)
+    grads = {}
+    for kernel in ("keys", "folded"):
+        enc.attention_kernel = kernel
+        enc.zero_grad()
+        y = enc(x)
+        (y * weight).sum().backward()
+        grads[kernel] = [y.detach()] + [p.grad.clone() for p in enc.parameters()]
+    for a, b in zip(grads["keys"], grads["folded"]):
+        th.testing.assert_close(b, a, rtol=1e-10, atol=1e-12)
 
 
 def delayed_env(view: str = "full", seed: int = 0) -> gym.Env:
