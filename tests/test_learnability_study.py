@@ -52,7 +52,7 @@ def test_collect_finds_a_run_trained_under_the_quick_name(study, tmp_path):
     assert run != run_dir_for(laptop, tmp_path / "runs")
     run.mkdir(parents=True)
     (run / "config.json").write_text(json.dumps(quick))
-    (run / "done.json").write_text("{}")
+    (run / "done.json").write_text(json.dumps({"num_timesteps": quick["timesteps"]}))
     pd.DataFrame({"env_steps": [5000, 10000], "success_rate": [10.0, 40.0], "collision_rate": [0.0, 10.0],
                   "no_merge_rate": [90.0, 50.0], "avg_return": [-50.0, 10.0], "avg_velocity": [9.0, 12.0]}
                  ).to_csv(run / "evals.csv", index=False)
