@@ -54,7 +54,8 @@ acceleration and lane-change command are applied as ``[a_lk, a_lc]``.
 Choices and deviations: the paper says "a single merge-right"; in SUMO's frame
 the mainline lies to the LEFT of the acceleration lane (+1 lane), so the MPC
 emits LEFT. It plans at τ = 0.5 s over 5 s (N = 10), not at Δt, for speed.
-v_ref = 30 m/s is the network's speed limit. Gap, merge and dead-end weights
+v_ref = 30 m/s: the paper gives no reference speed; 30 m/s is near the
+ego's 32 m/s cap (the network's speed limit is 60 m/s; see docs/roads.md). Gap, merge and dead-end weights
 were set on hand-built states and checked on episodes whose seeds differ from
 the evaluation seeds.
 """

@@ -1,6 +1,6 @@
 """A small on-disk cache of warmed-up roads (SUMO saved states), so a steady-state reset is cheap.
 
-Design (see README "Deviations", scenario):
+Design (see docs/scenario.md, "The steady road"):
 
 * It is built in a fresh Python process (:func:`build_in_subprocess`), see there why.
 * A *warm state* is the road after ``warmup_s`` (+ j·``settle_state_every_s``, j = 0, 1, ..: one
@@ -9,8 +9,9 @@ Design (see README "Deviations", scenario):
   pure function of the scenario and b, whoever builds it.
 * It is saved with ``simulation.saveState`` under ``--save-state.rng`` (SUMO's random streams too) and
   ``--save-state.precision 17`` (the default 2 decimals change the trajectories), and restored by
-  loading SUMO with ``--load-state``: the restored road then evolves exactly as the replayed warm-up
-  would (tests/test_warmstate.py). tau and maxSpeed set through TraCI are part of the state; the
+  loading SUMO with ``--load-state``: the restored road then equals the uninterrupted warm-up exactly
+  at the restore instant and for about its first 5 s (tested; SUMO does not save the lane-change
+  models' memory), and only statistically afterwards (tests/test_warmstate.py). tau and maxSpeed set through TraCI are part of the state; the
   speedMode is not, so :meth:`darom.env.OnRampMergeEnv._bring_to_warm_state` sets it again.
 * The file name is a SHA-256 of everything that shapes the state (:func:`warm_key`): SUMO's version,
   the network file's bytes, the route file (demand, vTypes), the driver profiles per flow, the SUMO
