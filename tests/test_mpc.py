@@ -214,6 +214,22 @@ def test_mpc_drives_an_easy_episode_through_the_delay_layer() -> None:
     assert steps < 400  # merged and reached the goal in well under the 200 s limit
 
 
+@pytest.mark.sumo
+def test_reference_speed_sets_the_mpcs_speed_on_the_papers_road() -> None:
+    """The paper's MPC drives 19.2 m/s; ours tracks v_ref (30 m/s by default, 20 m/s here)."""
+    from darom.agents import make_env
+    from darom.evaluation import play_episode
+
+    env = make_env("mpc", "hard", "uniform", 20, train_reward=False)
+    try:
+        fast = play_episode(env, MPCController(max_delay=20), seed=3)
+        slow = play_episode(env, MPCController({"v_ref": 20.0}, max_delay=20), seed=3)
+    finally:
+        env.close()
+    assert fast["outcome"] == slow["outcome"] == "success"
+    assert fast["velocity"] > 26.0 and 18.0 < slow["velocity"] < 21.0
+
+
 def _lane_change_history(ctrl: MPCController, omega: int) -> np.ndarray:
     """Feed ``omega`` undelayed steps in the acceleration lane, then return o_t just after the
     ego's own lane change: ego now in lane 1, neighbour rows as measured ω steps ago."""
