@@ -39,7 +39,7 @@ def test_train_bench_reports_stock_and_fast_per_encoder_and_batch():
 
     threads = torch.get_num_threads()
     out = bench(argparse.Namespace(steps=3, seed=0, encoders=["gru"], batch_sizes=[16, 8],
-                                   learning_starts=20, equal_steps=2, device="cpu", ablate=True))
+                                   learning_starts=20, equal_steps=2, device="cpu", ablate=True, updates=2))
     assert out["batch_sizes"] == [16, 8] and out["obs_size"] == 134 and out["device"] == "cpu"
     for batch in (16, 8):
         rows = out[f"batch_{batch}"]
@@ -50,7 +50,50 @@ def test_train_bench_reports_stock_and_fast_per_encoder_and_batch():
             assert 0 <= row["max_param_rel_diff"] < 1e-2
             assert "fast_fused_adam_off_speedup" in row and "fast_critic_ensemble_on_speedup" in row
             assert "fast_compile_on_speedup" in row  # torch.compile, off by default, timed on
+            assert "fast_fused_gru_off_update_speedup" in row and "fast_folded_attention_off_updates_per_s" in row
+            for trainer in ("stock", "fast"):  # the counted matrix work and the measured limit
+                assert row[f"{trainer}_gflop_per_update"] > 0 and row[f"{trainer}_matmuls_per_update"] > 0
+                assert row[f"{trainer}_limit_gflops_per_s"] > 0 and row[f"{trainer}_updates_per_s"] > 0
+                assert 0 < row[f"{trainer}_fraction_of_limit"] == pytest.approx(
+                    row[f"{trainer}_achieved_gflops_per_s"] / row[f"{trainer}_limit_gflops_per_s"], rel=0.02, abs=2e-3)
+                assert row[f"{trainer}_achieved_gflops_per_s"] == pytest.approx(
+                    row[f"{trainer}_gflop_per_update"] * row[f"{trainer}_updates_per_s"], rel=0.02, abs=0.02)
     assert torch.get_num_threads() == threads  # restored after the one-thread measurement
+
+
+def test_train_bench_json_carries_the_limit():
+    out = _bench("train", "--steps", "2", "--encoders", "none", "--batch-sizes", "8", "--updates", "2")
+    row = out["batch_8"]["none"]
+    assert row["fast_fraction_of_limit"] > 0 and row["stock_fraction_of_limit"] > 0
+    assert row["fast_gflop_per_update"] > 0 and row["fast_limit_gflops_per_s"] > 0 and row["update_speedup"] > 0
+
+
+def test_limit_counts_and_records_every_matrix_product():
+    import torch
+
+    from darom.bench.limit import limit_figures, matmul_flops, matmul_seconds, record_matmuls
+
+    a, w, b = torch.randn(8, 5, requires_grad=True), torch.randn(7, 5, requires_grad=True), torch.randn(7)
+    out = torch.empty(8, 7)
+    h = torch.randn(3, 4, 6)
+
+    def step():
+        torch.nn.functional.linear(a, w, b).sum().backward()  # addmm, then two mm in the backward
+        torch.addmm(b, a.detach(), w.detach().t(), out=out)  # an out= product counts too
+        torch.bmm(h, h.transpose(1, 2))
+
+    record = record_matmuls(step)
+    assert record.flops == 2 * (4 * 8 * 5 * 7 + 3 * 4 * 6 * 4)  # FlopCounterMode: 2 per multiply-add
+    ops = {op.__name__ for op, _, _ in record.calls}
+    assert ops == {"addmm.default", "mm.default", "bmm.default"} and len(record.calls) == 5
+    replayed = [matmul_flops(op, tuple(torch.empty_strided(s, st) for s, st in t)) for op, t, _ in record.calls]
+    assert sum(replayed) == record.flops  # the replay multiplies what was counted
+    assert any(st[0] == 1 for _, t, _ in record.calls for _, st in t)  # transposed operands kept
+    assert sum(record.shapes.values()) == 5 and "bmm 3×4×6·3×6×4" in record.shapes
+    assert matmul_seconds(record, repeats=1) > 0
+    figures = limit_figures(record, update_seconds=1.0, repeats=1)
+    assert figures["fraction_of_limit"] == pytest.approx(
+        figures["achieved_gflops_per_s"] / figures["limit_gflops_per_s"], rel=0.05)
 
 
 def test_dummy_env_draws_the_real_delay_process():

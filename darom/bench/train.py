@@ -167,6 +167,49 @@ def steps_per_second(models: dict[str, Any], steps: int, learning_starts: int = 
     return {name: (steps / wall[name], steps / cpu[name]) for name in models}
 
 
+def update_seconds(models: dict[str, Any], batch_size: int, updates: int = 20, rounds: int = 3,
+                   device: str = "cpu") -> dict[str, float]:
+    """Seconds of one gradient step (``model.train(updates, batch_size)`` alone, no env step) of each
+    model: the fastest of ``rounds`` alternating rounds (another job on the machine only slows a round).
+
+    :param models: name -> SB3 model with a filled replay buffer and a logger
+    :param batch_size: transitions per batch
+    :param updates: gradient steps per round
+    :param rounds: alternating rounds
+    :param device: torch device (synchronized around each timing)
+    """
+    if updates < 1:
+        raise ValueError(f"updates must be >= 1, got {updates}")
+    best = dict.fromkeys(models, float("inf"))
+    for _ in range(rounds):
+        for name, model in models.items():
+            _sync(device)
+            start = time.perf_counter()
+            model.train(updates, batch_size)
+            _sync(device)
+            best[name] = min(best[name], (time.perf_counter() - start) / updates)
+    return best
+
+
+def update_limit(model: Any, batch_size: int, seconds: float, device: str = "cpu") -> dict[str, float]:
+    """Counted matrix GFLOP of one gradient step of ``model``, the rate it achieves in ``seconds``,
+    this machine's matrix rate at the step's own shapes, and ``fraction_of_limit``
+    (:mod:`darom.bench.limit`; on a GPU the rates are the host's view and unmeasured as a limit).
+
+    :param model: SB3 model with a filled replay buffer and a logger
+    :param batch_size: transitions per batch
+    :param seconds: measured seconds of one gradient step (:func:`update_seconds`)
+    :param device: torch device
+    """
+    from darom.bench.limit import limit_figures, record_matmuls
+
+    record = record_matmuls(lambda: model.train(1, batch_size))
+    if str(device).startswith("cuda"):  # the replay times CPU products; on a GPU only the count is meaningful
+        return {"gflop_per_update": round(record.flops / 1e9, 4), "matmuls_per_update": len(record.calls),
+                "achieved_gflops_per_s": round(record.flops / 1e9 / seconds, 2)}
+    return limit_figures(record, seconds)
+
+
 def _sync(device: str) -> None:
     import torch
 
@@ -181,7 +224,15 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         ``device`` (cpu or cuda); optional ``encoders`` (list), ``batch_sizes`` (512, 128),
         ``learning_starts`` (100), ``equal_steps`` (5), ``ablate`` (also time the fast trainer
         with each of :data:`darom.fast_sac.FAST_OPTIONS` flipped alone from its default:
-        ``<option>_on_speedup`` / ``<option>_off_speedup`` against stock)
+        ``<option>_on_speedup`` / ``<option>_off_speedup`` against stock, in env steps, and
+        ``..._update_speedup`` against the fast trainer in gradient steps), ``updates``
+        (gradient steps per timing round of ``train()`` alone, default 20)
+
+    Per trainer (``stock_`` / ``fast_``) a row also carries ``updates_per_s`` (gradient steps
+    of ``train()`` alone, the best of 3 alternating rounds), ``gflop_per_update`` (matrix FLOPs
+    of one step, counted by ``FlopCounterMode``), ``achieved_gflops_per_s``,
+    ``limit_gflops_per_s`` (this thread's matrix rate at the step's own products, measured in
+    the same run) and ``fraction_of_limit`` (:mod:`darom.bench.limit`).
     """
     import torch
 
@@ -195,6 +246,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     learning_starts = int(getattr(args, "learning_starts", 100))
     equal_steps = int(getattr(args, "equal_steps", 5))
     ablate = bool(getattr(args, "ablate", False))
+    updates = int(getattr(args, "updates", None) or 20)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     out: dict[str, Any] = {"steps": steps, "device": device, "torch_threads": 1, "batch_sizes": batch_sizes,
@@ -225,6 +277,16 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
                     if name.startswith("fast_") and name != "fast":
                         rows[enc][f"{name}_speedup"] = round(w / stock, 3)
                         rows[enc][f"{name}_cpu_speedup"] = round(c / stock_cpu, 3)
+                seconds = update_seconds(models, batch, updates, device=device)
+                for name, label in (("sb3", "stock"), ("fast", "fast")):
+                    rows[enc][f"{label}_updates_per_s"] = round(1 / seconds[name], 2)
+                    for key, value in update_limit(models[name], batch, seconds[name], device).items():
+                        rows[enc][f"{label}_{key}"] = value
+                rows[enc]["update_speedup"] = round(seconds["sb3"] / seconds["fast"], 3)
+                for name in seconds:
+                    if name.startswith("fast_"):
+                        rows[enc][f"{name}_update_speedup"] = round(seconds["fast"] / seconds[name], 3)
+                        rows[enc][f"{name}_updates_per_s"] = round(1 / seconds[name], 2)
             out[f"batch_{batch}"] = rows
     finally:
         torch.set_num_threads(threads)
