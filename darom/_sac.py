@@ -235,12 +235,16 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
 
 
 def _pause_for_tests(num_timesteps: int) -> None:
-    """Test hook: with ``DAROM_TEST_PAUSE_IN_CHECKPOINT=<steps>:<marker file>`` the checkpoint
-    at that step stops half-written (marker written) so that a test can kill the process there."""
+    """Test hook: with ``DAROM_TEST_PAUSE_IN_CHECKPOINT=<steps>:<marker file>[:<go file>]`` the
+    checkpoint at that step stops half-written (marker written) so that a test can kill the process
+    there, or, with a go file, do something while the run is mid-way and then let it go on."""
     spec = os.environ.get("DAROM_TEST_PAUSE_IN_CHECKPOINT")
     if spec and int(spec.split(":", 1)[0]) == num_timesteps:
-        Path(spec.split(":", 1)[1]).write_text(str(os.getpid()))
-        time.sleep(600)
+        _, marker, *go = spec.split(":")
+        Path(marker).write_text(str(os.getpid()))
+        deadline = time.time() + 600
+        while time.time() < deadline and not (go and Path(go[0]).exists()):
+            time.sleep(0.1)
 
 
 def sac_kwargs(config: dict[str, Any]) -> tuple[str, dict[str, Any]]:

@@ -30,8 +30,8 @@ from darom.utils import DiskFull, atomic_write, atomic_write_json
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
 TRAIN = ["train", "--method", "no-encoder", "--difficulty", "easy", "--preset", "smoke", "--timesteps", "100",
-         "--set", "checkpoint_freq=50", "--set", "env.episode_limit_s=20", "--no-progress"]
-EVAL_ENV = ["--env", "episode_limit_s=20"]
+         "--set", "checkpoint_freq=50", "--set", "env.episode_limit_s=15", "--no-progress"]
+EVAL_ENV = ["--env", "episode_limit_s=15"]
 
 
 def _cli(argv: list[str]) -> tuple[int, str, str]:
@@ -76,7 +76,8 @@ def _wait_for(check, what: str, timeout: float = 240.0, procs: tuple = ()) -> No
     while not check():
         for p in procs:
             if p.poll() is not None:
-                raise AssertionError(f"a process ended (rc={p.returncode}) before {what}: {p.stderr.read()[-3000:]}")
+                text = p.stderr.read()[-3000:] if p.stderr else ""
+                raise AssertionError(f"a process ended (rc={p.returncode}) before {what}: {text}")
         if time.monotonic() > deadline:
             raise AssertionError(f"{what} did not happen within {timeout} s")
         time.sleep(0.1)
@@ -378,16 +379,24 @@ def test_two_evaluate_processes_into_one_folder_play_it_once(trained, tmp_path):
 
 
 # ----------------------------------------------------------------------------- two grid drivers, one Ray
-CUT = {"timesteps": 150, "checkpoint_freq": 50, "env.episode_limit_s": 20.0, "table_episodes": 1}
+CUT = {"timesteps": 100, "checkpoint_freq": 50, "env.episode_limit_s": 15.0, "table_episodes": 1}
 GRID = ["grid", "--preset", "smoke", "--tables", "profiles", "--seeds", "0", "--backend", "ray",
         "--progress-interval", "1", "--json", *[a for k, v in CUT.items() for a in ("--set", f"{k}={v}")]]
 
 
 @pytest.fixture(scope="module")
-def ray_address():
+def ray_address(tmp_path_factory):
+    """A local Ray whose tasks pause a training run at its step-50 checkpoint until a go file exists
+    (``_sac._pause_for_tests``): (its address, the marker a paused run writes, the go file)."""
     ray = pytest.importorskip("ray")
-    ctx = ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
-    yield ctx.address_info["gcs_address"]
+    folder = tmp_path_factory.mktemp("pause")
+    marker, go = folder / "paused", folder / "go"
+    os.environ["DAROM_TEST_PAUSE_IN_CHECKPOINT"] = f"50:{marker}:{go}"  # the workers inherit it
+    try:
+        ctx = ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
+    finally:
+        del os.environ["DAROM_TEST_PAUSE_IN_CHECKPOINT"]
+    yield ctx.address_info["gcs_address"], marker, go
     ray.shutdown()
 
 
@@ -398,15 +407,22 @@ def test_two_grid_drivers_on_one_run_folder_train_each_run_once_and_agree(ray_ad
     from darom.grid import plan
     from darom.tables import summaries_frame
 
+    address, paused, go = ray_address
     out = tmp_path / "runs"
-    args = [*GRID, "--address", ray_address, "--out", str(out)]
+    args = [*GRID, "--address", address, "--out", str(out)]
     first = _darom(*args)
-    _wait_for(lambda: any(out.glob(f"darom-gru/hard/s0-*/{locks.HOLDER_NAME}")), "the first driver's training",
-              240, (first,))
+    _wait_for(paused.exists, "the first driver's training reached step 50", 300, (first,))  # and waits there
     holder = locks.holder(next(out.glob("darom-gru/hard/s0-*")))
-    second = _darom(*args)
-    out1, err1 = first.communicate(timeout=600)
-    out2, err2 = second.communicate(timeout=600)
+    log = tmp_path / "second.log"
+    with open(log, "w") as fh:
+        second = subprocess.Popen([sys.executable, "-m", "darom", *args], cwd=ROOT, env=ENV, text=True,
+                                  stdout=subprocess.PIPE, stderr=fh)
+        _wait_for(lambda: "running elsewhere" in log.read_text(), "the second driver found the run taken", 300,
+                  (second,))
+        go.write_text("go")  # the first driver's training goes on
+        out1, err1 = first.communicate(timeout=600)
+        out2, _ = second.communicate(timeout=600)
+    err2 = log.read_text()
     assert first.returncode == 0 and second.returncode == 0, err1[-3000:] + err2[-3000:]
     a, b = (json.loads(o.strip().splitlines()[-1]) for o in (out1, out2))
     assert a["failed"] == b["failed"] == 0 and a["training"]["done"] == 1 and b["training"]["done"] == 0
@@ -419,6 +435,6 @@ def test_two_grid_drivers_on_one_run_folder_train_each_run_once_and_agree(ray_ad
     # what one driver gives: each row evaluated in one process (the grid's merge equals it, tests/test_grid.py)
     rows = plan("profiles", "smoke", [0], out, CUT).rows
     single = [evaluate("darom-gru", "hard", r.key["delay_profile"], 1, r.key["seeds"], r.key["runs"],
-                       env_config={"episode_limit_s": 20.0},
+                       env_config={"episode_limit_s": 15.0},
                        **({"interval": r.key["interval"]} if "interval" in r.key else {})) for r in rows]
     pd.testing.assert_frame_equal(table_a, summaries_frame(single))
