@@ -140,10 +140,6 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--batch-sizes", nargs="+", type=int, default=None, help="train: batch sizes (default: 512 128)")
     s.add_argument("--updates", type=int, default=20,
                    help="train: gradient steps per timing round of train() alone (updates/s, fraction_of_limit)")
-    s.add_argument("--encoders", nargs="+", default=None, help="train: encoders (default: none mlp gru transformer)")
-    s.add_argument("--batch-sizes", nargs="+", type=int, default=None, help="train: batch sizes (default: 512 128)")
-    s.add_argument("--updates", type=int, default=20,
-                   help="train: gradient steps per timing round of train() alone (updates/s, fraction_of_limit)")
     s.add_argument("--method", default=None, help="bench evaluate: darom-gru (default) or mpc")
     s.add_argument("--json", action="store_true", help="print the figures as one JSON line (last line)")
     _COMMANDS["bench"] = _cmd_bench
