@@ -92,7 +92,7 @@ def json_problem(raw: bytes) -> tuple[Any, str | None]:
         return json.loads(text), None
     except json.JSONDecodeError as exc:  # this package writes JSON objects and lists: they end with } or ]
         how = f"cut off after {len(raw)} bytes" if not text.rstrip().endswith(("}", "]")) else "garbled"
-        detail = exc.msg.removesuffix(" at").lower()
+        detail = exc.msg.removesuffix(" at").removesuffix(" starting").lower()  # "Unterminated string starting at"
         return None, f"{how}: not valid JSON from line {exc.lineno} column {exc.colno} on ({detail})"
 
 
