@@ -367,7 +367,7 @@ def cached_summary(out: str | os.PathLike | None, key: dict[str, Any]) -> dict[s
         return None
     path = Path(out) / "summary.json"
     had = path.exists()
-    cached = read_json(path, fix=None, check=has_keys("key", *METRICS))
+    cached = read_json(path, fix=None, check=has_keys("key"))
     if cached is not None:
         return cached if cached["key"] == key else None
     if not had:

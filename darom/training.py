@@ -214,7 +214,7 @@ def is_done(run_dir: str | os.PathLike) -> bool:
 
 def read_done(run_dir: str | os.PathLike) -> dict[str, Any] | None:
     """A run's ``done.json`` (checked), or ``None`` when it has none."""
-    return read_json(Path(run_dir) / "done.json", fix=rerun_fix(run_dir), check=has_keys("num_timesteps"))
+    return read_json(Path(run_dir) / "done.json", fix=rerun_fix(run_dir), check=has_keys())  # older ones too
 
 
 def read_run_config(run_dir: str | os.PathLike) -> dict[str, Any] | None:
