@@ -64,14 +64,14 @@ def read_carry(folder: str | os.PathLike, preset: str, overrides: dict[str, Any]
 
     :raises ValueError: no ``interim.json`` there, or one of another preset or other overrides
     """
-    import json
-
-    import pandas as pd
+    from darom.artifacts import has_keys, quote, read_csv, read_json
 
     record = Path(folder) / "interim.json"
     if not record.is_file():
         raise ValueError(f"--carry {folder}: no interim.json there (an interim folder is needed)")
-    saved = json.loads(record.read_text())
+    fix = (f"restore the folder (git checkout -- {quote(folder)}) or write it again with python -m darom interim "
+           f"--out {quote(folder)} where its runs are")
+    saved = read_json(record, fix=fix, check=has_keys("preset"))
     if saved.get("preset") != preset or (saved.get("overrides") or {}) != (overrides or {}):
         raise ValueError(f"--carry {folder} holds preset {saved.get('preset')!r} with overrides "
                          f"{saved.get('overrides') or {}}, not preset {preset!r} with {overrides or {}}")
@@ -79,7 +79,7 @@ def read_carry(folder: str | os.PathLike, preset: str, overrides: dict[str, Any]
     for name, table_kind in KINDS.values():
         table, scores = Path(folder) / f"{name}.csv", Path(folder) / f"run_scores_{table_kind}.csv"
         if table.is_file():
-            out[name] = (pd.read_csv(table), pd.read_csv(scores) if scores.is_file() else None)
+            out[name] = (read_csv(table, fix=fix), read_csv(scores, fix=fix))
     return out
 
 

@@ -25,7 +25,7 @@ import pytest
 
 from darom import artifacts, locks
 from darom.cli import main
-from darom.utils import DiskFull, atomic_write, atomic_write_json
+from darom.utils import DiskFull, atomic_write
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
@@ -197,6 +197,14 @@ def test_a_damaged_chunk_or_archive_entry_is_played_again(tmp_path, capsys):
     entry.write_text(entry.read_text()[:30])
     assert restore(job, tmp_path / "out", tmp_path / "archive") is False and not entry.exists()
     assert capsys.readouterr().err.count("warning: ") == 2
+
+
+def test_a_torn_interim_folder_to_carry_is_named_with_its_fix(tmp_path):
+    from darom.interim import read_carry
+
+    (tmp_path / "interim.json").write_text('{"preset": "laptop", "over')
+    with pytest.raises(artifacts.DamagedArtifact, match=f"interim.json is damaged .*git checkout -- {tmp_path}"):
+        read_carry(tmp_path, "laptop")
 
 
 # ----------------------------------------------------------------------------- a full disk
