@@ -1,4 +1,5 @@
 """``python -m darom ...`` entry point (see :mod:`darom.cli`)."""
 from darom.cli import main
 
-raise SystemExit(main())
+if __name__ == "__main__":  # importing it (the API reference does) runs nothing
+    raise SystemExit(main())

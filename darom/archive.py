@@ -78,8 +78,9 @@ def _read_entry(path: Path) -> dict[str, Any] | None:
 def restore(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathLike) -> bool:
     """Write a chunk's file (``job["path"]``) from the archive when the archive holds it.
 
-    :return: whether the chunk's file now exists (it may have existed before)
     A torn archive file is moved aside with a warning (the chunk is then played where its run is).
+
+    :return: whether the chunk's file now exists (it may have existed before)
 
     :raises DamagedArtifact: an archive file whose identity is not the chunk's (edited)
     """

@@ -50,6 +50,7 @@ mainline and reach the end of the downstream edge (x = 629 m).
   removed behind the env's back) ends the episode, truncated, with
   ``info["outcome"] = "sim_error"`` and the error in ``info["sim_error"]``; the
   next ``reset()`` starts a fresh SUMO.
+
 When the ego leaves the simulation (collision with ``remove``, or arrival) the
 final observation's ego row is its kinematic prediction [x + v·Δt, y, v] and the
 neighbour rows are those of the previous step.

@@ -6,11 +6,13 @@ merge-section lane k (k = 0 is the dead-ending acceleration lane) has its
 centre at y = k * LANE_WIDTH, so the mainline lane n of the paper (n = 1..5)
 is at y = n * LANE_WIDTH, and the ramp lies below y = 0.
 
-Observation (paper: state s, shape (N_ROWS, 3), float32):
+Observation (paper: state s, shape (N_ROWS, 3), float32)::
+
   row EGO_ROW = 0 : the ego [x, y, v] in the absolute frame (never delayed);
   rows 1..N_NEIGHBOURS : nearest vehicles within OBS_RADIUS as
                     [dx, dy, dv] = [x_i - x_ego, y_i - y_ego, v_i - v_ego],
                     positions being SUMO front-bumper positions; zero rows pad.
+
 Bumper-to-bumper gap to a vehicle ahead is dx - VEHICLE_LENGTH, to one behind
 -dx - VEHICLE_LENGTH.
 

@@ -262,18 +262,17 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
           wait: bool = True) -> Path:
     """Train (or resume, or reuse) one agent and return its run directory.
 
-    Parameters as :func:`resolve_config`, plus:
+    The config's ``sac.trainer`` picks SB3's own ``SAC.train`` (``"sb3"``) or
+    :class:`darom.fast_sac.FastSAC` (``"fast"``, the presets' default: same
+    math, faster); ``n_envs`` > 1 collects experience in that many env worker
+    processes (see :func:`darom._sac.run_training`). Parameters as
+    :func:`resolve_config`, plus:
 
     :param out: root folder of runs (default ``$DAROM_RUNS`` or ``./runs``)
     :param progress_bar: show SB3's progress bar
     :param device: torch device for SB3 (``"auto"`` uses a GPU when there is one;
         ``"cuda"`` without a GPU is a ``ValueError`` before anything is written)
     :raises ValueError: bad input, before anything is written
-
-    The config's ``sac.trainer`` picks SB3's own ``SAC.train`` (``"sb3"``) or
-    :class:`darom.fast_sac.FastSAC` (``"fast"``, the presets' default: same
-    math, faster); ``n_envs`` > 1 collects experience in that many env worker
-    processes (see :func:`darom._sac.run_training`).
     :param progress_file: keep a :mod:`darom.progress` file (steps, steps/s, ETA) here
     :param extend: a new run starts from the final checkpoint of the longest finished run that
         differs only in a smaller budget (:func:`shorter_run`), so a study can grow in steps; such a

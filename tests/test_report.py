@@ -1,5 +1,7 @@
-"""The README's results blocks are generated from the committed tables: regenerating
-changes nothing, a changed table changes the README, bad input is a clear error."""
+"""The README's and the documentation pages' generated blocks come from the committed tables and
+measurement files: regenerating changes nothing, a changed table or measurement changes them, bad
+input is a clear error."""
+import json
 import shutil
 from pathlib import Path
 
@@ -8,7 +10,7 @@ import pytest
 
 from darom import cli
 from darom.claims import claims_markdown, check_claims
-from darom.report import replace_block, update_readme
+from darom.report import DOC_PAGES, replace_block, update_readme
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -19,7 +21,13 @@ def copy(tmp_path):
     shutil.copytree(ROOT / "figures", tmp_path / "figures")
     if (ROOT / "docs" / "tutorials").exists():
         shutil.copytree(ROOT / "docs" / "tutorials", tmp_path / "docs" / "tutorials")
+    for page in DOC_PAGES:
+        shutil.copy(ROOT / "docs" / page, tmp_path / "docs" / page)
+    shutil.copytree(ROOT / "docs" / "measurements", tmp_path / "docs" / "measurements")
     return tmp_path
+
+
+FIX = "run `python -m darom report --preset quick` and commit what it changes"
 
 
 def _update(d, **kw):
@@ -27,8 +35,11 @@ def _update(d, **kw):
 
 
 def test_committed_readme_is_what_the_committed_tables_generate(copy):
-    assert _update(copy) is False
-    assert (copy / "README.md").read_text() == (ROOT / "README.md").read_text()
+    _update(copy)
+    assert (copy / "README.md").read_text() == (ROOT / "README.md").read_text(), f"README.md is stale: {FIX}"
+    for page in DOC_PAGES:
+        assert (copy / "docs" / page).read_text() == (ROOT / "docs" / page).read_text(), \
+            f"docs/{page} is stale: {FIX}"
     assert (ROOT / "figures" / "table_claims.md").read_text() == claims_markdown(check_claims(ROOT / "figures"))
 
 
@@ -41,13 +52,37 @@ def test_a_changed_table_changes_the_readme_and_only_between_markers(copy):
     before = (copy / "README.md").read_text()
     assert _update(copy) is True
     after = (copy / "README.md").read_text()
-    assert "42.12 ±" in after and "42.12 ±" not in before
-    assert "| main | DAROM-GRU, Hard | 42.1 / 99.8 |" in after  # the paper-gap block follows too
+    assert "42.12 ±" in after and "42.12 ±" not in before  # the Hard rows of the README
+    results = (copy / "docs" / "results.md").read_text()
+    assert "42.12 ±" in results and "| main | DAROM-GRU, Hard | 42.1 / 99.8 |" in results  # and the full tables
     gap = after.split("<!-- paper-gap:start -->")[1].split("<!-- paper-gap:end -->")[0]
     assert ". SAC steps per agent: Easy " in gap and "the paper's 7M)" in gap  # a sentence, names kept
     outside = lambda t: t.split("<!-- results:start -->")[0] + t.split("<!-- paper-gap:end -->")[1]  # noqa: E731
     assert outside(after) == outside(before)
     assert _update(copy) is False  # and a second run is a no-op
+
+
+def test_a_changed_measurement_changes_its_page(copy):
+    bench = copy / "figures" / "bench_env_hard.json"
+    data = json.loads(bench.read_text())
+    data["env_steps_per_s"] = 4242.0
+    bench.write_text(json.dumps(data))
+    (copy / "docs" / "measurements" / "bench_new_thing.json").write_text(json.dumps({"batch_512": {
+        "gru": {"gflop": 1.5, "fraction_of_limit": 0.25}}}))
+    assert _update(copy) is True
+    page = (copy / "docs" / "measurements.md").read_text()
+    assert "| `env_steps_per_s` | 4242 |" in page
+    assert "### `bench_new_thing.json`" in page and "| batch_512 / gru | 1.5 | 0.25 |" in page
+    assert _update(copy) is False
+
+
+def test_pages_without_markers_are_refused_and_missing_pages_skipped(copy):
+    (copy / "docs" / "scenario.md").write_text("# no markers\n")
+    with pytest.raises(ValueError, match="exactly one <!-- scenario-choices:start -->"):
+        _update(copy)
+    (copy / "docs" / "scenario.md").unlink()
+    _update(copy)  # a page that is not there is not written
+    assert not (copy / "docs" / "scenario.md").exists()
 
 
 def test_replace_block_needs_its_markers():

@@ -4,15 +4,15 @@ The random-delay wrapper emits ``x_t = concat(o_t.ravel(), u_t.ravel(), [ω_t])`
 as one float32 vector, with the action buffer u_t of shape (K, action_dim),
 u_t[0] the newest action a_(t-1), and K = Ω_max. Ablation views drop parts:
 
-=================== ===== ===== =====
+==================== ===== ===== =====
 view                 o_t   u_t   ω_t
-=================== ===== ===== =====
+==================== ===== ===== =====
 ``full``             yes   yes   yes
 ``delayed_only``     yes   no    no
 ``delay``            yes   no    yes
 ``actions``          yes   yes   no
 ``linear_predictor`` ô_t   no    no
-=================== ===== ===== =====
+==================== ===== ===== =====
 
 Encoders, the safety controller and the MPC read x_t only through
 :class:`AugmentedLayout`, never through hard-coded offsets.
@@ -100,8 +100,8 @@ class AugmentedLayout:
     def split(self, x: Any) -> tuple[Any, Any | None, Any | None]:
         """Split x_t (numpy or torch, any leading batch dims) into (o_t, u_t, ω_t).
 
-        :return: o of shape (*batch, *obs_shape); u of shape (*batch, K, action_dim)
-            or None when the view has no buffer; ω of shape (*batch,) or None.
+        :return: o of shape ``(*batch, *obs_shape)``; u of shape ``(*batch, K, action_dim)``
+            or None when the view has no buffer; ω of shape ``(*batch,)`` or None.
         """
         if x.shape[-1] != self.size:
             raise ValueError(f"expected a flat augmented state of size {self.size} for view "
