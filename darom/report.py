@@ -368,7 +368,7 @@ def measurements_block(measurements: Path, figures: Path, page_dir: Path) -> str
             continue
         rel = _rel(path, page_dir)
         command = MEASUREMENT_COMMANDS.get(path.name)
-        out += [f"### `{path.name}`", "",
+        out += [f"### {path.name}", "",
                 f"File [`{_rel(path, page_dir.parent)}`]({rel}); command: "
                 + (f"`{command}`." if command else "not recorded (see the file and `python -m darom bench --help`)."),
                 ""]

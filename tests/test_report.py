@@ -72,7 +72,7 @@ def test_a_changed_measurement_changes_its_page(copy):
     assert _update(copy) is True
     page = (copy / "docs" / "measurements.md").read_text()
     assert "| `env_steps_per_s` | 4242 |" in page
-    assert "### `bench_new_thing.json`" in page and "| batch_512 / gru | 1.5 | 0.25 |" in page
+    assert "### bench_new_thing.json" in page and "| batch_512 / gru | 1.5 | 0.25 |" in page
     assert _update(copy) is False
 
 
