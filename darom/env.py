@@ -584,8 +584,8 @@ class OnRampMergeEnv(gym.Env):
 
         The lane-change event (-5) of that step then charges this proposed command rather than
         the executed one: the paper's reward r(x_t, a_t) is that of the agent's action a_t, so a
-        command that the safety controller cancels is charged as one it lets through (README
-        "Deviations"). Used by :class:`darom.safety.SafetyWrapper`; applies to one step only.
+        command that the safety controller cancels is charged as one it lets through
+        (docs/scenario.md). Used by :class:`darom.safety.SafetyWrapper`; applies to one step only.
 
         :param command: -1 right, 0 keep, +1 left (:func:`darom.spec.decode_lane_change`)
         """

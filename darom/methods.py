@@ -76,8 +76,8 @@ _ALL = [
            description="Delay-Aware Encoder, GRU over the action buffer"),
     Method("darom-transformer", "DAROM-Transformer", "full", "transformer", safety=True,
            description="Delay-Aware Encoder, self-attention over entity tokens"),
-    # The ablation variants run WITHOUT the safety controller, as the paper's did (README
-    # "Deviations", "Safety controller in the ablations"); the "-sc" twins below are the option.
+    # The ablation variants run WITHOUT the safety controller, as the paper's did
+    # (docs/scenario.md, "safety controller in the ablations"); the "-sc" twins below are the option.
     Method("delayed-only", "Delayed State Only", "delayed_only", "gru", safety=False, group="ablation",
            description="o_t only (the GRU encoder's observation stream and fusion)"),
     Method("delayed-delay", "Delayed State + Delay Magnitude", "delay", "gru", safety=False, group="ablation",

@@ -11,7 +11,7 @@ batch 512 and evaluates 500 episodes three times. On a 2-core CPU that is out
 of reach (REFERENCE: ~64 env steps/s with the flat MLP, ~10 with a GRU), so
 ``quick`` scales the budget down and raises the learning rate to 3e-4, which
 the prototype of this road learned with in ~60k steps undelayed. Both are
-listed in the README's Deviations.
+listed in the deviations of docs/scenario.md.
 
 Budget per row. ``timesteps`` is a number (every row) or a dict per
 difficulty (``{"easy": ..., "medium": ..., "hard": ...}``);
@@ -115,7 +115,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 # Every table with 3 training seeds and >= 100 evaluation episodes per row (3 x 34), resumable (runs and
 # evaluations are cached, checkpoints every 5k steps), meant to finish in one night on 2 cores. Its SAC
-# settings and in-training evaluations are quick's, so equal runs are shared (README, presets table).
+# settings and in-training evaluations are quick's, so equal runs are shared (docs/reproducing.md).
 PRESETS["laptop"] = {**copy.deepcopy(PRESETS["quick"]),
                      "timesteps": {"easy": 5_000, "medium": 5_000, "hard": 50_000},
                      "train_seeds": [0, 1, 2], "table_episodes": 34, "table_protocol": "training_seeds"}

@@ -70,8 +70,8 @@ class SafetyConfig:
         actual motion since then (lane changes, speed changes), see :func:`estimate_neighbours`
     :param check_road_edges: cancel a lane change whose target is not a mainline lane (1..5)
     :param charge_proposed_lane_change: the env's lane-change penalty charges the agent's
-        proposed command, also when the controller cancels it (the paper's r(x_t, a_t); README
-        "Deviations"); False charges the executed command (the release)
+        proposed command, also when the controller cancels it (the paper's r(x_t, a_t);
+        docs/scenario.md); False charges the executed command (the release)
     """
 
     g_min: float = 10.0
