@@ -116,8 +116,9 @@ def _api_pages(app):
     for package, names in groups.items():
         title = "darom: the top-level modules" if package == "darom" else package
         body = [f"# {title}", ""]
-        for name in names:
-            body += [f"## {name}", "", "```{eval-rst}", f".. automodule:: {name}", "```", ""]
+        for name in names:  # the package's own docstring right under the title, then a section per module
+            body += ([] if name == package else [f"## {name}", ""]) + ["```{eval-rst}", f".. automodule:: {name}",
+                                                                       "```", ""]
         text = "\n".join(body)
         path = out / f"{package}.md"
         if not path.exists() or path.read_text() != text:
