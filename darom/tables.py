@@ -46,6 +46,7 @@ def summaries_frame(summaries: Iterable[dict[str, Any]], preset: str | None = No
         row = {k: s.get(k) for k in ("method", "label", "difficulty", "delay_profile", "n_episodes",
                                       "n_seeds", "protocol", "interval")}
         row["model_env_steps"] = s.get("model_env_steps")  # per seed, "/"-joined: which model each played
+        row["road"] = summary_road(s)
         if cfg is not None:
             row["preset"] = preset
             row["timesteps"] = steps_for(cfg, s["method"], s["difficulty"]) if get_method(s["method"]).learned \
@@ -57,6 +58,23 @@ def summaries_frame(summaries: Iterable[dict[str, Any]], preset: str | None = No
         row["sim_error_rate_mean"], row["sim_error_rate_ci95"] = faults["mean"], faults["ci95"]
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def summary_road(summary: dict[str, Any]) -> str:
+    """The road (``darom.scenario.config.ROADS``) an evaluation summary was played on. A summary made
+    before the ``road`` key existed (its key has no ``format``) was played on the steady road, then the
+    only one."""
+    key = summary.get("key") or {}
+    if "format" not in key:
+        return "steady"
+    return (key.get("env_config") or {}).get("road", "paper")
+
+
+def road_of(df: pd.DataFrame) -> str:
+    """The road of a table (its ``road`` column; a table without one predates the key: ``"steady"``);
+    several roads in one table are "mixed"."""
+    roads = set(df["road"].dropna().astype(str)) if "road" in df else {"steady"}
+    return roads.pop() if len(roads) == 1 else "mixed"
 
 
 def _cell(mean: float, ci: float) -> str:
@@ -86,7 +104,7 @@ def protocol_note(df: pd.DataFrame) -> str:
     episodes = sorted(set(df["n_episodes"].dropna().astype(int))) if "n_episodes" in df else []
     intervals = "; ".join(sorted(set(df["interval"].dropna().astype(str)))) if "interval" in df else ""
     return (f"\nMean ± {intervals or '1.96·sd/√n'} over n = {'/'.join(map(str, seeds))} evaluation seeds of "
-            f"{'/'.join(map(str, episodes))} episodes each; seeds are: {protocols}.\n")
+            f"{'/'.join(map(str, episodes))} episodes each; seeds are: {protocols}. Road: {road_of(df)}.\n")
 
 
 def write_table(df: pd.DataFrame, name: str, kind: str = "main", folder: str | os.PathLike = "figures",

@@ -92,3 +92,19 @@ def test_heldout_curves_plot_the_mean_over_seeds_with_a_min_max_band(tmp_path, m
     assert band.min() == 0.0 and band.max() == 60.0  # min to max over seeds; one seed draws no band
     assert len(ax.collections) == 1
     assert "steps" in ax.get_xlabel() and "%" in ax.get_ylabel()
+
+
+def test_every_table_says_its_road():
+    import pandas as pd
+
+    from darom.report import road_line
+    from darom.tables import road_of, summary_road
+
+    assert summary_road({"key": {"env_config": {}}}) == "steady"  # made before the road key: the steady road
+    assert summary_road({"key": {"env_config": {"road": "paper"}, "format": 2}}) == "paper"
+    assert summary_road({"key": {"env_config": {}, "format": 2}}) == "paper"  # the default
+    assert road_of(pd.DataFrame({"road": ["paper", "paper"]})) == "paper"
+    assert road_of(pd.DataFrame({"road": ["paper", "steady"]})) == "mixed"
+    assert road_of(pd.DataFrame({"x": [1]})) == "steady"
+    assert "not the paper's" in road_line(pd.DataFrame({"road": ["steady"]}))
+    assert road_line(pd.DataFrame({"road": ["paper"]})).startswith("**Road:** the paper's")
