@@ -83,6 +83,7 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--variants", nargs="*", default=list(VARIANTS))
+    p.add_argument("--policies", nargs="*", default=list(POLICIES), choices=list(POLICIES))
     p.add_argument("--cache", default=str(ROOT / "outputs" / "scenario_choices"))
     p.add_argument("--out", default=str(ROOT / "figures" / "scenario_choices.csv"))
     args = p.parse_args()
@@ -91,7 +92,7 @@ def main() -> None:
     for name in args.variants:
         config, difficulties = VARIANTS[name]
         for difficulty in difficulties:
-            for policy in POLICIES:
+            for policy in args.policies:
                 f = cache / f"{name}-{difficulty}-{policy}-{args.episodes}.json"
                 if f.exists():
                     row = json.loads(f.read_text())
