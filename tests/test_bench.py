@@ -66,6 +66,10 @@ def test_train_bench_json_carries_the_limit():
     row = out["batch_8"]["none"]
     assert row["fast_fraction_of_limit"] > 0 and row["stock_fraction_of_limit"] > 0
     assert row["fast_gflop_per_update"] > 0 and row["fast_limit_gflops_per_s"] > 0 and row["update_speedup"] > 0
+    from darom.bench.train import limit_table
+
+    table = limit_table(out).splitlines()  # the table of the measurements page and scripts/gpu_check.sh
+    assert len(table) == 3 and table[2].startswith("| 8 | none | ") and "fraction_of_limit" in table[0]
 
 
 def test_limit_counts_and_records_every_matrix_product():

@@ -76,14 +76,20 @@ def record_matmuls(fn: Callable[[], Any]) -> MatmulRecord:
     return record
 
 
-def _operand(shape: tuple[int, ...], stride: tuple[int, ...], generator: torch.Generator) -> torch.Tensor:
+def _operand(shape: tuple[int, ...], stride: tuple[int, ...], generator: torch.Generator,
+             device: str = "cpu") -> torch.Tensor:
     size = 1 + sum((n - 1) * s for n, s in zip(shape, stride)) if all(shape) else 0
-    storage = torch.randn(max(size, 1), generator=generator)
+    storage = torch.randn(max(size, 1), generator=generator).to(device)
     return storage.as_strided(shape, stride)
 
 
+def _sync(device: str) -> None:
+    if str(device).startswith("cuda"):
+        torch.cuda.synchronize()
+
+
 def matmul_seconds(record: MatmulRecord, repeats: int = 3, seed: int = 0,
-                   min_flop: float = 2e7, max_calls: int = 1000) -> float:
+                   min_flop: float = 2e7, max_calls: int = 1000, device: str = "cpu") -> float:
     """Seconds of the recorded matrix products at this thread's rate at each one's shape.
 
     Each distinct product (op, operand shapes and strides: transposed operands
@@ -96,6 +102,7 @@ def matmul_seconds(record: MatmulRecord, repeats: int = 3, seed: int = 0,
     :param seed: of the operands' random values
     :param min_flop: FLOPs per timed loop (small products run more calls)
     :param max_calls: most calls per timed loop
+    :param device: where the products run (a GPU is synchronized around each loop)
     """
     generator = torch.Generator().manual_seed(seed)
     counts: dict[Any, int] = {}
@@ -105,14 +112,16 @@ def matmul_seconds(record: MatmulRecord, repeats: int = 3, seed: int = 0,
     total = 0.0
     with torch.no_grad():
         for (op, tensors, kwargs), count in counts.items():
-            args = tuple(_operand(shape, stride, generator) for shape, stride in tensors)
+            args = tuple(_operand(shape, stride, generator, device) for shape, stride in tensors)
             flop = matmul_flops(op, args)
             calls = int(min(max_calls, max(3, min_flop // max(flop, 1))))
             best = float("inf")
             for _ in range(max(1, repeats)):
+                _sync(device)
                 start = time.perf_counter()
                 for _ in range(calls):
                     op(*args, **dict(kwargs))
+                _sync(device)
                 best = min(best, (time.perf_counter() - start) / calls)
             total += count * best
     return total
@@ -127,14 +136,16 @@ def matmul_flops(op: Any, args: tuple[torch.Tensor, ...]) -> int:
     return int(flop_registry[op.overloadpacket](*args))
 
 
-def limit_figures(record: MatmulRecord, update_seconds: float, repeats: int = 3) -> dict[str, float]:
+def limit_figures(record: MatmulRecord, update_seconds: float, repeats: int = 3,
+                  device: str = "cpu") -> dict[str, float]:
     """GFLOP of one update, achieved and limit rates, and ``fraction_of_limit``.
 
     :param record: the update's matrix products (:func:`record_matmuls`)
     :param update_seconds: measured seconds of one update
-    :param repeats: replays for :func:`matmul_seconds`
+    :param repeats: timed loops per product in :func:`matmul_seconds`
+    :param device: where the update ran (its products are timed there)
     """
-    seconds = matmul_seconds(record, repeats)
+    seconds = matmul_seconds(record, repeats, device=device)
     gflop = record.flops / 1e9
     achieved, limit = gflop / update_seconds, gflop / seconds
     return {"gflop_per_update": round(gflop, 4), "matmuls_per_update": len(record.calls),

@@ -28,6 +28,14 @@ real delay process, i.e. the delay layer's own channel
 profile (uniform U{0..20}): ω_t is the age of the freshest arrived state,
 mean about 4.4 steps, not U{0..20} (mean 10). u_t is zero for i >= ω_t. The
 env costs next to nothing, so the figures are the learner's cost.
+
+The limit (:mod:`darom.bench.limit`): per trainer, ``train()`` alone is timed
+(``updates_per_s``), the matrix FLOPs of one gradient step are counted with
+``torch.utils.flop_counter.FlopCounterMode`` (``gflop_per_update``) and every
+matrix product of that step is timed alone at its own shape on this thread
+(``limit_gflops_per_s``, measured in the same run); ``fraction_of_limit`` is
+the achieved rate over it. :func:`limit_table` prints these as a table
+(``scripts/gpu_check.sh`` does, on a GPU).
 """
 from __future__ import annotations
 
@@ -193,8 +201,8 @@ def update_seconds(models: dict[str, Any], batch_size: int, updates: int = 20, r
 
 def update_limit(model: Any, batch_size: int, seconds: float, device: str = "cpu") -> dict[str, float]:
     """Counted matrix GFLOP of one gradient step of ``model``, the rate it achieves in ``seconds``,
-    this machine's matrix rate at the step's own shapes, and ``fraction_of_limit``
-    (:mod:`darom.bench.limit`; on a GPU the rates are the host's view and unmeasured as a limit).
+    the device's matrix rate at the step's own shapes (its products timed alone there, one torch
+    thread on a CPU), and ``fraction_of_limit`` (:mod:`darom.bench.limit`).
 
     :param model: SB3 model with a filled replay buffer and a logger
     :param batch_size: transitions per batch
@@ -204,10 +212,7 @@ def update_limit(model: Any, batch_size: int, seconds: float, device: str = "cpu
     from darom.bench.limit import limit_figures, record_matmuls
 
     record = record_matmuls(lambda: model.train(1, batch_size))
-    if str(device).startswith("cuda"):  # the replay times CPU products; on a GPU only the count is meaningful
-        return {"gflop_per_update": round(record.flops / 1e9, 4), "matmuls_per_update": len(record.calls),
-                "achieved_gflops_per_s": round(record.flops / 1e9 / seconds, 2)}
-    return limit_figures(record, seconds)
+    return limit_figures(record, seconds, device=device)
 
 
 def _sync(device: str) -> None:
@@ -291,3 +296,26 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     finally:
         torch.set_num_threads(threads)
     return out
+
+
+def limit_table(out: dict[str, Any]) -> str:
+    """A Markdown table of a ``bench()`` result: per batch size and encoder, updates/s of stock and
+    fast, the update speed-up, and per trainer GFLOP per update, achieved and limit GFLOP/s and
+    ``fraction_of_limit``.
+
+    :param out: the dict :func:`bench` returns (or its ``--json`` line, parsed)
+    """
+    lines = ["| batch | encoder | updates/s stock → fast | speed-up | GFLOP/update stock, fast "
+             "| achieved GFLOP/s stock, fast | limit GFLOP/s stock, fast | fraction_of_limit stock → fast |",
+             "|---|---|---|---|---|---|---|---|"]
+    for batch in out.get("batch_sizes", []):
+        for enc, row in out.get(f"batch_{batch}", {}).items():
+            if "fast_fraction_of_limit" not in row:
+                continue
+            pair = [(row[f"stock_{k}"], row[f"fast_{k}"]) for k in
+                    ("updates_per_s", "gflop_per_update", "achieved_gflops_per_s", "limit_gflops_per_s",
+                     "fraction_of_limit")]
+            lines.append(f"| {batch} | {enc} | {pair[0][0]} → {pair[0][1]} | {row['update_speedup']}× "
+                         f"| {pair[1][0]}, {pair[1][1]} | {pair[2][0]}, {pair[2][1]} | {pair[3][0]}, {pair[3][1]} "
+                         f"| {pair[4][0]:.0%} → **{pair[4][1]:.0%}** |")
+    return "\n".join(lines)
