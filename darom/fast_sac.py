@@ -41,6 +41,14 @@ equal batch it gives the same losses and parameters up to float32 rounding
   in a direct timing of ``train()`` (``docs/measurements/compile_train_step.py``);
   on a GPU it is unmeasured.
 
+- **the encoders' fast kernels** (options ``fused_gru`` and ``folded_attention``, issue 24): the GRU
+  encoder's zero-skipping GRU as one autograd Function with a hand-written backward
+  (:mod:`darom.fused_gru`; bit-identical states, so also in ``learn()``'s action choice), and, inside
+  :meth:`FastSAC.train` only, the Transformer's ego attention with the query folded into the key and
+  value projections (equal up to rounding; actions chosen in ``learn()`` keep the row-wise form, so a
+  saved model acts bit-identically when SB3 loads it). Measured in
+  ``docs/measurements/sac_update_limit.md``: 1.22x (GRU) at batch 128, 1.62x (Transformer) at 512.
+
 The encoders' own kernels (zero-skipping GRU, ego-query attention) live in
 :mod:`darom.encoders`.
 """
