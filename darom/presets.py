@@ -27,8 +27,10 @@ training seeds; ``"paper"`` re-runs the first seed's model ``table_repeats``
 times (the paper's "repeated 3 times", which says nothing about training
 variance). With a single training seed both are the paper's protocol.
 
-Budgets of ``quick`` and ``laptop`` (issue 11; ``docs/steady_road_study.md`` has the curves they are
-read from and the per-run costs). Every claim is checked on Hard, so Hard gets the steps. The
+Budgets of ``quick`` and ``laptop`` were read off the *steady road's* learning curves
+(``docs/steady_road_study.md`` has them and the per-run costs); the paper's road (the default since)
+has its own study (``docs/learning_curves.md``), not yet long enough to re-read them from. What
+follows is the steady road's reading. Every claim is checked on Hard, so Hard gets the steps. The
 curves do not saturate within reach (No Encoder level at about 30 % from 15,000 steps on, DAROM-GRU
 at 0-7 % up to 30,000 and 33 % at 50,000, still rising), so ``quick`` spends what its 2-hour limit
 on 2 cores allows: 10,000 env steps for every Hard row, the same for every row so that the rows compare (25,000 did not fit:
