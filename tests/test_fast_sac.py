@@ -135,8 +135,10 @@ def test_fused_gru_gives_sb3s_gradients(share):
     # with SGD the update is lr * gradient: the fused GRU kernel's hand-written backward against
     # autograd of SB3's GRUCell loop, without Adam's amplification of float32 noise near eps
     stock, fast = _pair("gru", share=share, policy_extra={"optimizer_class": th.optim.SGD})
-    kernels = {m.gru_kernel for m in fast.policy.modules() if hasattr(m, "gru_kernel")}
-    assert kernels == {"fused"} and {m.gru_kernel for m in stock.policy.modules() if hasattr(m, "gru_kernel")} == {"cell"}
+    def kernels(model):
+        return {m.gru_kernel for m in model.policy.modules() if hasattr(m, "gru_kernel")}
+
+    assert kernels(fast) == {"fused"} and kernels(stock) == {"cell"}
     _assert_same_step(stock, fast, lr_slack=0.0)
 
 
