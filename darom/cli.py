@@ -99,6 +99,8 @@ def _one_line(exc: BaseException) -> str:
 def _cmd_steady_table(args: argparse.Namespace) -> Any:
     from darom.extension import write_steady_table
 
+    from pathlib import Path
+
     from darom.extension import update_roads_page
 
     df = write_steady_table(args.carried, args.evals, args.choices, args.out)

@@ -167,7 +167,14 @@ def write_steady_table(carried: str | os.PathLike = "figures/laptop-interim",
             raise FileNotFoundError(f"{path} is missing: the steady-road table is made from it")
     scores = pd.concat([pd.read_csv(carried / "run_scores_main.csv"),
                         pd.read_csv(carried / "run_scores_ablation.csv")]).drop_duplicates(["method", "difficulty", "run"])
+    scores = scores[scores["method"] != "mpc"]  # the MPC is measured again, on held-out buckets (mpc_rows)
     learned = steady_rows(scores, pd.read_csv(evals))
+    episodes = {}  # episodes per seed of each carried row, from the carried tables
+    for name in ("table_main_results.csv", "table_ablation.csv"):
+        if (carried / name).is_file():
+            t = pd.read_csv(carried / name)
+            episodes.update({(m, d): n for m, d, n in zip(t["method"], t["difficulty"], t["n_episodes"])})
+    learned["n_episodes"] = [episodes.get((m, d)) for m, d in zip(learned["method"], learned["difficulty"])]
     df = pd.concat([mpc_rows(pd.read_csv(choices, keep_default_na=False)), learned], ignore_index=True)
     order = {"easy": 0, "medium": 1, "hard": 2}
     df = df.sort_values("difficulty", key=lambda c: c.map(order), kind="stable").reset_index(drop=True)
