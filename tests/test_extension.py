@@ -102,3 +102,12 @@ def test_the_roads_page_is_what_the_committed_measurements_generate(tmp_path) ->
     if (choices["variant"] == "default").any():
         assert update_roads_page(page, tmp_path / "choices.csv", tmp_path / "none.csv") is True
         assert "| paper (default) | Hard | 12 / " in page.read_text()
+
+
+def test_steady_table_cli_names_a_missing_input(tmp_path, capsys) -> None:
+    from darom import cli
+
+    assert cli.main(["steady-table", "--carried", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "nowhere/run_scores_main.csv is missing" in err
+    assert not (tmp_path / "o").exists()  # nothing written
