@@ -57,16 +57,16 @@ METHODS = ("darom-gru", "no-encoder", "delayed-only")
 PRESET = "laptop"  # quick's SAC settings; the laptop preset's Hard runs are the study's
 
 
-def _overrides(variant: str, steps: int, eval_freq: int) -> dict[str, Any]:
+def _overrides(variant: str, steps: int, eval_freq: int, road: str = "paper") -> dict[str, Any]:
     return {"timesteps": steps, "eval_freq": eval_freq, "eval_episodes": EVAL_EPISODES,
-            "checkpoint_freq": eval_freq, **VARIANTS[variant][1]}
+            "checkpoint_freq": eval_freq, "env.road": road, **VARIANTS[variant][1]}
 
 
 def _train(job: dict[str, Any]) -> str:
     from darom.training import train
 
     return str(train(job["method"], "hard", job["seed"], preset=PRESET, out=job["out"],
-                     overrides=_overrides(job["variant"], job["steps"], job["eval_freq"]), progress_bar=False,
+                     overrides=_overrides(job["variant"], job["steps"], job["eval_freq"], job["road"]), progress_bar=False,
                      progress_file=Path(job["out"]) / f"progress-{_label(job)}.json", extend=job["extend"]))
 
 
@@ -83,13 +83,6 @@ def _run_to_collect(config: dict[str, Any], out: str) -> Path:
         if isinstance(theirs.get("timesteps"), int) and theirs["timesteps"] >= config["timesteps"] and len(evals):
             runs.append((int(evals["env_steps"].max()), is_done(d), d))
     return max(runs, key=lambda r: (r[0], r[1]))[2] if runs else run_dir_for(config, out)
-
-
-def _road() -> str:
-    """The road the study's runs drive (the laptop preset's)."""
-    from darom.presets import get_preset
-
-    return get_preset(PRESET)["env"].get("road", "paper")
 
 
 def _label(job: dict[str, Any]) -> str:
@@ -192,6 +185,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--methods", nargs="+", default=list(METHODS), help="learned methods (darom.methods)")
     p.add_argument("--variants", nargs="+", default=["paper"], choices=list(VARIANTS))
+    p.add_argument("--road", default="paper", choices=["paper", "steady"],
+                   help="the road the runs drive (darom.scenario.config.ROADS; steady: beyond the paper)")
     p.add_argument("--jobs", type=int, default=9)
     p.add_argument("--out", default=str(ROOT / "runs"),
                    help="root of runs (run_all.sh's default: with --steps equal to laptop's Hard budget, "
@@ -220,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     from darom.utils import atomic_write
 
     jobs = [{"method": m, "variant": v, "seed": s, "steps": args.steps, "eval_freq": args.eval_freq,
-             "out": args.out, "extend": args.extend} for s in args.seeds for m in args.methods for v in args.variants]
+             "out": args.out, "extend": args.extend, "road": args.road} for s in args.seeds for m in args.methods for v in args.variants]
     if not args.collect_only:
         from concurrent.futures import as_completed
 
@@ -237,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     runs = {}
     for j in jobs:
         config = resolve_config(j["method"], "hard", j["seed"], PRESET,
-                                overrides=_overrides(j["variant"], j["steps"], j["eval_freq"]))
+                                overrides=_overrides(j["variant"], j["steps"], j["eval_freq"], j["road"]))
         runs[(j["method"], j["variant"], j["seed"])] = _run_to_collect(config, args.out)
     evals, train = collect(runs, args.eval_freq)
     figures = Path(args.figures)
@@ -248,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
     table = summary(evals)
     atomic_write(figures / "learnability_summary.csv", lambda tmp: table.to_csv(tmp, index=False, float_format="%.1f"))
     atomic_write(figures / "learnability_summary.md", lambda tmp: Path(tmp).write_text(summary_markdown(table)))
-    figure(evals, figures / "fig_learnability.png", _road())
+    figure(evals, figures / "fig_learnability.png", args.road)
     print(f"[learnability] {len(evals)} evaluations of {len(runs)} runs -> {figures}/learnability_*.csv, "
           f"fig_learnability.png")
     return 0
