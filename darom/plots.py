@@ -143,7 +143,8 @@ def fig_heldout_per_method(evals: pd.DataFrame, paths: Iterable[str | os.PathLik
                     label=f"success, seed {seed}")
         coll = g.groupby("env_steps")["collision_rate"].mean()
         ax.plot(coll.index / 1e3, coll.values, color="0.4", ls="--", lw=1, label="collisions, mean of seeds")
-        ax.set_title(f"{label} ({g['seed'].nunique()} seeds)", fontsize="small")
+        n_seeds = g["seed"].nunique()
+        ax.set_title(f"{label} ({n_seeds} seed{'s' if n_seeds > 1 else ''})", fontsize="small")
         ax.set_ylim(-3, 103)
         ax.grid(alpha=0.3)
     for ax in axes.flat[len(groups):]:
