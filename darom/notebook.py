@@ -29,7 +29,7 @@ class ParameterError(ValueError):
 def validate(params: Mapping[str, Any], types: Mapping[str, type | tuple[type, ...]],
              choices: Mapping[str, Sequence[Any]] | None = None,
              positive: Sequence[str] = (), nonnegative: Sequence[str] = (), dirs: Sequence[str] = (),
-             namespace: Mapping[str, Any] | None = None) -> dict[str, Any]:
+             namespace: Mapping[str, Any] | None = None, files: Sequence[str] = ()) -> dict[str, Any]:
     """Check notebook parameters; raise :class:`ParameterError` on the first bad one.
 
     :param params: name -> value (e.g. ``dict(PRESET=PRESET, JOBS=JOBS)``)
@@ -38,6 +38,7 @@ def validate(params: Mapping[str, Any], types: Mapping[str, type | tuple[type, .
     :param positive: names that must be > 0 (numbers)
     :param nonnegative: names that must be >= 0 (numbers)
     :param dirs: names of output folders: each must be, or be creatable as, a writable folder
+    :param files: names of input files: each must be an existing file
     :param namespace: the notebook's ``globals()``: an UPPER_CASE name assigned in the cells run so
         far (the parameters cell and papermill's injected one) that is not in ``types`` is an unknown
         parameter (a misspelt ``-p`` that papermill would only warn about)
@@ -71,6 +72,9 @@ def validate(params: Mapping[str, Any], types: Mapping[str, type | tuple[type, .
             check_output_dir(params[name], f"parameter {name}")
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
+    for name in files:
+        if not os.path.isfile(params[name]):
+            raise ParameterError(f"parameter {name}: {params[name]!r} is not a file")
     return dict(params)
 
 

@@ -217,6 +217,8 @@ def test_every_notebook_parameter_rejects_bad_values(path, tmp_path, monkeypatch
     names = [n for n in defaults if n.isupper()]
     dirs = [n for n in names if n.endswith("_DIR")]
     redirect = "".join(f"{n} = {str(tmp_path / n.lower())!r}\n" for n in dirs)
+    # input files (*_CSV) are relative to the notebooks' folder, papermill's working directory
+    redirect += "".join(f"{n} = {str((path.parent / defaults[n]).resolve())!r}\n" for n in names if n.endswith("_CSV"))
     _validate_with(params_src, check_src, redirect)  # the defaults pass
     cases = [("BOGUS_PARAMETER = 1\n", "unknown parameter BOGUS_PARAMETER")]
     for name in names:
