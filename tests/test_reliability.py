@@ -331,13 +331,18 @@ def test_a_damaged_checkpoint_is_named_when_a_run_resumes(trained, tmp_path, nam
     assert not (run_dir / "done.json").exists() and not (run_dir / "failed.json").exists()  # still resumable
 
 
+def _evaluate_argv(run_dir: Path, out: Path) -> list[str]:
+    """``python -m darom evaluate`` of the trained No Encoder run into ``out`` (2 Easy episodes)."""
+    return ["evaluate", "--method", "no-encoder", "--difficulty", "easy", "--episodes", "2", "--seeds", "0",
+            "--run", str(run_dir), "--out", str(out), "--json", *EVAL_ENV]
+
+
 @pytest.mark.sumo
 @pytest.mark.slow
 def test_a_damaged_summary_is_rebuilt_from_its_episodes_and_a_damaged_partial_file_replayed(trained, tmp_path):
     _, run_dir = trained
     out = tmp_path / "eval"
-    argv = ["evaluate", "--method", "no-encoder", "--difficulty", "easy", "--episodes", "2", "--seeds", "0",
-            "--run", str(run_dir), "--out", str(out), "--json", *EVAL_ENV]
+    argv = _evaluate_argv(run_dir, out)
     rc, first, err = _cli(argv)
     assert rc == 0, err
     summary = json.loads((out / "summary.json").read_text())
@@ -376,8 +381,7 @@ def test_two_train_processes_on_one_run_train_it_once(tmp_path):
 def test_two_evaluate_processes_into_one_folder_play_it_once(trained, tmp_path):
     _, run_dir = trained
     out = tmp_path / "eval"
-    argv = ["evaluate", "--method", "no-encoder", "--difficulty", "easy", "--episodes", "2", "--seeds", "0",
-            "--run", str(run_dir), "--out", str(out), "--json", *EVAL_ENV]
+    argv = _evaluate_argv(run_dir, out)
     files = lambda: [p for p in (out / "summary.json", out / "episodes.csv") if p.exists()]  # noqa: E731
     wrote, waited, outputs, stamps = _race(argv, files)
     assert {Path(p).name for p in stamps} == {"summary.json", "episodes.csv"}
