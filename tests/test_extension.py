@@ -99,9 +99,9 @@ def test_the_roads_page_is_what_the_committed_measurements_generate(tmp_path) ->
     choices = pd.read_csv(root / "figures" / "scenario_choices.csv", keep_default_na=False)
     choices.loc[choices["variant"] == "default", "success_rate"] = 12.5
     choices.to_csv(tmp_path / "choices.csv", index=False)
-    if (choices["variant"] == "default").any():
-        assert update_roads_page(page, tmp_path / "choices.csv", tmp_path / "none.csv") is True
-        assert "| paper (default) | Hard | 12 / " in page.read_text()
+    assert (choices["variant"] == "default").any()  # the paper's road is measured in the committed CSV
+    assert update_roads_page(page, tmp_path / "choices.csv", tmp_path / "none.csv") is True
+    assert "| paper (default) | Hard | 12 / " in page.read_text()
 
 
 def test_steady_table_cli_names_a_missing_input(tmp_path, capsys) -> None:
