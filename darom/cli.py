@@ -108,6 +108,30 @@ def _cmd_steady_table(args: argparse.Namespace) -> Any:
     return {"rows": len(df), "out": str(Path(args.out) / "table_steady_road.md"), "roads_page_changed": changed}
 
 
+def _cmd_compute(args: argparse.Namespace) -> Any:
+    from pathlib import Path
+
+    from darom.compute import compute_table
+    from darom.validation import check_choice
+
+    if args.road is not None:
+        from darom.scenario.config import ROADS
+
+        check_choice("--road", args.road, tuple(ROADS))
+    if not Path(args.runs).is_dir():
+        raise ValueError(f"--runs {args.runs}: no such folder of training runs")
+    df = compute_table(args.runs, road=args.road)
+    if args.out:
+        from darom.training import write_csv
+
+        write_csv(df, args.out)
+    if not args.json:
+        print(df.drop(columns=["run"]).to_string(index=False) if len(df) else "no finished runs")
+    return {"runs": len(df), "wall_h": round(float(df["wall_s"].sum()) / 3600, 2),
+            "cpu_h": round(float(df["cpu_s"].sum()) / 3600, 2),
+            "complete": int(df["complete"].sum()), "out": args.out}
+
+
 def _cmd_grid(args: argparse.Namespace) -> Any:
     from darom.grid import grid_from_cli
 
@@ -174,6 +198,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--roads-page", default="docs/roads.md", help="the page whose measured blocks are regenerated")
     s.add_argument("--json", action="store_true")
     _COMMANDS["steady-table"] = _cmd_steady_table
+    s = sub.add_parser("compute", help="the compute each finished training run took (wall and CPU seconds)")
+    s.add_argument("--runs", default="runs", help="root folder of runs")
+    s.add_argument("--road", default=None, help="only runs on this road: paper or steady")
+    s.add_argument("--out", default=None, help="write the rows as CSV here")
+    s.add_argument("--json", action="store_true")
+    _COMMANDS["compute"] = _cmd_compute
     from darom.grid import add_grid_arguments
 
     s = sub.add_parser("grid", help="train and evaluate the tables' grid (local processes or a Ray cluster)")

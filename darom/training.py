@@ -46,6 +46,7 @@ from typing import Any
 import pandas as pd
 
 from darom.artifacts import DamagedArtifact, has_keys, read_csv, read_json, rerun_fix
+from darom.compute import COMPUTE_FILE, cpu_seconds, record_session
 from darom.locks import LOCK_FILES, writer
 from darom.methods import check_difficulty, get_method
 from darom.presets import PRESETS, apply_overrides, check_run_config, get_preset, parse_set, steps_for
@@ -194,7 +195,7 @@ def _extend(source: Path, ckpt: Path, run_dir: Path, config: dict[str, Any]) -> 
     atomic_write_json(run_dir / "config.json", config)
     for path in sorted((p for p in ckpt.iterdir() if p.is_file()), key=lambda p: p.name == "checkpoint.json"):
         _link(path, run_dir / "checkpoint" / ckpt.name / path.name)
-    for name in ("evals.csv", "best_model.zip", "best_model.json"):
+    for name in ("evals.csv", "best_model.zip", "best_model.json", COMPUTE_FILE):
         if (source / name).exists():
             _link(source / name, run_dir / name)
     from darom._sac import checkpoint_steps
@@ -296,7 +297,7 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
 def _train_here(config: dict[str, Any], run_dir: Path, out: str | os.PathLike | None, progress_bar: bool,
                 device: str, progress_file: str | os.PathLike | None, extend: bool) -> Path:
     """The body of :func:`train`, run by the run's only writer."""
-    from darom._sac import latest_checkpoint
+    from darom._sac import checkpoint_steps, latest_checkpoint
 
     read_run_config(run_dir)  # a damaged config.json is named (its hash is the folder's: the config)
     if is_done(run_dir):
@@ -320,15 +321,25 @@ def _train_here(config: dict[str, Any], run_dir: Path, out: str | os.PathLike | 
         from darom.progress import sb3_callback
 
         callbacks.append(sb3_callback(progress_file, config["timesteps"]))
+    ckpt = latest_checkpoint(run_dir)
+    steps_from, wall0, cpu0 = (checkpoint_steps(ckpt) if ckpt else 0), time.time(), cpu_seconds()
+    outcome = "interrupted"
     try:
         info = run_training(config, run_dir, progress_bar=progress_bar, device=device, callbacks=callbacks)
+        outcome = "finished"
     except Exception as exc:  # an interruption (KeyboardInterrupt, a kill, a full disk) stays resumable instead
         if isinstance(exc, (DiskFull, DamagedArtifact)):  # not the run's fault: its error line says what to do
             raise
         if is_disk_full(exc):  # a write of SB3's own (its logger): name the file, or else the run
             raise DiskFull(getattr(exc, "filename", None) or run_dir) from exc
+        outcome = "failed"
         _mark_failed(run_dir, exc)
         raise
+    finally:  # the sitting's compute (darom.compute); a failure to record it never hides the run's own
+        ckpt = latest_checkpoint(run_dir)
+        steps_to = info["num_timesteps"] if outcome == "finished" else (checkpoint_steps(ckpt) if ckpt else 0)
+        with contextlib.suppress(OSError):
+            record_session(run_dir, time.time() - wall0, cpu_seconds() - cpu0, steps_from, steps_to, outcome)
     extended = read_json(run_dir / "extended_from.json", fix=rerun_fix(run_dir), check=has_keys("run"))
     if extended is not None:
         info["extended_from"] = extended["run"]

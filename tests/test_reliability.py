@@ -450,3 +450,25 @@ def test_two_grid_drivers_on_one_run_folder_train_each_run_once_and_agree(ray_ad
                        env_config={"episode_limit_s": 15.0},
                        **({"interval": r.key["interval"]} if "interval" in r.key else {})) for r in rows]
     pd.testing.assert_frame_equal(table_a, summaries_frame(single))
+
+
+def test_covered_steps_stop_at_a_sitting_that_was_never_recorded():
+    from darom.compute import covered_steps
+
+    def sitting(a, b):
+        return {"steps_from": a, "steps_to": b}
+    assert covered_steps([]) == 0
+    assert covered_steps([sitting(0, 5000), sitting(5000, 10000)]) == 10000
+    assert covered_steps([sitting(5000, 10000), sitting(0, 5000)]) == 10000  # order of the entries
+    assert covered_steps([sitting(0, 5000), sitting(10000, 20000)]) == 5000  # a SIGKILLed sitting between
+    assert covered_steps([sitting(0, 6000), sitting(5000, 10000)]) == 10000  # steps redone after a resume
+
+
+def test_compute_rejects_a_bad_road_and_a_missing_folder(tmp_path, capsys):
+    from darom.cli import main
+
+    assert main(["compute", "--runs", str(tmp_path), "--road", "motorway"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["error: unknown --road 'motorway'; allowed: paper, steady"]
+    assert main(["compute", "--runs", str(tmp_path / "nowhere")]) == 2
+    assert "nowhere" in capsys.readouterr().err

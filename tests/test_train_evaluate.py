@@ -11,6 +11,7 @@ from stable_baselines3 import SAC
 
 import darom
 from darom import _sac
+from darom.compute import compute_table, read_sessions, run_compute
 from darom.evaluation import OUTCOMES, evaluate
 from darom.presets import get_preset
 from darom.training import resolve_config, run_dir_for, train
@@ -131,6 +132,10 @@ def test_extend_grows_a_finished_run_from_its_final_checkpoint(runs):
     assert len(after) > len(before)
     pd.testing.assert_frame_equal(after.iloc[:len(before)], before)  # the short run's episodes, then more
     assert (short / "done.json").exists() and _sac.latest_checkpoint(short) is not None  # source untouched
+    # the grown run carries the short run's sitting, then its own; the short run's record is unchanged
+    assert [(s["steps_from"], s["steps_to"]) for s in read_sessions(grown)] == [(0, 200), (200, 300)]
+    assert [(s["steps_from"], s["steps_to"]) for s in read_sessions(short)] == [(0, 200)]
+    assert run_compute(grown, 300)["complete"] and not run_compute(fresh.parent / "none", 300)["complete"]
     # nothing shorter to grow from: an ordinary fresh run
     other = train("no-encoder", "easy", seed=9, timesteps=200, preset="smoke", out=runs, progress_bar=False,
                   overrides=SHORT, extend=True)
@@ -151,10 +156,23 @@ def test_an_interrupted_run_resumes_from_its_checkpoint(runs, monkeypatch):
     run_dir = run_dir_for(resolve_config("no-encoder", "easy", 3, "smoke"), runs)
     assert not (run_dir / "done.json").exists() and not (run_dir / "model.zip").exists()
     assert json.loads((_sac.latest_checkpoint(run_dir) / "checkpoint.json").read_text())["num_timesteps"] == 200
+    first = read_sessions(run_dir)  # the interrupted sitting's compute is kept, up to its checkpoint
+    assert [(s["steps_from"], s["steps_to"], s["outcome"]) for s in first] == [(0, 200, "interrupted")]
+    assert first[0]["wall_s"] > 0 and first[0]["cpu_s"] > 0
     monkeypatch.setattr(_sac, "save_checkpoint", original)
     train(**kwargs)
     done = json.loads((run_dir / "done.json").read_text())
     assert done["resumed_from"] == 200 and done["num_timesteps"] == 300
+    sessions = read_sessions(run_dir)
+    assert [(s["steps_from"], s["steps_to"], s["outcome"]) for s in sessions] == [
+        (0, 200, "interrupted"), (200, 300, "finished")]
+    total = run_compute(run_dir, 300)
+    assert total["complete"] and total["sittings"] == 2
+    assert total["wall_s"] == pytest.approx(sum(s["wall_s"] for s in sessions), abs=0.11)
+    table = compute_table(runs, road="paper")  # one row per finished run, this one with both sittings
+    row = table[table["run"] == str(run_dir)]
+    assert len(row) == 1 and row["env_steps"].item() == 300 and row["sittings"].item() == 2
+    assert compute_table(runs, road="steady").empty  # every run here drives the paper's road
 
 
 def test_a_run_killed_between_checkpoint_and_evaluation_evaluates_that_step_on_resume(runs, monkeypatch):

@@ -1,0 +1,109 @@
+"""The compute a training run took, kept with the run (``compute.json``) and summed per table.
+
+Every sitting of a run's training (the first, each resume after an interruption, the sitting that
+extends a shorter run) appends one entry: wall seconds, CPU seconds (this process and the children
+it reaped: SUMO under the TraCI backend, env workers with ``n_envs`` > 1), the env steps it started
+and ended at, and the host. A run reused from an equivalent one (:func:`darom.training.equivalent_run`)
+or extended from a shorter one carries that run's entries, so a run's entries cover its steps from 0.
+A sitting killed with SIGKILL writes nothing; its steps then stay uncovered and the run's record says
+``complete: False`` (the steps redone after the resume are counted once, in the resumed sitting).
+
+``python -m darom compute --runs runs`` prints one row per finished run; ``--out`` writes the CSV.
+"""
+from __future__ import annotations
+
+import os
+import socket
+import time
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from darom.artifacts import has_keys, read_json, rerun_fix
+from darom.utils import atomic_write_json
+
+COMPUTE_FILE = "compute.json"
+
+
+def cpu_seconds() -> float:
+    """CPU seconds of this process and of its reaped children (user + system)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def read_sessions(run_dir: str | os.PathLike) -> list[dict[str, Any]]:
+    """The recorded sittings of a run (``compute.json``'s ``sessions``; empty when it has none)."""
+    data = read_json(Path(run_dir) / COMPUTE_FILE, fix=rerun_fix(Path(run_dir)), check=has_keys("sessions"))
+    return list(data["sessions"]) if data else []
+
+
+def record_session(run_dir: str | os.PathLike, wall_s: float, cpu_s: float, steps_from: int, steps_to: int,
+                   outcome: str) -> Path:
+    """Append one sitting to ``compute.json`` (atomically: a hard-linked copy of a source run's file
+    is replaced, never edited in place).
+
+    :param wall_s: wall-clock seconds of the sitting
+    :param cpu_s: CPU seconds of the sitting (:func:`cpu_seconds` difference)
+    :param steps_from: env steps at the sitting's start (0, or the checkpoint it resumed from)
+    :param steps_to: env steps it reached (its final step, or its last checkpoint when interrupted)
+    :param outcome: ``"finished"``, ``"interrupted"`` or ``"failed"``
+    """
+    sessions = read_sessions(run_dir)
+    sessions.append({"started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(time.time() - wall_s)),
+                     "host": socket.gethostname(), "wall_s": round(wall_s, 1), "cpu_s": round(cpu_s, 1),
+                     "steps_from": int(steps_from), "steps_to": int(steps_to), "outcome": outcome})
+    return atomic_write_json(Path(run_dir) / COMPUTE_FILE, {"sessions": sessions})
+
+
+def covered_steps(sessions: list[dict[str, Any]]) -> int:
+    """Env steps from 0 that the sittings cover without a gap (a sitting that starts past the steps
+    covered so far, after an unrecorded one, ends the cover)."""
+    covered = 0
+    for s in sorted(sessions, key=lambda s: (s["steps_from"], s["steps_to"])):
+        if s["steps_from"] > covered:
+            break
+        covered = max(covered, s["steps_to"])
+    return covered
+
+
+def run_compute(run_dir: str | os.PathLike, num_timesteps: int) -> dict[str, Any]:
+    """A run's summed compute: ``wall_s``, ``cpu_s``, ``sittings``, ``steps_per_wall_s`` and
+    ``complete`` (its sittings cover steps 0 to ``num_timesteps``)."""
+    sessions = read_sessions(run_dir)
+    wall = sum(s["wall_s"] for s in sessions)
+    cpu = sum(s["cpu_s"] for s in sessions)
+    steps = sum(max(0, s["steps_to"] - s["steps_from"]) for s in sessions)
+    return {"wall_s": round(wall, 1), "cpu_s": round(cpu, 1), "sittings": len(sessions),
+            "steps_per_wall_s": round(steps / wall, 2) if wall > 0 else None,
+            "complete": bool(sessions) and covered_steps(sessions) >= num_timesteps}
+
+
+def compute_table(runs_dir: str | os.PathLike, road: str | None = None) -> pd.DataFrame:
+    """One row per finished training run under ``runs_dir`` (``<method>/<difficulty>/s<seed>-<hash>``):
+    method, difficulty, seed, road, preset, env steps, wall and CPU seconds, sittings, ``complete``.
+    A run that reuses another (``reused_from``) is listed once, as the run it reuses. A run made before
+    the ``road`` key drove the steady road.
+
+    :param road: only runs on this road (``"paper"`` or ``"steady"``); None: all
+    """
+    rows, seen = [], set()
+    for cfg_path in sorted(Path(runs_dir).glob("*/*/s*-*/config.json")):
+        run = cfg_path.parent
+        done = read_json(run / "done.json", fix=rerun_fix(run), check=has_keys())
+        if done is None:
+            continue
+        source = Path(done.get("reused_from", run)).resolve()
+        if source in seen:
+            continue
+        seen.add(source)
+        config = read_json(cfg_path, fix=rerun_fix(run), check=has_keys("method", "difficulty", "seed"))
+        run_road = (config.get("env") or {}).get("road", "steady")  # runs before the key: steady
+        if road is not None and run_road != road:
+            continue
+        steps = int(done.get("num_timesteps", config.get("timesteps", 0)))
+        rows.append({"method": config["method"]["name"], "difficulty": config["difficulty"],
+                     "seed": config["seed"], "road": run_road, "preset": config.get("preset"),
+                     "env_steps": steps, "run": str(run), **run_compute(run, steps)})
+    return pd.DataFrame(rows, columns=["method", "difficulty", "seed", "road", "preset", "env_steps", "run",
+                                       "wall_s", "cpu_s", "sittings", "steps_per_wall_s", "complete"])
