@@ -327,6 +327,8 @@ MEASUREMENT_COMMANDS = {  # output file -> the command that wrote it (the files 
                                                      "(with the torch.compile variant)",
     "compile_train_step.txt": "python docs/measurements/compile_train_step.py mlp 512",
     "gru_kernels.txt": "python docs/measurements/gru_kernels.py",
+    "compiled_update.txt": "python docs/measurements/compiled_update.py ENCODER BATCH VARIANT (the file "
+                           "names each run's arguments)",
 }
 
 
