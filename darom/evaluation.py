@@ -323,7 +323,7 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
         partial_file = Path(out) / "episodes.partial.json" if out is not None else None
         done: dict[tuple[int, int], dict[str, Any]] = {}
         saved = read_json(partial_file, fix=None, check=has_keys("key", "rows")) if partial_file else None
-        if saved is not None and saved["key"] == key:  # a damaged one is moved aside: its episodes play again
+        if saved is not None and _same_key(saved["key"], key):  # a damaged one is moved aside: its episodes play again
             done = {(row["eval_seed"], row["seed"]): row for row in saved["rows"]}
         resumed = len(done)
 
@@ -350,11 +350,26 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
 def evaluation_key(method: str, difficulty: str, delay_profile: Any, episodes: int, seeds: Sequence[int],
                    runs: Sequence[Any], max_delay: int = 20, env_config: dict[str, Any] | None = None,
                    interval: str = "t") -> dict[str, Any]:
-    """What names an evaluation's result (an ``out`` folder holding it is reused)."""
+    """What names an evaluation's result (an ``out`` folder holding it is reused). Its runs are absolute
+    paths (:func:`_run_name`), so ``--out runs`` and ``--out /abs/path/runs`` name the same evaluation."""
     return {"method": method, "difficulty": difficulty, "delay_profile": delay_profile, "episodes": int(episodes),
-            "seeds": [int(s) for s in seeds], "runs": [str(r) if r else None for r in runs],
+            "seeds": [int(s) for s in seeds], "runs": [_run_name(r) for r in runs],
             "max_delay": max_delay, "env_config": heldout_config(env_config), "interval": interval,
             "format": EVALUATION_FORMAT}
+
+
+def _run_name(run: Any) -> str | None:
+    """A training run as an evaluation key names it: its absolute path (None for a method without one)."""
+    return str(Path(run).absolute()) if run else None
+
+
+def _same_key(stored: dict[str, Any], key: dict[str, Any]) -> bool:
+    """Whether a stored key is ``key``, its runs compared as absolute paths (a key written before they
+    were, under a relative ``--out``, still matches from the same folder)."""
+    runs = stored.get("runs")
+    if isinstance(runs, list):
+        stored = {**stored, "runs": [_run_name(r) for r in runs]}
+    return stored == key
 
 
 def cached_summary(out: str | os.PathLike | None, key: dict[str, Any]) -> dict[str, Any] | None:
@@ -369,7 +384,7 @@ def cached_summary(out: str | os.PathLike | None, key: dict[str, Any]) -> dict[s
     had = path.exists()
     cached = read_json(path, fix=None, check=has_keys("key"))
     if cached is not None:
-        return cached if cached["key"] == key else None
+        return cached if _same_key(cached["key"], key) else None
     if not had:
         return None
     episodes = read_csv(Path(out) / "episodes.csv", fix=None, columns=("eval_seed", "seed", "run", "outcome"))
@@ -380,9 +395,10 @@ def cached_summary(out: str | os.PathLike | None, key: dict[str, Any]) -> dict[s
 
 def _holds_episodes(episodes: pd.DataFrame, key: dict[str, Any]) -> bool:
     """Whether an ``episodes.csv`` holds exactly the episodes of ``key``, in its order."""
-    want = [(int(s), episode_seed(s, i), str(r) if r else "") for s, r in zip(key["seeds"], key["runs"])
+    want = [(int(s), episode_seed(s, i), _run_name(r) or "") for s, r in zip(key["seeds"], key["runs"])
             for i in range(int(key["episodes"]))]
-    have = list(zip(episodes["eval_seed"], episodes["seed"], episodes["run"].fillna("").astype(str)))
+    have = list(zip(episodes["eval_seed"], episodes["seed"],
+                    [_run_name(r) or "" for r in episodes["run"].fillna("").astype(str)]))
     return have == want
 
 

@@ -27,23 +27,26 @@ training seeds; ``"paper"`` re-runs the first seed's model ``table_repeats``
 times (the paper's "repeated 3 times", which says nothing about training
 variance). With a single training seed both are the paper's protocol.
 
-Budgets of ``quick`` and ``laptop`` were read off the *steady road's* learning curves
-(``docs/steady_road_study.md`` has them and the per-run costs); the paper's road (the default since)
-has its own study (``docs/learning_curves.md``), not yet long enough to re-read them from. What
-follows is the steady road's reading. Every claim is checked on Hard, so Hard gets the steps. The
-curves do not saturate within reach (No Encoder level at about 30 % from 15,000 steps on, DAROM-GRU
-at 0-7 % up to 30,000 and 33 % at 50,000, still rising), so ``quick`` spends what its 2-hour limit
-on 2 cores allows: 10,000 env steps for every Hard row, the same for every row so that the rows compare (25,000 did not fit:
-seven of the ten Hard rows run a GRU at 9-13 env steps/s; the per-run costs are in
-docs/steady_road_study.md), 5,000 on Easy and Medium (the main table's other columns; no claim).
-Its runs are evaluated on 10 fixed held-out episodes every 5,000 steps, so each Hard row has a
-learning curve. ``laptop`` runs every table with 3 training seeds, 50,000 steps on Hard (where the
-study's curves show DAROM-GRU learning: it starts after 30,000 and is even with No Encoder at 50,000;
-the study's 50,000-step runs of DAROM-GRU and No Encoder are its runs) and 5,000 on Easy and Medium
-(quick's seed-0 runs are its seed 0: a finished run is reused by a config that differs only in the
-preset's name, :func:`darom.training.equivalent_run`). From the per-run costs of the quick run that is
-about 10 hours on 2 cores where the study's and quick's runs exist, about 13 hours from nothing (an
-estimate: one long night).
+Budgets of ``quick`` and ``laptop`` are read off the paper road's learning curves
+(``docs/learning_curves.md``: every learned Hard row, held-out success every 5,000 steps; the steady
+road's older reading is in ``docs/steady_road_study.md``). Every claim is checked on Hard, so Hard gets
+the steps, the same for every row so that the rows compare; Easy and Medium (the main table's other
+columns, no claim) get 5,000.
+
+- ``quick``: 10,000 on Hard, what its 2-hour limit on 2 cores allows (seven of the ten Hard rows run a
+  GRU at 9-13 env steps/s; 25,000 did not fit, docs/history.md). On the curves (seed 0) 10,000 is where
+  the rows with the safety controller merge: No Encoder 100 %, DAROM-MLP and DRL-ORMOC 90 %, DAROM-GRU
+  80 % held-out success, while the ablations and DAROM-GRU w/o SC are still at 0 %. So quick's Hard
+  table shows trained agents for the main rows and untrained ones for the ablations: claim 4 cannot be
+  read from it.
+- ``laptop``: 20,000 on Hard, 3 training seeds. DAROM-GRU's seed 0 is at 100 % from 15,000 on (15k and
+  20k), the free-road speed the paper's best agent drives (27.5 m/s), and Delayed State Only starts to
+  merge there (50 / 30 % at 15k / 20k). 30,000 would not fit a night: from the per-run costs (a GRU run
+  at about 10 env steps/s on one core, the others at about 25) the 30 Hard runs of 20,000 steps take
+  about 7 h on 2 cores, the 36 Easy/Medium runs 2 h and the evaluations about 1 h. A finished run is
+  reused by a config that differs only in the preset's name (:func:`darom.training.equivalent_run`),
+  so the study's 20,000-step runs are laptop's Hard runs and quick's seed-0 Easy/Medium runs are
+  laptop's.
 
 Two keys concern speed, not results: ``sac.trainer`` ("fast", the default:
 :class:`darom.fast_sac.FastSAC`, SB3's math in a faster ``train()``; "sb3":
@@ -119,7 +122,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 # evaluations are cached, checkpoints every 5k steps), meant to finish in one night on 2 cores. Its SAC
 # settings and in-training evaluations are quick's, so equal runs are shared (docs/reproducing.md).
 PRESETS["laptop"] = {**copy.deepcopy(PRESETS["quick"]),
-                     "timesteps": {"easy": 5_000, "medium": 5_000, "hard": 50_000},
+                     "timesteps": {"easy": 5_000, "medium": 5_000, "hard": 20_000},
                      "train_seeds": [0, 1, 2], "table_episodes": 34, "table_protocol": "training_seeds"}
 PROTOCOLS = ("training_seeds", "paper")
 

@@ -4,7 +4,7 @@ Trains each method of ``--methods`` (default DAROM-GRU, No Encoder, Delayed Stat
 method of the Hard tables can be added) on Hard with the ``laptop`` preset (quick's SAC settings)
 under each MDP variant of :data:`VARIANTS` (default the paper's), several training seeds each, with
 in-training evaluations on fixed held-out episodes under the paper's rules (the evaluation env never
-sees ``train_env``). With the default ``--steps`` (50,000, laptop's Hard budget) and ``--eval-freq``,
+sees ``train_env``). With the default ``--steps`` (laptop's Hard budget, 20,000) and ``--eval-freq``,
 the study's paper-variant runs are the very runs ``./run_all.sh --preset laptop`` trains for Hard,
 and runs made earlier under the ``quick`` name with the same settings count as theirs
 (:func:`darom.training.equivalent_run`).
@@ -179,8 +179,11 @@ def figure(evals: pd.DataFrame, path: Path, road: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from darom.presets import PRESETS
+
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--steps", type=int, default=50_000, help="env steps per run (default: laptop's Hard budget)")
+    p.add_argument("--steps", type=int, default=PRESETS[PRESET]["timesteps"]["hard"],
+                   help="env steps per run (default: laptop's Hard budget)")
     p.add_argument("--eval-freq", type=int, default=5_000, help="env steps between held-out evaluations")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--methods", nargs="+", default=list(METHODS), help="learned methods (darom.methods)")

@@ -472,3 +472,25 @@ def test_compute_rejects_a_bad_road_and_a_missing_folder(tmp_path, capsys):
     assert err == ["error: unknown --road 'motorway'; allowed: paper, steady"]
     assert main(["compute", "--runs", str(tmp_path / "nowhere")]) == 2
     assert "nowhere" in capsys.readouterr().err
+
+
+def test_an_evaluation_is_named_by_its_runs_whatever_the_spelling_of_the_run_folder(tmp_path, monkeypatch):
+    # chain of the bug: `grid --out runs` stored relative run paths, `run_all.sh` passes an absolute
+    # --out, and every learned row of the quick tables was played again
+    import json
+
+    from darom.evaluation import cached_summary, evaluation_key
+
+    monkeypatch.chdir(tmp_path)
+    rel = "runs/darom-gru/hard/s0-0123456789"
+    args = ("darom-gru", "hard", "uniform", 10, [0, 1])
+    relative, absolute = evaluation_key(*args, [rel, rel]), evaluation_key(*args, [tmp_path / rel] * 2)
+    assert relative == absolute and absolute["runs"] == [str(tmp_path / rel)] * 2
+    assert evaluation_key(*args, [None, None])["runs"] == [None, None]  # a method without a run
+    out = tmp_path / "eval"
+    out.mkdir()
+    stored = {**absolute, "runs": [rel, rel]}  # a summary written before the runs were absolute
+    (out / "summary.json").write_text(json.dumps({"key": stored, "success_rate": {"mean": 50.0}}))
+    assert cached_summary(out, absolute)["success_rate"]["mean"] == 50.0
+    other = evaluation_key(*args, ["runs/darom-gru/hard/s0-9999999999"] * 2)
+    assert cached_summary(out, other) is None  # another run is another evaluation
