@@ -3,6 +3,7 @@
 # figure and table of the paper's experiments.
 #
 #   ./run_all.sh [--preset smoke|quick|laptop|paper] [--jobs N] [--ray auto|local|HOST:PORT] [--fresh]
+#                [--no-archive]
 #
 # quick (default) is meant to finish within 2 hours on 2 cores; smoke in minutes;
 # laptop (3 training seeds, every table) in one night; paper is the paper's
@@ -16,7 +17,10 @@
 # interrupted training resumes from its last checkpoint). Executed notebooks
 # go to outputs/<preset>/; at the end they are published (made small) to
 # docs/tutorials/, the claims are checked (figures/table_claims.md) and the
-# README's results blocks regenerated. Environment: DAROM_RUNS, DAROM_OUTPUTS
+# README's results blocks regenerated. The grid takes evaluation chunks from, and adds them to, the
+# committed archive figures/<preset>-episodes/ (darom.archive: a chunk is named by its episodes and
+# its training run's config hash), so a fresh machine arrives at the committed rows; --no-archive
+# plays every episode here. Environment: DAROM_RUNS, DAROM_OUTPUTS
 # (instead of runs/ and outputs/), DAROM_NOTEBOOKS (run only these, space-separated).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
@@ -24,6 +28,7 @@ preset=quick
 jobs=2
 fresh=0
 ray=""
+use_archive=1
 while [ $# -gt 0 ]; do
   case "$1" in
     --preset) preset="${2:?--preset needs a value}"; shift 2 ;;
@@ -31,10 +36,11 @@ while [ $# -gt 0 ]; do
     --jobs) jobs="${2:?--jobs needs a value}"; shift 2 ;;
     --jobs=*) jobs="${1#*=}"; shift ;;
     --fresh) fresh=1; shift ;;
+    --no-archive) use_archive=0; shift ;;
     --ray) ray="${2:?--ray needs a value: auto, local or HOST:PORT}"; shift 2 ;;
     --ray=*) ray="${1#*=}"; shift ;;
-    -h|--help) sed -n '2,20p' "$0"; exit 0 ;;
-    *) echo "run_all.sh: unknown option '$1' (allowed: --preset smoke|quick|laptop|paper, --jobs N, --ray auto|local|HOST:PORT, --fresh)" >&2; exit 2 ;;
+    -h|--help) sed -n '2,24p' "$0"; exit 0 ;;
+    *) echo "run_all.sh: unknown option '$1' (allowed: --preset smoke|quick|laptop|paper, --jobs N, --ray auto|local|HOST:PORT, --fresh, --no-archive)" >&2; exit 2 ;;
   esac
 done
 case "$preset" in smoke|quick|laptop|paper) ;; *)
@@ -62,6 +68,8 @@ runs="${DAROM_RUNS:-$root/runs}"
 if [ "$preset" = smoke ]; then figures="$out/figures"; else figures="$root/figures"; fi
 mkdir -p "$out" "$figures"
 log="$out/run_all.log"
+archive=()  # smoke keeps nothing: its chunks would only fill the repository
+if [ "$use_archive" = 1 ] && [ "$preset" != smoke ]; then archive=(--archive "$root/figures/$preset-episodes"); fi
 echo "[run_all] preset=$preset jobs=$jobs ray=${ray:-no} runs=$runs figures=$figures (log: $log)"
 
 code_hash="$(cd "$root" && find darom -name '*.py' -print0 | sort -z | xargs -0 cat | sha256sum | cut -d' ' -f1)"
@@ -89,9 +97,9 @@ run_nb 01_environment
 # every table's training runs and evaluations in one grid (cached: the notebooks below reuse them);
 # a DAROM_NOTEBOOKS run does it only when it names "grid"
 if [ -z "${DAROM_NOTEBOOKS:-}" ] || [[ " $DAROM_NOTEBOOKS " == *" grid "* ]]; then
-  echo "[run_all] $(date +%H:%M:%S) grid (${grid_backend[*]})"
+  echo "[run_all] $(date +%H:%M:%S) grid (${grid_backend[*]}${archive[*]:+ ${archive[*]}})"
   "$py" -m darom grid --preset "$preset" --tables main,ablation,profiles --jobs "$jobs" --out "$runs" \
-    "${grid_backend[@]}" --json 2> >(tee -a "$log" >&2) | tee "$out/grid.json"
+    "${grid_backend[@]}" ${archive[@]+"${archive[@]}"} --json 2> >(tee -a "$log" >&2) | tee "$out/grid.json"
   "$py" -c 'import json, sys; r = json.loads(open(sys.argv[1]).read().strip().splitlines()[-1])
 sys.exit("[run_all] %d grid runs failed: %s" % (r["failed"], r["failed_runs"]) if r["failed"] else 0)' "$out/grid.json"
 fi

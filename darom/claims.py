@@ -45,7 +45,10 @@ The tests, with S = success rate (%), C = collision rate (%), V = ego speed (m/s
    mean(S_uniform) - HOLD_MARGIN for some P. (An agent that fails on uniform too
    has nothing to hold up: inconclusive.)
 
-Everything else is ``inconclusive``. The thresholds are ours (the paper states
+Everything else is ``inconclusive``, and an inconclusive verdict names the run that would settle it
+(``settle``): the grid that trains the missing rows, the laptop preset's independent seeds where the
+rows are re-runs of one model, or twice the training seeds where the intervals overlap (n = 6 instead
+of 3 narrows a Student-t interval about 2.4-fold: t 2.57 vs 4.30, and √2). The thresholds are ours (the paper states
 the claims in words) and were fixed before any run was checked.
 """
 from __future__ import annotations
@@ -74,6 +77,12 @@ STATEMENTS = {
     4: "only the full augmented state (o_t, u_t, ω_t) works: each ablation does worse",
     5: "DAROM-GRU trained on uniform delays holds up under the four other profiles",
 }
+# the grid table and the methods each claim reads (for the run that would settle it)
+CLAIM_ROWS = {1: ("main", ("darom-gru",)),
+              2: ("main", ("darom-gru", "no-encoder", "drl-ormoc", "darom-mlp", "darom-transformer")),
+              3: ("main", ("darom-gru", "darom-gru-nosc")),
+              4: ("ablation", ("darom-gru", "delayed-only", "delayed-delay", "delayed-actions", "linear-predictor")),
+              5: ("profiles", ("darom-gru",))}
 SOURCES = {1: "table_main_results", 2: "table_main_results, table_iqm_hard, table_probability_of_improvement",
            3: "table_main_results", 4: "table_ablation", 5: "table_delay_profiles"}
 
@@ -88,6 +97,7 @@ class Verdict:
     numbers: str
     test: str
     source: str
+    settle: str = ""  # an inconclusive verdict: the run that would settle it
 
 
 class _Row:
@@ -155,13 +165,31 @@ def _decide(reproduced: bool, refuted: bool, rows: Sequence[_Row]) -> tuple[str,
     return (REPRODUCED if reproduced else INCONCLUSIVE), ""
 
 
-def _verdict(claim: int, outcome: tuple[str, str], numbers: str, test: str) -> Verdict:
-    return Verdict(claim, STATEMENTS[claim], outcome[0], numbers, outcome[1] + test, SOURCES[claim])
+def settle_run(claim: int, why: str, rows: Sequence[_Row] = ()) -> str:
+    """The command that would settle an inconclusive ``claim``: ``why`` is "missing" (rows or tables
+    absent), "seeds" (rows not from independent training seeds) or "overlap" (intervals too wide)."""
+    table, methods = CLAIM_ROWS[claim]
+    preset = next((str(r.row["preset"]) for r in rows if isinstance(r.row.get("preset"), str)), "laptop")
+    grid = f"python -m darom grid --preset {{}} --tables {table} --methods {','.join(methods)}"
+    if why == "overlap":
+        n = max(int(r.row.get("n_seeds", MIN_SEEDS)) for r in rows) if rows else MIN_SEEDS
+        seeds = " ".join(str(s) for s in range(2 * n))
+        return (f"{2 * n} training seeds instead of {n}: `{grid.format(preset)} --seeds {seeds}`, then "
+                f"`python -m darom claims`")
+    if why == "seeds":
+        return (f"independent training seeds (>= {MIN_SEEDS}): `{grid.format('laptop')}`, then `python -m darom "
+                f"claims` (or `./run_all.sh --preset laptop`)")
+    return f"`{grid.format(preset)}`, then `python -m darom claims`"
+
+
+def _verdict(claim: int, outcome: tuple[str, str], numbers: str, test: str, rows: Sequence[_Row] = ()) -> Verdict:
+    settle = "" if outcome[0] != INCONCLUSIVE else settle_run(claim, "seeds" if outcome[1] else "overlap", rows)
+    return Verdict(claim, STATEMENTS[claim], outcome[0], numbers, outcome[1] + test, SOURCES[claim], settle)
 
 
 def _missing(claim: int, what: str, numbers: str = "–") -> Verdict:
     return Verdict(claim, STATEMENTS[claim], INCONCLUSIVE, numbers, f"{what} missing: nothing to test",
-                   SOURCES[claim])
+                   SOURCES[claim], settle_run(claim, "missing"))
 
 
 def _absent(df: pd.DataFrame | None, methods: Sequence[str]) -> tuple[str, list[_Row]]:
@@ -183,7 +211,7 @@ def claim_1(main: pd.DataFrame | None) -> Verdict:
     bad = g.high("success_rate") < NEARLY_ALL or g.low("collision_rate") > NEARLY_NONE
     return _verdict(1, _decide(ok, bad, [g]),
                     f"success {g.text('success_rate')}, collision {g.text('collision_rate')}",
-                    f"low(S) >= {NEARLY_ALL:g} % and high(C) <= {NEARLY_NONE:g} %")
+                    f"low(S) >= {NEARLY_ALL:g} % and high(C) <= {NEARLY_NONE:g} %", [g])
 
 
 def claim_2(main: pd.DataFrame | None, iqm: pd.DataFrame | None, poi: pd.DataFrame | None) -> Verdict:
@@ -205,9 +233,10 @@ def claim_2(main: pd.DataFrame | None, iqm: pd.DataFrame | None, poi: pd.DataFra
         "; ".join(f"IQM {rows[e].label} {q[e]:.1f} %, P(GRU > {rows[e].label}) {p.loc[e, 'probability']:.2f} "
                   f"[{p.loc[e, 'probability_low']:.2f}, {p.loc[e, 'probability_high']:.2f}]" for e in encoders) + \
         f"; IQM DAROM-GRU {q['darom-gru']:.1f} %"
-    return _verdict(2, _decide(beats and best, refuted, [g, *(rows[m] for m in baselines + encoders)]), numbers,
+    used = [g, *(rows[m] for m in baselines + encoders)]
+    return _verdict(2, _decide(beats and best, refuted, used), numbers,
                     "S(GRU) above S(No Encoder) and S(DRL-ORMOC); IQM(GRU) >= IQM(MLP), IQM(Transformer) and "
-                    "P(GRU > E) interval above 0.5 for both")
+                    "P(GRU > E) interval above 0.5 for both", used)
 
 
 def claim_3(main: pd.DataFrame | None) -> Verdict:
@@ -222,7 +251,7 @@ def claim_3(main: pd.DataFrame | None) -> Verdict:
                     f"collision {g.text('collision_rate')} vs {n.text('collision_rate')}; speed "
                     f"{g.text('avg_velocity', 'm/s')} vs {n.text('avg_velocity', 'm/s')}",
                     f"high(C_GRU) <= {NEARLY_NONE:g} % and C_GRU below C_noSC; "
-                    f"low(V_GRU) >= mean(V_noSC) - {SPEED_MARGIN:g} m/s")
+                    f"low(V_GRU) >= mean(V_noSC) - {SPEED_MARGIN:g} m/s", [g, n])
 
 
 def claim_4(ablation: pd.DataFrame | None) -> Verdict:
@@ -237,7 +266,7 @@ def claim_4(ablation: pd.DataFrame | None) -> Verdict:
     bad = any(below(full, rows[v], "success_rate") for v in variants)
     return _verdict(4, _decide(ok, bad, list(rows.values())),
                     "success " + ", ".join(r.text("success_rate") for r in rows.values()),
-                    "S(full) above S(A) for each of the four variants")
+                    "S(full) above S(A) for each of the four variants", list(rows.values()))
 
 
 def claim_5(profiles: pd.DataFrame | None) -> Verdict:
@@ -255,7 +284,7 @@ def claim_5(profiles: pd.DataFrame | None) -> Verdict:
     numbers = "success " + ", ".join(f"{p} {rows[p].text('success_rate').split(' ', 1)[1]}" for p in rows)
     return _verdict(5, _decide(ok, bad, list(rows.values())), numbers,
                     f"low(S_uniform) >= {NEARLY_ALL:g} % and low(S_P) >= mean(S_uniform) - {HOLD_MARGIN:g} "
-                    "for every other profile P")
+                    "for every other profile P", list(rows.values()))
 
 
 def check_claims(folder: str | os.PathLike = "figures") -> list[Verdict]:
@@ -270,12 +299,12 @@ def check_claims(folder: str | os.PathLike = "figures") -> list[Verdict]:
 def claims_frame(verdicts: Sequence[Verdict], claims: Sequence[int] | None = None) -> pd.DataFrame:
     """The verdicts as a table (only ``claims`` when given)."""
     rows = [asdict(v) for v in verdicts if claims is None or v.claim in claims]
-    return pd.DataFrame(rows, columns=["claim", "statement", "verdict", "numbers", "test", "source"])
+    return pd.DataFrame(rows, columns=["claim", "statement", "verdict", "numbers", "test", "source", "settle"])
 
 
 def claims_markdown(verdicts: Sequence[Verdict], claims: Sequence[int] | None = None) -> str:
     """The verdict table in Markdown, with the rule that decided each verdict."""
-    df = claims_frame(verdicts, claims).rename(columns=str.capitalize)
+    df = claims_frame(verdicts, claims).rename(columns=str.capitalize).rename(columns={"Settle": "To settle"})
     note = (f"\nVerdicts by `darom.claims` (tests in its docstring). Intervals are the tables' 95 % intervals "
             f"(Student-t over training seeds, t(0.975, n−1)·sd/√n); claim 2 (b) uses rliable's stratified "
             f"bootstrap. A verdict needs rows from >= {MIN_SEEDS} independent training seeds, else it is "

@@ -191,7 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
     register_commands(sub, _COMMANDS)  # report, claims, interim, publish-notebooks
     s = sub.add_parser("steady-table", help="the steady road's table (beyond the paper) from carried per-run scores, "
                                                 "and the measured blocks of docs/roads.md")
-    s.add_argument("--carried", default="figures/laptop-interim", help="folder of the carried run_scores_*.csv")
+    s.add_argument("--carried", default="figures/steady/laptop", help="folder of the carried run_scores_*.csv")
     s.add_argument("--evals", default="figures/steady/learnability_evals.csv", help="held-out evaluations of its Hard runs")
     s.add_argument("--choices", default="figures/scenario_choices.csv", help="the steady variant's MPC rows")
     s.add_argument("--out", default="figures/steady")

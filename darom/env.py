@@ -573,11 +573,28 @@ class OnRampMergeEnv(gym.Env):
             "lane": self._lane_label(), "merged": self._merged, "time": self._time, "x": x_new,
             "lane_change": command, "lane_change_charged": charged, "a_lk": a_lk,
         }
+        if collided:
+            info["collision"] = self._collision_info()
         if terminated or truncated:
             self._done = True
             info["outcome"] = "collision" if collided else ("success" if arrived else "no_merge")
             info["idle_end"] = bool(timeout and idle_up)
         return obs.copy(), reward, bool(terminated), bool(truncated), info
+
+    def _collision_info(self) -> dict[str, Any]:
+        """Who hit whom in this step's ego collision (SUMO's ``simulation.getCollisions()``):
+        ``ego_role`` ("collider": the ego ran into ``partner``; "victim": ``partner`` ran into the
+        ego), ``partner``, ``ego_speed`` and ``partner_speed`` (m/s, at the collision), the SUMO
+        collision ``type`` and ``lane``. Empty when SUMO lists none for the ego."""
+        for c in self._ls.simulation.getCollisions():
+            if EGO in (c.collider, c.victim):
+                collider = c.collider == EGO
+                return {"ego_role": "collider" if collider else "victim",
+                        "partner": c.victim if collider else c.collider,
+                        "ego_speed": float(c.colliderSpeed if collider else c.victimSpeed),
+                        "partner_speed": float(c.victimSpeed if collider else c.colliderSpeed),
+                        "type": str(c.type), "lane": str(c.lane)}
+        return {}
 
     def propose_lane_change(self, command: int) -> None:
         """The agent's own lane-change command for the next :meth:`step`, when a filter executes another.

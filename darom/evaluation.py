@@ -138,7 +138,12 @@ def play_episode(env: Any, policy: Any, seed: int) -> dict[str, Any]:
         if info.get("merged") and np.isnan(merge_time):
             merge_time = float(info["time"]) - float(start_time)
     jerk, abs_jerk = jerk_stats(np.asarray(speeds))
+    hit = info.get("collision") or {}
     return {"seed": int(seed), "outcome": info.get("outcome", "no_merge"), "sim_error": info.get("sim_error", ""),
+            # a collision's "collider" / "victim" ego, and its partner's speed (m/s): a rear-end hit of a
+            # slow ego by fast traffic is a collision the safety controller cannot veto
+            "collision_role": hit.get("ego_role", ""), "collision_ego_speed": hit.get("ego_speed", float("nan")),
+            "collision_partner_speed": hit.get("partner_speed", float("nan")),
             "return": ret,
             "velocity": float(np.mean(speeds)), "jerk": jerk, "abs_jerk": abs_jerk,
             "merge_time": merge_time, "safety_overrides": overrides, "steps": steps}

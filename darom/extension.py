@@ -4,7 +4,7 @@ On ``road = "steady"`` (:mod:`darom.scenario.config`) the ego enters after 120-1
 merge section holds its steady-state traffic: a harder problem than the paper's, on which the
 delay does cost a compensating MPC. Its learned rows are not retrained here: the laptop grid
 that was played on that road before the paper's road became the default (3 training seeds,
-50,000 Hard steps, 5,000 on Easy and Medium; per-run scores in ``figures/laptop-interim/``) is
+50,000 Hard steps, 5,000 on Easy and Medium; per-run scores in ``figures/steady/laptop/``) is
 carried. This module relabels those rows as the steady road's, recomputes their intervals from
 the per-run scores (Student-t, :func:`darom.evaluation.half_width`) and says which model each
 row played: those runs kept the *first* of equally good in-training evaluations, so a Hard run
@@ -150,7 +150,7 @@ def bucket_spread(difficulty: str = "hard", seeds: range = range(60), buckets: i
         np.nanmean(np.array(d, dtype=float), axis=0) if d else [np.nan] * 3))} for kind, d in out.items()])
 
 
-def write_steady_table(carried: str | os.PathLike = "figures/laptop-interim",
+def write_steady_table(carried: str | os.PathLike = "figures/steady/laptop",
                        evals: str | os.PathLike = "figures/steady/learnability_evals.csv",
                        choices: str | os.PathLike = "figures/scenario_choices.csv",
                        out: str | os.PathLike = "figures/steady") -> pd.DataFrame:

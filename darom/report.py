@@ -219,10 +219,11 @@ def results_block(figures: Path, preset: str, readme_dir: Path) -> str:
         _check_preset(df, preset, "table_main_results")
         out += [f"**Headline run:** `./run_all.sh --preset {preset}`; {_budget(df)}; {_seeds_line(df)}.", ""]
         out += [road_line(df), ""]
-    claims = claims_frame(write_claims(figures))[["claim", "statement", "verdict", "numbers"]]
+    claims = claims_frame(write_claims(figures))[["claim", "statement", "verdict", "numbers", "settle"]]
     out += ["**The paper's claims on Hard** (`table_claims.md`; the test behind each verdict is in "
             f"[{docs}]({docs})):", "",
-            claims.rename(columns=str.capitalize).to_markdown(index=False, disable_numparse=True), ""]
+            claims.rename(columns=str.capitalize).rename(columns={"Settle": "To settle"})
+            .to_markdown(index=False, disable_numparse=True), ""]
     out += ["**Main results, Hard rows** (`table_main_results.md`):", ""]
     if df is None:
         out += [f"Not produced yet: {_command(preset, '03_main_results')} writes it."]
@@ -329,6 +330,8 @@ MEASUREMENT_COMMANDS = {  # output file -> the command that wrote it (the files 
     "gru_kernels.txt": "python docs/measurements/gru_kernels.py",
     "compiled_update.txt": "python docs/measurements/compiled_update.py ENCODER BATCH VARIANT (the file "
                            "names each run's arguments)",
+    "sc_collisions.txt": "PYTHONPATH=. OMP_NUM_THREADS=1 python docs/measurements/sc_collisions.py "
+                         "(over the quick preset's cached runs)",
 }
 
 

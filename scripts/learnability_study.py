@@ -163,6 +163,47 @@ def summary_markdown(table: pd.DataFrame) -> str:
             "written by `scripts/learnability_study.py`.\n\n" + pivot.reset_index().to_markdown(index=False) + "\n")
 
 
+SEEDS_BLOCK = ("<!-- seeds:start -->", "<!-- seeds:end -->")
+
+
+def seeds_markdown(evals: pd.DataFrame, variant: str = "paper") -> str:
+    """Held-out success and collision % per method and thousand env steps, one number per training
+    seed ("s0 / s1 / s2", "–" where a seed has not been evaluated that far): the block of
+    ``docs/learning_curves.md`` between :data:`SEEDS_BLOCK`'s markers."""
+    from darom.methods import get_method
+
+    ev = evals[evals["variant"] == variant] if len(evals) else evals
+    if not len(ev):
+        return "No held-out evaluations yet.\n"
+    seeds = sorted(int(s) for s in ev["seed"].unique())
+    ks = sorted(int(k) for k in (ev["env_steps"] // 1000).unique())
+    out = []
+    for metric, what in (("success_rate", "Success"), ("collision_rate", "Collisions")):
+        lines = [f"| {what} % | " + " | ".join(f"{k}k" for k in ks) + " |", "|---|" + "---|" * len(ks)]
+        for method, g in sorted(ev.groupby("method"), key=lambda mg: get_method(mg[0]).label):
+            at = {(int(r.seed), int(r.env_steps // 1000)): getattr(r, metric) for r in g.itertuples()}
+            cells = [" / ".join(f"{at[(s, k)]:.0f}" if (s, k) in at else "–" for s in seeds) for k in ks]
+            lines.append(f"| {get_method(method).label} | " + " | ".join(cells) + " |")
+        out.append("\n".join(lines))
+    seeds_txt = " / ".join(f"s{s}" for s in seeds)
+    return (f"Held-out success and collision % on the {EVAL_EPISODES} fixed episodes, per training seed "
+            f"({seeds_txt}); – : not evaluated that far yet. Written by `scripts/learnability_study.py` "
+            "from `figures/learnability_evals.csv`.\n\n" + "\n\n".join(out) + "\n")
+
+
+def write_seeds_block(page: Path, evals: pd.DataFrame) -> bool:
+    """Replace the block between :data:`SEEDS_BLOCK`'s markers of ``page`` (atomic); False if it has none."""
+    from darom.utils import atomic_write_text
+
+    text = page.read_text() if page.exists() else ""
+    start, end = SEEDS_BLOCK
+    if start not in text or end not in text:
+        return False
+    head, rest = text.split(start, 1)
+    atomic_write_text(page, head + start + "\n" + seeds_markdown(evals) + end + rest.split(end, 1)[1])
+    return True
+
+
 def figure(evals: pd.DataFrame, path: Path, road: str) -> None:
     """Held-out success per seed and mean collisions against env steps: one small panel per (method, variant)."""
     from darom.methods import get_method
@@ -195,6 +236,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="root of runs (run_all.sh's default: with --steps equal to laptop's Hard budget, "
                         "the laptop run's Hard runs are the study's)")
     p.add_argument("--figures", default=str(ROOT / "figures"))
+    p.add_argument("--docs", default=None,
+                   help="page whose per-seed block (between <!-- seeds:start/end --> markers) is rewritten "
+                        "(default: docs/learning_curves.md when --figures is the committed figures/; '' for none)")
     p.add_argument("--collect-only", action="store_true", help="only summarise the runs that exist")
     p.add_argument("--carry", action="store_true",
                    help="keep the existing figures' rows of the seeds with no run here (a fresh machine)")
@@ -247,6 +291,10 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write(figures / "learnability_summary.csv", lambda tmp: table.to_csv(tmp, index=False, float_format="%.1f"))
     atomic_write(figures / "learnability_summary.md", lambda tmp: Path(tmp).write_text(summary_markdown(table)))
     figure(evals, figures / "fig_learnability.png", args.road)
+    docs = args.docs if args.docs is not None else \
+        (str(ROOT / "docs" / "learning_curves.md") if figures.resolve() == (ROOT / "figures").resolve() else "")
+    if docs and args.road == "paper" and write_seeds_block(Path(docs), evals):
+        print(f"[learnability] per-seed block of {docs} rewritten")
     print(f"[learnability] {len(evals)} evaluations of {len(runs)} runs -> {figures}/learnability_*.csv, "
           f"fig_learnability.png")
     return 0

@@ -135,3 +135,20 @@ def test_write_claims_reads_a_folder_and_marks_missing_tables(tmp_path):
     md = (tmp_path / "table_claims.md").read_text()
     assert "| 1 " in md and "reproduced" in md and "independent training seeds" in md
     assert pd.read_csv(tmp_path / "table_claims.csv")["verdict"].tolist()[0] == REPRODUCED
+
+
+def test_an_inconclusive_verdict_names_the_run_that_settles_it():
+    overlap = claims.claim_1(_main(**{"darom-gru": {**_row("darom-gru", s=95.0, s_ci=3.0), "preset": "laptop"}}))
+    assert overlap.verdict == INCONCLUSIVE
+    assert "6 training seeds instead of 3" in overlap.settle and "--seeds 0 1 2 3 4 5" in overlap.settle
+    assert "--preset laptop --tables main --methods darom-gru" in overlap.settle
+    reruns = claims.claim_3(_main(**{m: _row(m, n=1, protocol="re-runs of one model")
+                                     for m in ("darom-gru", "darom-gru-nosc")}))
+    assert reruns.verdict == INCONCLUSIVE and "independent training seeds" in reruns.settle
+    assert "--methods darom-gru,darom-gru-nosc" in reruns.settle and "--seeds" not in reruns.settle
+    missing = claims.claim_4(None)
+    assert "--tables ablation --methods darom-gru,delayed-only,delayed-delay,delayed-actions,linear-predictor" \
+        in missing.settle
+    decided = claims.claim_1(_main(**{"darom-gru": _row("darom-gru", s=99.8, s_ci=0.2)}))
+    assert decided.verdict == REPRODUCED and decided.settle == ""
+    assert "To settle" in claims.claims_markdown([overlap, decided])

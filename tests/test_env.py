@@ -429,6 +429,10 @@ def test_cut_in_collides_in_hard(make_env) -> None:
         outcomes.append(infos[-1]["outcome"])
         if infos[-1]["outcome"] == "collision":
             assert terminated and infos[-1]["event"] == "collision" and rewards[-1] < -99.0
+            hit = infos[-1]["collision"]  # SUMO's record of it: who hit whom, at what speeds
+            assert hit["ego_role"] in ("collider", "victim") and hit["partner"].startswith("f_"), hit
+            assert hit["ego_speed"] >= 0 and hit["partner_speed"] >= 0
+        assert all("collision" not in i for i in infos[:-1])
     assert outcomes.count("collision") >= 2, outcomes
 
 

@@ -97,3 +97,29 @@ def test_carry_keeps_the_seeds_that_have_no_run_here(study, tmp_path):
     # without earlier files there is nothing to carry
     evals, _ = study.carry_rows(tmp_path / "none", here, pd.DataFrame(), wanted)
     assert evals["carried"].tolist() == [False, False]
+
+
+def test_seeds_block_has_one_number_per_seed(study, tmp_path):
+    evals = pd.DataFrame({"method": ["darom-gru"] * 3 + ["no-encoder"], "variant": ["paper"] * 4,
+                          "seed": [0, 1, 0, 2], "env_steps": [5000, 5000, 10000, 5000],
+                          "success_rate": [10.0, 40.0, 80.0, 100.0], "collision_rate": [0.0, 20.0, 0.0, 0.0],
+                          "no_merge_rate": [90.0, 40.0, 20.0, 0.0]})
+    block = study.seeds_markdown(evals)
+    assert "| DAROM-GRU | 10 / 40 / – | 80 / – / – |" in block      # seed 2 never ran DAROM-GRU
+    assert "| No Encoder | – / – / 100 | – / – / – |" in block
+    assert "| DAROM-GRU | 0 / 20 / – |" in block                    # the collisions table
+    page = tmp_path / "page.md"
+    page.write_text("intro\n<!-- seeds:start -->\nold\n<!-- seeds:end -->\noutro\n")
+    assert study.write_seeds_block(page, evals)
+    text = page.read_text()
+    assert "old" not in text and text.startswith("intro\n") and text.endswith("outro\n") and block in text
+    assert not study.write_seeds_block(tmp_path / "none.md", evals)
+
+
+def test_committed_seeds_block_is_the_committed_evaluations(study):
+    """docs/learning_curves.md's per-seed block is what the study writes from figures/learnability_evals.csv."""
+    root = SCRIPT.parents[1]
+    text = (root / "docs" / "learning_curves.md").read_text()
+    start, end = study.SEEDS_BLOCK
+    committed = text.split(start, 1)[1].split(end, 1)[0].strip()
+    assert committed == study.seeds_markdown(pd.read_csv(root / "figures" / "learnability_evals.csv")).strip()

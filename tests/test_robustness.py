@@ -360,3 +360,45 @@ def test_run_all_killed_between_notebooks_skips_the_finished_ones(tmp_path):
                                                      "03_main_results"]
     assert all((out / f"{n}.ipynb").exists() for n in names)
     assert "02_training" not in rerun.stdout  # DAROM_NOTEBOOKS leaves the others out
+
+
+def _recording_venv(folder: Path, real: Path) -> Path:
+    """A venv whose python records ``-m darom grid`` calls (and prints the grid's JSON line); anything
+    else goes to the real interpreter."""
+    (folder / "bin").mkdir(parents=True)
+    py = folder / "bin" / "python"
+    py.write_text(f"""#!/usr/bin/env bash
+if [ "$1" = -m ] && [ "$2" = darom ] && [ "$3" = grid ]; then
+  echo "$@" >> "{folder}/grid_args.txt"; echo '{{"failed": 0, "failed_runs": []}}'; exit 0
+fi
+exec "{real}" "$@"
+""")
+    py.chmod(0o755)
+    return folder
+
+
+@pytest.mark.parametrize("preset,extra,archived", [("quick", [], True), ("laptop", [], True),
+                                                   ("laptop", ["--no-archive"], False), ("smoke", [], False)])
+def test_run_all_grid_uses_the_committed_archive(tmp_path, preset, extra, archived):
+    """run_all.sh hands the grid figures/<preset>-episodes (a fresh machine gets the committed rows),
+    except for smoke and with --no-archive."""
+    venv = Path(sys.prefix)
+    if not (venv / ".darom-stamp").exists():
+        pytest.skip("run_all.sh needs the bootstrapped venv")
+    fake = _recording_venv(tmp_path / "venv", Path(sys.executable))
+    env = {**os.environ, "DAROM_VENV": str(fake), "DAROM_OUTPUTS": str(tmp_path / "outputs"),
+           "DAROM_RUNS": str(tmp_path / "runs"), "DAROM_NOTEBOOKS": "grid"}
+    proc = subprocess.run(["bash", str(ROOT / "run_all.sh"), "--preset", preset, "--jobs", "1", *extra],
+                          env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    args = (fake / "grid_args.txt").read_text().split()
+    assert args[args.index("--preset") + 1] == preset and args[args.index("--out") + 1] == str(tmp_path / "runs")
+    if archived:
+        assert args[args.index("--archive") + 1] == str(ROOT / "figures" / f"{preset}-episodes")
+    else:
+        assert "--archive" not in args
+
+
+def test_run_all_rejects_an_unknown_option():
+    proc = subprocess.run(["bash", str(ROOT / "run_all.sh"), "--archive-please"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "unknown option '--archive-please'" in proc.stderr and "--no-archive" in proc.stderr
