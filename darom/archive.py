@@ -14,7 +14,8 @@ difficulty, delay profile, env config, evaluation seed, ``a``, ``b`` and the tra
 by its folder under the run folder (``<method>/<difficulty>/s<seed>-<config hash>``,
 :func:`darom.training.run_dir_for`), so a run with the same config has the same name on any
 machine. An archived chunk is that run's evaluation as it was played; a run retrained
-elsewhere is not played again for it (as with any cached result).
+elsewhere is not played again for it (as with any cached result). An entry also keeps what
+playing it took (``compute``: wall and CPU seconds, host; :mod:`darom.compute`).
 """
 from __future__ import annotations
 
@@ -61,7 +62,11 @@ def store(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathLik
     ident = identity(job, out)
     dst = entry_path(archive, ident)
     if _read_entry(dst) is None:  # missing, or damaged and set aside
-        atomic_write_json(dst, {"identity": ident, "episodes": episodes})
+        from darom.artifacts import has_keys, read_json
+        from darom.compute import chunk_compute_path
+
+        spent = read_json(chunk_compute_path(job["path"]), fix=None, check=has_keys("wall_s", "cpu_s"))
+        atomic_write_json(dst, {"identity": ident, "episodes": episodes, **({"compute": spent} if spent else {})})
     return dst
 
 

@@ -120,16 +120,30 @@ def _cmd_compute(args: argparse.Namespace) -> Any:
         check_choice("--road", args.road, tuple(ROADS))
     if not Path(args.runs).is_dir():
         raise ValueError(f"--runs {args.runs}: no such folder of training runs")
+    if args.archive is not None and not Path(args.archive).is_dir():
+        raise ValueError(f"--archive {args.archive}: no such folder of evaluation chunks")
+    from darom.training import write_csv
+
     df = compute_table(args.runs, road=args.road)
     if args.out:
-        from darom.training import write_csv
-
         write_csv(df, args.out)
     if not args.json:
         print(df.drop(columns=["run"]).to_string(index=False) if len(df) else "no finished runs")
-    return {"runs": len(df), "wall_h": round(float(df["wall_s"].sum()) / 3600, 2),
-            "cpu_h": round(float(df["cpu_s"].sum()) / 3600, 2),
-            "complete": int(df["complete"].sum()), "out": args.out}
+    result = {"runs": len(df), "wall_h": round(float(df["wall_s"].sum()) / 3600, 2),
+              "cpu_h": round(float(df["cpu_s"].sum()) / 3600, 2),
+              "complete": int(df["complete"].sum()), "out": args.out}
+    if args.archive is not None:  # the evaluations' compute, per table row
+        from darom.compute import evaluation_compute
+
+        ev = evaluation_compute(args.archive)
+        if args.eval_out:
+            write_csv(ev, args.eval_out)
+        if not args.json:
+            print(ev.to_string(index=False) if len(ev) else f"no archived chunks in {args.archive}")
+        result.update(eval_rows=len(ev), eval_wall_h=round(float(ev["wall_s"].sum()) / 3600, 2),
+                      eval_cpu_h=round(float(ev["cpu_s"].sum()) / 3600, 2),
+                      eval_episodes_unmeasured=int(ev["episodes_unmeasured"].sum()), eval_out=args.eval_out)
+    return result
 
 
 def _cmd_grid(args: argparse.Namespace) -> Any:
@@ -202,6 +216,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--runs", default="runs", help="root folder of runs")
     s.add_argument("--road", default=None, help="only runs on this road: paper or steady")
     s.add_argument("--out", default=None, help="write the rows as CSV here")
+    s.add_argument("--archive", default=None, metavar="DIR",
+                   help="also sum the evaluation compute held in this archive of chunks, per table row")
+    s.add_argument("--eval-out", default=None, help="write the evaluation rows (with --archive) as CSV here")
     s.add_argument("--json", action="store_true")
     _COMMANDS["compute"] = _cmd_compute
     from darom.grid import add_grid_arguments

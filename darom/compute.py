@@ -9,6 +9,12 @@ A sitting killed with SIGKILL writes nothing; its steps then stay uncovered and 
 ``complete: False`` (the steps redone after the resume are counted once, in the resumed sitting).
 
 ``python -m darom compute --runs runs`` prints one row per finished run; ``--out`` writes the CSV.
+
+Evaluations: the grid writes what playing a chunk of episodes took (wall and CPU seconds, host)
+beside the chunk (:func:`chunk_compute_path`), and ``grid --archive`` keeps it in the chunk's
+archive entry (``compute``), so ``python -m darom compute --archive DIR`` sums it per table row
+(method, difficulty, delay profile) across the machines that played them. A chunk archived
+before this was recorded has none and is counted under ``episodes_unmeasured``.
 """
 from __future__ import annotations
 
@@ -38,6 +44,46 @@ def read_sessions(run_dir: str | os.PathLike) -> list[dict[str, Any]]:
     return list(data["sessions"]) if data else []
 
 
+def stamp(wall_s: float, cpu_s: float) -> dict[str, Any]:
+    """One measured piece of work: when it started, where, its wall and CPU seconds."""
+    return {"started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(time.time() - wall_s)),
+            "host": socket.gethostname(), "wall_s": round(wall_s, 1), "cpu_s": round(cpu_s, 1)}
+
+
+def chunk_compute_path(chunk: str | os.PathLike) -> Path:
+    """The file beside an evaluation chunk that says what playing it took (:func:`stamp`)."""
+    chunk = Path(chunk)
+    return chunk.with_name(chunk.stem + ".compute.json")
+
+
+def evaluation_compute(archive: str | os.PathLike) -> pd.DataFrame:
+    """The evaluation compute held in an archive (:mod:`darom.archive`), one row per (method,
+    difficulty, delay profile): chunks, episodes, env steps played, wall and CPU seconds summed over
+    the measured chunks, ``episodes_unmeasured`` (chunks archived without a record) and the hosts."""
+    cols = ["method", "difficulty", "profile", "chunks", "episodes", "env_steps", "wall_s", "cpu_s",
+            "episodes_unmeasured", "hosts"]
+    rows = []
+    for path in sorted(Path(archive).glob("*.json")):
+        entry = read_json(path, fix=None, check=has_keys("identity", "episodes"))
+        if entry is None:
+            continue
+        ident, episodes, spent = entry["identity"], entry["episodes"], entry.get("compute")
+        rows.append({"method": ident["method"], "difficulty": ident["difficulty"],
+                     "profile": ident["profile"] if isinstance(ident["profile"], str) else "custom",
+                     "chunks": 1, "episodes": len(episodes),
+                     "env_steps": sum(int(e.get("steps", 0)) for e in episodes),
+                     "wall_s": spent["wall_s"] if spent else 0.0, "cpu_s": spent["cpu_s"] if spent else 0.0,
+                     "episodes_unmeasured": 0 if spent else len(episodes), "hosts": spent["host"] if spent else ""})
+    if not rows:
+        return pd.DataFrame(columns=cols)
+    df = pd.DataFrame(rows)
+    out = df.groupby(["method", "difficulty", "profile"], sort=True).agg(
+        chunks=("chunks", "sum"), episodes=("episodes", "sum"), env_steps=("env_steps", "sum"),
+        wall_s=("wall_s", "sum"), cpu_s=("cpu_s", "sum"), episodes_unmeasured=("episodes_unmeasured", "sum"),
+        hosts=("hosts", lambda h: ",".join(sorted({x for x in h if x})))).reset_index()
+    return out[cols].round({"wall_s": 1, "cpu_s": 1})
+
+
 def record_session(run_dir: str | os.PathLike, wall_s: float, cpu_s: float, steps_from: int, steps_to: int,
                    outcome: str) -> Path:
     """Append one sitting to ``compute.json`` (atomically: a hard-linked copy of a source run's file
@@ -50,9 +96,8 @@ def record_session(run_dir: str | os.PathLike, wall_s: float, cpu_s: float, step
     :param outcome: ``"finished"``, ``"interrupted"`` or ``"failed"``
     """
     sessions = read_sessions(run_dir)
-    sessions.append({"started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(time.time() - wall_s)),
-                     "host": socket.gethostname(), "wall_s": round(wall_s, 1), "cpu_s": round(cpu_s, 1),
-                     "steps_from": int(steps_from), "steps_to": int(steps_to), "outcome": outcome})
+    sessions.append({**stamp(wall_s, cpu_s), "steps_from": int(steps_from), "steps_to": int(steps_to),
+                     "outcome": outcome})
     return atomic_write_json(Path(run_dir) / COMPUTE_FILE, {"sessions": sessions})
 
 

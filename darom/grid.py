@@ -217,9 +217,15 @@ def run_task(kind: str, job: dict[str, Any], threads: int) -> str | dict[str, st
     from darom.utils import atomic_write_text
 
     if read_chunk(job["path"]) is None:  # else a retried chunk that had finished
+        from darom.compute import chunk_compute_path, cpu_seconds, stamp
+        from darom.utils import atomic_write_json
+
+        start, cpu = time.time(), cpu_seconds()
         seeds = [episode_seed(job["eval_seed"], i) for i in range(job["a"], job["b"])]
         rows = run_episodes(None, job["method"], job["difficulty"], job["profile"], seeds,
                             env_config=job["env_config"], run=job["run"], workers=1)
+        # what playing it took, beside it (the archive keeps it with the episodes, darom.compute)
+        atomic_write_json(chunk_compute_path(job["path"]), stamp(time.time() - start, cpu_seconds() - cpu))
         atomic_write_text(job["path"], json.dumps(rows))  # keeps the column order of play_episode
     return job["path"]
 

@@ -213,6 +213,17 @@ def test_an_archive_brings_a_grids_rows_to_a_machine_that_lacks_its_runs(local_g
     profiles = {"delay_profiles": ["uniform", "triangular"]}  # rows no other test re-evaluates
     plan("profiles", "smoke", [0, 1], out, CUT, profiles=profiles, archive=archive)  # stores, plays nothing
     assert len(list(archive.glob("*.json"))) == 4  # 2 rows x 2 seeds, one chunk each
+    # each entry keeps what playing it took (written beside the chunk by the grid), summed per row
+    from darom.cli import main as darom_main
+    from darom.compute import evaluation_compute
+
+    spent = evaluation_compute(archive).set_index("profile")
+    assert list(spent.index) == ["triangular", "uniform"] and (spent["chunks"] == 2).all()
+    assert (spent["wall_s"] > 0).all() and (spent["cpu_s"] > 0).all() and (spent["episodes_unmeasured"] == 0).all()
+    assert (spent["env_steps"] > spent["episodes"]).all() and (spent["hosts"] != "").all()
+    assert darom_main(["compute", "--runs", str(out), "--archive", str(archive), "--eval-out",
+                       str(tmp_path / "eval.csv"), "--json"]) == 0
+    assert len(pd.read_csv(tmp_path / "eval.csv")) == 2
     fresh = tmp_path / "fresh"  # another machine: no training run at all, a run folder at another path
     result = run_grid("profiles", "smoke", [0, 1], out=fresh, overrides=CUT, jobs=1, trained_only=True,
                       profiles=profiles, archive=archive)

@@ -472,6 +472,9 @@ def test_compute_rejects_a_bad_road_and_a_missing_folder(tmp_path, capsys):
     assert err == ["error: unknown --road 'motorway'; allowed: paper, steady"]
     assert main(["compute", "--runs", str(tmp_path / "nowhere")]) == 2
     assert "nowhere" in capsys.readouterr().err
+    assert main(["compute", "--runs", str(tmp_path), "--archive", str(tmp_path / "no-archive")]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == \
+        [f"error: --archive {tmp_path / 'no-archive'}: no such folder of evaluation chunks"]
 
 
 def test_an_evaluation_is_named_by_its_runs_whatever_the_spelling_of_the_run_folder(tmp_path, monkeypatch):
