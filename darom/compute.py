@@ -11,7 +11,7 @@ A sitting killed with SIGKILL writes nothing; its steps then stay uncovered and 
 ``python -m darom compute --runs runs`` prints one row per finished run; ``--out`` writes the CSV.
 
 Evaluations: the grid writes what playing a chunk of episodes took (wall and CPU seconds, host)
-beside the chunk (:func:`chunk_compute_path`), and ``grid --archive`` keeps it in the chunk's
+in a ``compute/`` folder beside the chunk (:func:`chunk_compute_path`), and ``grid --archive`` keeps it in the chunk's
 archive entry (``compute``), so ``python -m darom compute --archive DIR`` sums it per table row
 (method, difficulty, delay profile) across the machines that played them. A chunk archived
 before this was recorded has none and is counted under ``episodes_unmeasured``.
@@ -51,9 +51,10 @@ def stamp(wall_s: float, cpu_s: float) -> dict[str, Any]:
 
 
 def chunk_compute_path(chunk: str | os.PathLike) -> Path:
-    """The file beside an evaluation chunk that says what playing it took (:func:`stamp`)."""
+    """The file that says what playing an evaluation chunk took (:func:`stamp`): ``compute/<name>``
+    in the chunk's folder (so that the folder's ``*.json`` stay the chunks)."""
     chunk = Path(chunk)
-    return chunk.with_name(chunk.stem + ".compute.json")
+    return chunk.parent / "compute" / chunk.name
 
 
 def evaluation_compute(archive: str | os.PathLike) -> pd.DataFrame:

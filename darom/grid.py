@@ -224,7 +224,7 @@ def run_task(kind: str, job: dict[str, Any], threads: int) -> str | dict[str, st
         seeds = [episode_seed(job["eval_seed"], i) for i in range(job["a"], job["b"])]
         rows = run_episodes(None, job["method"], job["difficulty"], job["profile"], seeds,
                             env_config=job["env_config"], run=job["run"], workers=1)
-        # what playing it took, beside it (the archive keeps it with the episodes, darom.compute)
+        # what playing it took, in compute/ beside it (the archive keeps it with the episodes, darom.compute)
         atomic_write_json(chunk_compute_path(job["path"]), stamp(time.time() - start, cpu_seconds() - cpu))
         atomic_write_text(job["path"], json.dumps(rows))  # keeps the column order of play_episode
     return job["path"]
