@@ -60,6 +60,18 @@ def holder(folder: str | os.PathLike) -> dict[str, Any] | None:
     return value if isinstance(value, dict) else None
 
 
+def _await_holder(folder: Path, seconds: float = 2.0) -> dict[str, Any] | None:
+    """The holder record of a folder whose lock was just found taken: a writer writes it right after
+    it takes the lock, so a waiter that came in between reads it a moment later (``None`` if it never
+    comes, e.g. a writer of an older version)."""
+    deadline = time.time() + seconds
+    while True:
+        record = holder(folder)
+        if record is not None or time.time() >= deadline:
+            return record
+        time.sleep(0.05)
+
+
 def _lock(folder: Path) -> Any:
     from filelock import FileLock
 
@@ -103,7 +115,7 @@ def writer(folder: str | os.PathLike, wait: bool = True) -> Iterator[None]:
     except Timeout:
         if not wait:
             raise Busy(folder, holder(folder)) from None
-        print(f"waiting: {folder} is being written by {describe(holder(folder))}; "
+        print(f"waiting: {folder} is being written by {describe(_await_holder(folder))}; "
               f"this process goes on when that one ends", file=sys.stderr, flush=True)
         lock.acquire()
     try:

@@ -497,3 +497,31 @@ def test_an_evaluation_is_named_by_its_runs_whatever_the_spelling_of_the_run_fol
     assert cached_summary(out, absolute)["success_rate"]["mean"] == 50.0
     other = evaluation_key(*args, ["runs/darom-gru/hard/s0-9999999999"] * 2)
     assert cached_summary(out, other) is None  # another run is another evaluation
+
+
+def test_a_waiter_that_comes_before_the_holders_record_still_names_it(tmp_path, capsys):
+    """The writer takes the lock, then writes its record: a second writer in between names it anyway."""
+    import threading
+
+    from filelock import FileLock
+
+    folder = tmp_path / "eval"
+    folder.mkdir()
+    taken = threading.Event()
+
+    def writer_without_record_yet():  # holds the lock, writes its record 0.3 s later, ends 0.3 s after
+        lock = FileLock(str(folder / locks.LOCK_NAME))
+        lock.acquire()
+        taken.set()
+        time.sleep(0.3)
+        (folder / locks.HOLDER_NAME).write_text(json.dumps({"pid": 4242, "host": "elsewhere", "started": 0}))
+        time.sleep(0.3)
+        (folder / locks.HOLDER_NAME).unlink()
+        lock.release()
+    helper = threading.Thread(target=writer_without_record_yet)
+    helper.start()
+    assert taken.wait(10)
+    with locks.writer(folder):
+        pass
+    helper.join()
+    assert "is being written by pid 4242 on host elsewhere" in capsys.readouterr().err
