@@ -54,6 +54,8 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
 }
 EVAL_EPISODES = 10
 METHODS = ("darom-gru", "no-encoder", "delayed-only")
+PANEL_ORDER = ("darom-gru", "darom-mlp", "darom-transformer", "no-encoder", "drl-ormoc",
+               "darom-gru-nosc", "delayed-only", "delayed-delay", "delayed-actions", "linear-predictor")
 PRESET = "laptop"  # quick's SAC settings; the laptop preset's Hard runs are the study's
 
 
@@ -180,7 +182,8 @@ def seeds_markdown(evals: pd.DataFrame, variant: str = "paper") -> str:
     out = []
     for metric, what in (("success_rate", "Success"), ("collision_rate", "Collisions")):
         lines = [f"| {what} % | " + " | ".join(f"{k}k" for k in ks) + " |", "|---|" + "---|" * len(ks)]
-        for method, g in sorted(ev.groupby("method"), key=lambda mg: get_method(mg[0]).label):
+        rank = {m: i for i, m in enumerate(PANEL_ORDER)}
+        for method, g in sorted(ev.groupby("method"), key=lambda mg: (rank.get(mg[0], len(rank)), mg[0])):
             at = {(int(r.seed), int(r.env_steps // 1000)): getattr(r, metric) for r in g.itertuples()}
             cells = [" / ".join(f"{at[(s, k)]:.0f}" if (s, k) in at else "–" for s in seeds) for k in ks]
             lines.append(f"| {get_method(method).label} | " + " | ".join(cells) + " |")
@@ -213,6 +216,10 @@ def figure(evals: pd.DataFrame, path: Path, road: str) -> None:
         m = get_method(method)
         return m.label + ("" if variant == "paper" else f", {variant}")
 
+    if len(evals):  # panels in PANEL_ORDER: the main table's learned rows, then w/o SC and the ablations
+        rank = {m: i for i, m in enumerate(PANEL_ORDER)}
+        evals = evals.assign(_rank=[rank.get(m, len(rank)) for m in evals["method"]]).sort_values(
+            ["_rank", "method", "variant", "seed", "env_steps"], kind="stable").drop(columns="_rank")
     labelled = evals.assign(label=[label(m, v) for m, v in zip(evals["method"], evals["variant"])]) if len(evals) \
         else evals
     fig_heldout_per_method(labelled, [path], title=f"Learning curves on Hard, road = {road!r}: {EVAL_EPISODES} "
