@@ -302,9 +302,14 @@ def claims_frame(verdicts: Sequence[Verdict], claims: Sequence[int] | None = Non
     return pd.DataFrame(rows, columns=["claim", "statement", "verdict", "numbers", "test", "source", "settle"])
 
 
+def headed(frame: pd.DataFrame) -> pd.DataFrame:
+    """A verdict frame (or a selection of its columns) with the headings the tables print."""
+    return frame.rename(columns=lambda c: "To settle" if c == "settle" else c.capitalize())
+
+
 def claims_markdown(verdicts: Sequence[Verdict], claims: Sequence[int] | None = None) -> str:
     """The verdict table in Markdown, with the rule that decided each verdict."""
-    df = claims_frame(verdicts, claims).rename(columns=str.capitalize).rename(columns={"Settle": "To settle"})
+    df = headed(claims_frame(verdicts, claims))
     note = (f"\nVerdicts by `darom.claims` (tests in its docstring). Intervals are the tables' 95 % intervals "
             f"(Student-t over training seeds, t(0.975, n−1)·sd/√n); claim 2 (b) uses rliable's stratified "
             f"bootstrap. A verdict needs rows from >= {MIN_SEEDS} independent training seeds, else it is "

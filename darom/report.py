@@ -206,7 +206,7 @@ def _seeds_line(df: pd.DataFrame) -> str:
 
 def results_block(figures: Path, preset: str, readme_dir: Path) -> str:
     """The README's ``results`` block: the claims and the Hard rows of the main table."""
-    from darom.claims import claims_frame, write_claims
+    from darom.claims import claims_frame, headed, write_claims
     from darom.tables import format_table, protocol_note
 
     docs = _rel(readme_dir / "docs" / "results.md", readme_dir)
@@ -222,8 +222,7 @@ def results_block(figures: Path, preset: str, readme_dir: Path) -> str:
     claims = claims_frame(write_claims(figures))[["claim", "statement", "verdict", "numbers", "settle"]]
     out += ["**The paper's claims on Hard** (`table_claims.md`; the test behind each verdict is in "
             f"[{docs}]({docs})):", "",
-            claims.rename(columns=str.capitalize).rename(columns={"Settle": "To settle"})
-            .to_markdown(index=False, disable_numparse=True), ""]
+            headed(claims).to_markdown(index=False, disable_numparse=True), ""]
     out += ["**Main results, Hard rows** (`table_main_results.md`):", ""]
     if df is None:
         out += [f"Not produced yet: {_command(preset, '03_main_results')} writes it."]

@@ -165,6 +165,11 @@ def summary_markdown(table: pd.DataFrame) -> str:
             "written by `scripts/learnability_study.py`.\n\n" + pivot.reset_index().to_markdown(index=False) + "\n")
 
 
+def _panel_rank(method: str) -> int:
+    """A method's place in :data:`PANEL_ORDER` (methods not listed come last)."""
+    return PANEL_ORDER.index(method) if method in PANEL_ORDER else len(PANEL_ORDER)
+
+
 SEEDS_BLOCK = ("<!-- seeds:start -->", "<!-- seeds:end -->")
 
 
@@ -182,8 +187,7 @@ def seeds_markdown(evals: pd.DataFrame, variant: str = "paper") -> str:
     out = []
     for metric, what in (("success_rate", "Success"), ("collision_rate", "Collisions")):
         lines = [f"| {what} % | " + " | ".join(f"{k}k" for k in ks) + " |", "|---|" + "---|" * len(ks)]
-        rank = {m: i for i, m in enumerate(PANEL_ORDER)}
-        for method, g in sorted(ev.groupby("method"), key=lambda mg: (rank.get(mg[0], len(rank)), mg[0])):
+        for method, g in sorted(ev.groupby("method"), key=lambda mg: (_panel_rank(mg[0]), mg[0])):
             at = {(int(r.seed), int(r.env_steps // 1000)): getattr(r, metric) for r in g.itertuples()}
             cells = [" / ".join(f"{at[(s, k)]:.0f}" if (s, k) in at else "–" for s in seeds) for k in ks]
             lines.append(f"| {get_method(method).label} | " + " | ".join(cells) + " |")
@@ -217,8 +221,7 @@ def figure(evals: pd.DataFrame, path: Path, road: str) -> None:
         return m.label + ("" if variant == "paper" else f", {variant}")
 
     if len(evals):  # panels in PANEL_ORDER: the main table's learned rows, then w/o SC and the ablations
-        rank = {m: i for i, m in enumerate(PANEL_ORDER)}
-        evals = evals.assign(_rank=[rank.get(m, len(rank)) for m in evals["method"]]).sort_values(
+        evals = evals.assign(_rank=[_panel_rank(m) for m in evals["method"]]).sort_values(
             ["_rank", "method", "variant", "seed", "env_steps"], kind="stable").drop(columns="_rank")
     labelled = evals.assign(label=[label(m, v) for m, v in zip(evals["method"], evals["variant"])]) if len(evals) \
         else evals
