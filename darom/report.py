@@ -1,5 +1,5 @@
 """The README's and the documentation's numbers, generated from committed files:
-``python -m darom report --preset quick``.
+``python -m darom report`` (the preset is the one the tables in ``figures/`` record, or ``--preset``).
 
 Blocks between markers ``<!-- name:start -->`` … ``<!-- name:end -->`` are rewritten
 from the files they name, never typed by hand. In ``README.md``:
@@ -84,6 +84,29 @@ def _sentence(text: str) -> str:
 
 def _command(preset: str, notebook: str) -> str:
     return f"`./run_all.sh --preset {preset}`, notebook `{notebook}`"
+
+
+TABLE_NAMES = ("table_main_results", "table_ablation", "table_delay_profiles")
+
+
+def tables_preset(figures: str | os.PathLike) -> str:
+    """The preset the tables in ``figures`` record (their ``preset`` column), so that ``report``
+    needs no ``--preset`` for the committed ones (the headline preset, whichever that is).
+
+    :raises ValueError: tables of two presets side by side, or no table that records one
+    """
+    found: dict[str, str] = {}
+    for name in TABLE_NAMES:
+        path = Path(figures) / f"{name}.csv"
+        if path.exists():
+            df = pd.read_csv(path)
+            if "preset" in df:
+                found.update({str(v): name for v in df["preset"].dropna().unique()})
+    if len(found) != 1:
+        what = ", ".join(f"{v} ({n}.csv)" for v, n in sorted(found.items())) or "none"
+        raise ValueError(f"cannot tell which preset the tables in {figures} come from (found: {what}): "
+                         "pass --preset")
+    return next(iter(found))
 
 
 def _check_preset(df: pd.DataFrame, preset: str, name: str) -> None:
@@ -497,23 +520,25 @@ def tutorials_block(tutorials: Path, readme_dir: Path) -> str:
 
 
 def update_readme(readme: str | os.PathLike = "README.md", figures: str | os.PathLike = "figures",
-                  preset: str = "quick", tutorials: str | os.PathLike = "docs/tutorials",
+                  preset: str | None = None, tutorials: str | os.PathLike = "docs/tutorials",
                   out: str | os.PathLike | None = None, docs: str | os.PathLike | None = None) -> bool:
     """Regenerate the marked blocks of ``readme`` (written to ``out``, default in place) and of the
     documentation pages in ``docs`` (default: ``docs/`` beside the README, pages that exist only);
     also rewrites ``figures/table_claims.{md,csv}``. Returns whether the README or a page changed.
 
     :param preset: the preset the tables come from (for the commands; a table that records
-        another preset is an error)
+        another preset is an error); ``None``: the one they record (:func:`tables_preset`)
     """
     from darom.presets import get_preset
 
-    get_preset(preset)
+    if preset is not None:
+        get_preset(preset)
     readme, figures, tutorials = Path(readme), Path(figures), Path(tutorials)
     if not readme.exists():
         raise FileNotFoundError(f"{readme} does not exist")
     if not figures.is_dir():
         raise FileNotFoundError(f"figures folder {figures} does not exist")
+    preset = tables_preset(figures) if preset is None else preset
     out = Path(out) if out is not None else readme
     text = readme.read_text()
     new = replace_block(text, "results", results_block(figures, preset, out.parent))
@@ -527,7 +552,8 @@ def update_readme(readme: str | os.PathLike = "README.md", figures: str | os.Pat
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``python -m darom report``."""
-    p.add_argument("--preset", default="quick", help="the preset the tables come from")
+    p.add_argument("--preset", default=None,
+                   help="the preset the tables come from (default: the one their preset column records)")
     p.add_argument("--figures", default="figures", help="folder of the tables and figures")
     p.add_argument("--readme", default="README.md")
     p.add_argument("--tutorials", default="docs/tutorials", help="folder of the published notebooks")

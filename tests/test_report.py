@@ -10,7 +10,7 @@ import pytest
 
 from darom import cli
 from darom.claims import claims_markdown, check_claims
-from darom.report import DOC_PAGES, replace_block, update_readme
+from darom.report import DOC_PAGES, replace_block, tables_preset, update_readme
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -27,11 +27,11 @@ def copy(tmp_path):
     return tmp_path
 
 
-FIX = "run `python -m darom report --preset quick` and commit what it changes"
+FIX = "run `python -m darom report` and commit what it changes"
 
 
-def _update(d, **kw):
-    return update_readme(d / "README.md", d / "figures", "quick", d / "docs" / "tutorials", **kw)
+def _update(d, preset=None, **kw):  # None: the preset the committed tables record
+    return update_readme(d / "README.md", d / "figures", preset, d / "docs" / "tutorials", **kw)
 
 
 def test_committed_readme_is_what_the_committed_tables_generate(copy):
@@ -93,10 +93,28 @@ def test_replace_block_needs_its_markers():
 
 
 def test_tables_of_another_preset_are_refused(copy):
+    committed = tables_preset(copy / "figures")
+    other = "smoke" if committed != "smoke" else "quick"
     path = copy / "figures" / "table_ablation.csv"
-    pd.read_csv(path).assign(preset="laptop", timesteps=40_000).to_csv(path, index=False)
-    with pytest.raises(ValueError, match="table_ablation.csv comes from preset laptop, not 'quick'"):
+    pd.read_csv(path).assign(preset=other, timesteps=40_000).to_csv(path, index=False)
+    with pytest.raises(ValueError, match=f"table_ablation.csv comes from preset {other}, not '{committed}'"):
+        _update(copy, preset=committed)
+    with pytest.raises(ValueError, match=f"cannot tell which preset .*found: .*{other}"):  # and no guess between two
         _update(copy)
+
+
+def test_the_preset_is_read_off_the_tables(copy):
+    committed = tables_preset(copy / "figures")
+    for name in ("table_main_results", "table_ablation", "table_delay_profiles"):
+        path = copy / "figures" / f"{name}.csv"
+        pd.read_csv(path).assign(preset="paper").to_csv(path, index=False)
+    assert tables_preset(copy / "figures") == "paper" != committed
+    assert _update(copy) is True  # the commands in the blocks now name it
+    assert "python -m darom report --preset paper" in (copy / "README.md").read_text()
+    for name in ("table_main_results", "table_ablation", "table_delay_profiles"):
+        (copy / "figures" / f"{name}.csv").unlink()
+    with pytest.raises(ValueError, match="found: none"):
+        tables_preset(copy / "figures")
 
 
 def test_cli_errors_are_one_line(copy, capsys):
