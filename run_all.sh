@@ -17,10 +17,11 @@
 # interrupted training resumes from its last checkpoint). Executed notebooks
 # go to outputs/<preset>/; at the end they are published (made small) to
 # docs/tutorials/, the claims are checked (figures/table_claims.md) and the
-# README's results blocks regenerated. The grid takes evaluation chunks from, and adds them to, the
-# committed archive figures/<preset>-episodes/ (darom.archive: a chunk is named by its episodes and
-# its training run's config hash), so a fresh machine arrives at the committed rows; --no-archive
-# plays every episode here. Environment: DAROM_RUNS, DAROM_OUTPUTS
+# README's results blocks regenerated. The grid takes evaluation chunks and finished runs' records
+# (curves, evaluations; no models) from, and adds them to, the committed archive figures/<preset>-episodes/
+# (darom.archive: named by the episodes and the training run's config hash), and the notebooks read
+# it (ARCHIVE_DIR), so a fresh machine trains nothing to arrive at the committed tables and figures;
+# --no-archive plays and trains everything here. Environment: DAROM_RUNS, DAROM_OUTPUTS
 # (instead of runs/ and outputs/), DAROM_NOTEBOOKS (run only these, space-separated).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
@@ -39,7 +40,7 @@ while [ $# -gt 0 ]; do
     --no-archive) use_archive=0; shift ;;
     --ray) ray="${2:?--ray needs a value: auto, local or HOST:PORT}"; shift 2 ;;
     --ray=*) ray="${1#*=}"; shift ;;
-    -h|--help) sed -n '2,24p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,25p' "$0"; exit 0 ;;
     *) echo "run_all.sh: unknown option '$1' (allowed: --preset smoke|quick|laptop|paper, --jobs N, --ray auto|local|HOST:PORT, --fresh, --no-archive)" >&2; exit 2 ;;
   esac
 done
@@ -69,7 +70,10 @@ if [ "$preset" = smoke ]; then figures="$out/figures"; else figures="$root/figur
 mkdir -p "$out" "$figures"
 log="$out/run_all.log"
 archive=()  # smoke keeps nothing: its chunks would only fill the repository
-if [ "$use_archive" = 1 ] && [ "$preset" != smoke ]; then archive=(--archive "$root/figures/$preset-episodes"); fi
+nb_archive=()  # the notebooks read the same archive: the toy runs, and the learning curves of runs not trained here
+if [ "$use_archive" = 1 ] && [ "$preset" != smoke ]; then
+  archive=(--archive "$root/figures/$preset-episodes"); nb_archive=(-p ARCHIVE_DIR "$root/figures/$preset-episodes")
+fi
 echo "[run_all] preset=$preset jobs=$jobs ray=${ray:-no} runs=$runs figures=$figures (log: $log)"
 
 code_hash="$(cd "$root" && find darom -name '*.py' -print0 | sort -z | xargs -0 cat | sha256sum | cut -d' ' -f1)"
@@ -92,7 +96,7 @@ run_nb() {  # run_nb NOTEBOOK [papermill -p args...]: skipped when its stamp say
   echo "$want" > "$stamp"
 }
 
-run_nb 00_formulation -p PRESET "$preset" -p JOBS "$jobs"
+run_nb 00_formulation -p PRESET "$preset" -p JOBS "$jobs" ${nb_archive[@]+"${nb_archive[@]}"}
 run_nb 01_environment
 # every table's training runs and evaluations in one grid (cached: the notebooks below reuse them);
 # a DAROM_NOTEBOOKS run does it only when it names "grid"
@@ -104,10 +108,11 @@ if [ -z "${DAROM_NOTEBOOKS:-}" ] || [[ " $DAROM_NOTEBOOKS " == *" grid "* ]]; th
 sys.exit("[run_all] %d grid runs failed: %s" % (r["failed"], r["failed_runs"]) if r["failed"] else 0)' "$out/grid.json"
 fi
 # the main grid first, trained $jobs at a time; notebook 02 then shows one of its runs in detail (reused)
-run_nb 03_main_results -p PRESET "$preset" -p JOBS "$jobs" -p RUNS_DIR "$runs"
-run_nb 02_training -p METHOD darom-gru -p DIFFICULTY hard -p PRESET "$preset" -p RUNS_DIR "$runs"
-run_nb 04_ablations -p PRESET "$preset" -p JOBS "$jobs" -p RUNS_DIR "$runs"
-run_nb 05_delay_profiles -p PRESET "$preset" -p JOBS "$jobs" -p RUNS_DIR "$runs"
+run_nb 03_main_results -p PRESET "$preset" -p JOBS "$jobs" -p RUNS_DIR "$runs" ${nb_archive[@]+"${nb_archive[@]}"}
+run_nb 02_training -p METHOD darom-gru -p DIFFICULTY hard -p PRESET "$preset" -p RUNS_DIR "$runs" \
+  ${nb_archive[@]+"${nb_archive[@]}"}
+run_nb 04_ablations -p PRESET "$preset" -p JOBS "$jobs" -p RUNS_DIR "$runs" ${nb_archive[@]+"${nb_archive[@]}"}
+run_nb 05_delay_profiles -p PRESET "$preset" -p JOBS "$jobs" -p RUNS_DIR "$runs" ${nb_archive[@]+"${nb_archive[@]}"}
 
 # publish the executed notebooks, check the claims, regenerate the README's results blocks (smoke: under $out)
 if [ -n "${DAROM_NOTEBOOKS:-}" ]; then

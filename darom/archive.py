@@ -16,6 +16,13 @@ by its folder under the run folder (``<method>/<difficulty>/s<seed>-<config hash
 machine. An archived chunk is that run's evaluation as it was played; a run retrained
 elsewhere is not played again for it (as with any cached result). An entry also keeps what
 playing it took (``compute``: wall and CPU seconds, host; :mod:`darom.compute`).
+
+A finished training run's *record* goes there too, under ``runs/`` by the same folder name
+(:func:`store_run`): its config, ``done.json``, learning curves, held-out evaluations and what
+training took (:data:`RUN_RECORD`, a few kB), never its models. The learning-curve figures read
+it where the run is not on this machine (:func:`run_record`), and :func:`darom.grid.plan` leaves
+out a training run whose record is archived and whose chunks are all there: a fresh machine then
+trains nothing to arrive at the committed tables and figures.
 """
 from __future__ import annotations
 
@@ -34,14 +41,16 @@ def identity(job: dict[str, Any], out: str | os.PathLike) -> dict[str, Any]:
     :param job: ``method``, ``difficulty``, ``profile``, ``env_config``, ``run``, ``eval_seed``, ``a``, ``b``
     :param out: the grid's run folder (a learned method's ``run`` lies under it)
     """
-    run = job.get("run")
-    if run:
-        run = Path(run).absolute()
-        base = Path(out).absolute()
-        run = run.relative_to(base).as_posix() if run.is_relative_to(base) else run.name
+    run = _run_name(job["run"], out) if job.get("run") else None
     return {"method": job["method"], "difficulty": job["difficulty"], "profile": job["profile"],
             "env_config": job["env_config"] or {}, "run": run or None, "eval_seed": int(job["eval_seed"]),
             "a": int(job["a"]), "b": int(job["b"]), "format": EVALUATION_FORMAT}
+
+
+def _run_name(run: str | os.PathLike, out: str | os.PathLike) -> str:
+    """A training run's folder relative to the run folder (``<method>/<difficulty>/s<seed>-<hash>``)."""
+    run, base = Path(run).absolute(), Path(out).absolute()
+    return run.relative_to(base).as_posix() if run.is_relative_to(base) else run.name
 
 
 def entry_path(archive: str | os.PathLike, ident: dict[str, Any]) -> Path:
@@ -104,3 +113,78 @@ def restore(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathL
         raise DamagedArtifact(src, "it does not hold the chunk it is named after", f"rm {quote(src)}")
     atomic_write_text(dst, json.dumps(saved["episodes"]))
     return True
+
+
+RUN_RECORD = ("config.json", "curves.csv", "evals.csv", "best_model.json", "compute.json", "extended_from.json",
+              "done.json")
+"""The files of a training run the archive keeps (``done.json`` last: an entry with it is complete)."""
+
+
+def run_entry(archive: str | os.PathLike, run_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
+    """The archive folder of a training run's record: ``<archive>/runs/<method>/<difficulty>/s<seed>-<hash>``."""
+    return Path(archive) / "runs" / _run_name(run_dir, out)
+
+
+def store_run(run_dir: str | os.PathLike, out: str | os.PathLike, archive: str | os.PathLike) -> Path | None:
+    """Copy a finished run's record (:data:`RUN_RECORD`) into the archive; returns the entry, or
+    ``None`` when the run has not finished. An entry already there is left as it is."""
+    from darom.training import is_done
+
+    run_dir = Path(run_dir)
+    if not is_done(run_dir):
+        return None
+    dst = run_entry(archive, run_dir, out)
+    if archived_run(dst) is None:  # missing or torn (no done.json): written again, done.json last
+        for name in RUN_RECORD:
+            if (run_dir / name).exists():
+                text = (run_dir / name).read_text()
+                if name.endswith(".json"):  # another run it names (extended_from, reused_from): by its folder
+                    value = json.loads(text)
+                    if isinstance(value, dict):
+                        text = json.dumps({k: _run_name(v, out) if _under(v, out) else v for k, v in value.items()},
+                                          indent=2)
+                atomic_write_text(dst / name, text)
+    return dst
+
+
+def _under(value: Any, out: str | os.PathLike) -> bool:
+    """Whether ``value`` is an absolute path inside the run folder ``out``."""
+    return isinstance(value, str) and os.path.isabs(value) and Path(value).is_relative_to(Path(out).absolute())
+
+
+def archived_run(entry: str | os.PathLike) -> Path | None:
+    """An archive entry of a run (:func:`run_entry`) when it is complete (its ``done.json`` and
+    ``curves.csv`` are there), else ``None``."""
+    from darom.training import is_done
+
+    entry = Path(entry)
+    return entry if (entry / "curves.csv").exists() and is_done(entry) else None
+
+
+def run_record(run_dir: str | os.PathLike, out: str | os.PathLike,
+               archive: str | os.PathLike | None = None) -> Path | None:
+    """Where a training run's record is: ``run_dir`` when it has its curves here, else its archive
+    entry when the archive holds a complete one, else ``None``."""
+    if (Path(run_dir) / "curves.csv").exists():
+        return Path(run_dir)
+    return archived_run(run_entry(archive, run_dir, out)) if archive is not None else None
+
+
+def record_or_train(method: str, difficulty: str, seed: int, timesteps: int | None = None, preset: str = "quick",
+                    out: str | os.PathLike = "runs", overrides: dict[str, Any] | None = None,
+                    archive: str | os.PathLike | None = None) -> Path:
+    """A run's folder when it finished here; else its archived record (curves and evaluations, no
+    model), saying so; else the run, trained here (:func:`darom.training.train`, resumable).
+
+    :param archive: the folder of :func:`store_run` (``None``: train what is not here)
+    """
+    from darom.training import is_done, resolve_config, run_dir_for, train
+
+    run_dir = run_dir_for(resolve_config(method, difficulty, seed, preset, timesteps, overrides=overrides), out)
+    if not is_done(run_dir) and archive is not None:
+        entry = archived_run(run_entry(archive, run_dir, out))
+        if entry is not None:
+            print(f"{run_dir} is not on this machine: its record from the archive ({entry}; curves and "
+                  f"evaluations, no model). Without an archive it is trained here.")
+            return entry
+    return train(method, difficulty, seed, timesteps, preset, out, overrides=overrides)

@@ -106,15 +106,21 @@ def evaluate_grid(kind: str, preset: str, out: str | os.PathLike = "runs", jobs:
 
 
 def load_grid_curves(kind: str, preset: str, out: str | os.PathLike = "runs",
-                     overrides: dict[str, Any] | None = None) -> dict[tuple[str, str], Any]:
-    """Learning curves (``curves.csv``) of a table's runs, first training seed."""
+                     overrides: dict[str, Any] | None = None,
+                     archive: str | os.PathLike | None = None) -> dict[tuple[str, str], Any]:
+    """Learning curves (``curves.csv``) of a table's runs, first training seed.
+
+    :param archive: where a run that is not under ``out`` has its record (:func:`darom.archive.run_record`)
+    """
+    from darom.archive import run_record
     from darom.training import load_curves, resolve_config, run_dir_for
 
     seed = get_preset(preset)["train_seeds"][0]
     curves = {}
     for method, difficulty in grid(kind):
         if get_method(method).learned:
-            d = run_dir_for(resolve_config(method, difficulty, seed, preset, overrides=overrides), out)
-            if (d / "curves.csv").exists():
+            d = run_record(run_dir_for(resolve_config(method, difficulty, seed, preset, overrides=overrides), out),
+                           out, archive)
+            if d is not None:
                 curves[(method, difficulty)] = load_curves(d)
     return curves

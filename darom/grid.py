@@ -71,6 +71,7 @@ class Plan:
     cached_trainings: list[str]
     rows: list[Row]
     skipped: list[str] = field(default_factory=list)  # training runs and rows left out (``trained_only``)
+    archived: list[str] = field(default_factory=list)  # training runs no chunk needs, their record archived
 
 
 def parse_tables(tables: str | Sequence[str]) -> list[str]:
@@ -122,10 +123,12 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
         chunks of its other seeds run (and are kept), it is not merged; the rest is evaluated
     :param archive: a folder of evaluation chunks (:mod:`darom.archive`): every chunk file of the
         run folder is copied there, and a missing one is restored from there; a seed whose chunks
-        are all there needs no training run
+        are all there needs no training run. Finished runs' records (curves, evaluations) go there
+        too, and a training run that no chunk needs and whose record is there is left out
+        (``Plan.archived``): its figures read the record
     :param methods: only these methods' training runs and rows (default: every method of the tables)
     """
-    from darom.archive import restore, store
+    from darom.archive import archived_run, restore, run_entry, store, store_run
     from darom.evaluation import cached_summary, evaluation_key
     from darom.experiments import evaluation_jobs, training_jobs
     from darom.training import equivalent_run, is_done, resolve_config, run_dir_for
@@ -143,6 +146,8 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
         by_dir[str(run_dir)] = tid
         if is_done(run_dir):
             cached.append(tid)
+            if archive is not None:
+                store_run(run_dir, out, archive)
         elif trained_only and equivalent_run(config, out) is None:
             skipped.append(tid)
         else:
@@ -181,7 +186,13 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
                 row.chunks += [Task(f"{rid} s{s} [{j['a']}:{j['b']})", "eval", j, deps, row.id) for j in jobs]
             if row.partial:
                 skipped.append(rid)
-    return Plan(trainings, cached, list(rows.values()), skipped)
+    archived = []
+    if archive is not None:  # a run whose episodes and record are all archived is not trained again
+        needed = {d for row in rows.values() for c in row.chunks for d in c.deps}
+        archived = [t.id for t in trainings
+                    if t.id not in needed and archived_run(run_entry(archive, t.job["run_dir"], out)) is not None]
+        trainings = [t for t in trainings if t.id not in archived]
+    return Plan(trainings, cached, list(rows.values()), skipped, archived)
 
 
 def read_chunk(path: str | os.PathLike) -> list[dict[str, Any]] | None:
@@ -407,7 +418,8 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
     def say(msg: str) -> None:
         print(f"[grid {time.strftime('%H:%M:%S')}] {msg}", file=log, flush=True)
 
-    say(f"{preset}: {len(p.trainings) + len(p.cached_trainings)} training runs ({len(p.cached_trainings)} cached), "
+    say(f"{preset}: {len(p.trainings) + len(p.cached_trainings) + len(p.archived)} training runs "
+        f"({len(p.cached_trainings)} cached, {len(p.archived)} archived: no chunk needs them), "
         f"{len(p.rows)} evaluations ({sum(r.cached for r in p.rows)} cached, "
         f"{sum(len(r.chunks) for r in p.rows)} chunks to run); backend {backend}; run folder {Path(out).absolute()}")
     if p.skipped:
@@ -466,6 +478,12 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
     finally:
         if runner is not None:
             runner.close()
+    if archive is not None:  # the records of the runs trained here (or elsewhere, meanwhile) join the archive
+        from darom.archive import store_run
+
+        for t in p.trainings:
+            if state[t.id] in ("done", "cached"):
+                store_run(t.job["run_dir"], out, archive)
     return _result(preset, tables, backend, out, p, state, row_state, errors, start)
 
 
@@ -519,11 +537,12 @@ def _result(preset: str, tables: Any, backend: str, out: Any, p: Plan, state: di
 
     train_ids = [t.id for t in p.trainings] + p.cached_trainings
     training = {k: sum(state[t] == k for t in train_ids) for k in ("done", "cached", "failed")}
+    training["archived"] = len(p.archived)
     evaluation = {k: sum(v == k for v in row_state.values()) for k in ("done", "cached", "failed", "partial")}
     failed = {tid: errors[tid] for tid in train_ids if state[tid] == "failed"}
     failed.update({rid: errors[rid] for rid, v in row_state.items() if v == "failed"})
     result = {"preset": preset, "tables": parse_tables(tables), "backend": backend,
-              "training": {"total": len(train_ids), **training}, "evaluation": {"total": len(row_state), **evaluation},
+              "training": {"total": len(train_ids) + len(p.archived), **training}, "evaluation": {"total": len(row_state), **evaluation},
               **{k: training[k] + evaluation[k] for k in ("done", "cached", "failed")},
               "failed_runs": failed, "skipped": p.skipped, "runs_dir": str(Path(out).absolute()),
               "summaries": [str(r.out.absolute() / "summary.json") for r in p.rows
@@ -568,7 +587,8 @@ def add_grid_arguments(p: Any) -> None:
                    help="train nothing: evaluate only the rows whose training runs are finished")
     p.add_argument("--methods", default=None, help="comma-separated: only these methods' runs and rows")
     p.add_argument("--archive", default=None, metavar="DIR",
-                   help="folder of evaluation chunks kept across machines (e.g. committed): taken from, added to")
+                   help="folder of evaluation chunks and run records kept across machines (e.g. committed): "
+                        "taken from, added to")
     p.add_argument("--json", action="store_true", help="print the counts as one JSON line (last line)")
 
 

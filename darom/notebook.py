@@ -29,7 +29,8 @@ class ParameterError(ValueError):
 def validate(params: Mapping[str, Any], types: Mapping[str, type | tuple[type, ...]],
              choices: Mapping[str, Sequence[Any]] | None = None,
              positive: Sequence[str] = (), nonnegative: Sequence[str] = (), dirs: Sequence[str] = (),
-             namespace: Mapping[str, Any] | None = None, files: Sequence[str] = ()) -> dict[str, Any]:
+             namespace: Mapping[str, Any] | None = None, files: Sequence[str] = (),
+             optional_dirs: Sequence[str] = ()) -> dict[str, Any]:
     """Check notebook parameters; raise :class:`ParameterError` on the first bad one.
 
     :param params: name -> value (e.g. ``dict(PRESET=PRESET, JOBS=JOBS)``)
@@ -39,6 +40,7 @@ def validate(params: Mapping[str, Any], types: Mapping[str, type | tuple[type, .
     :param nonnegative: names that must be >= 0 (numbers)
     :param dirs: names of output folders: each must be, or be creatable as, a writable folder
     :param files: names of input files: each must be an existing file
+    :param optional_dirs: like ``dirs``, where ``""`` means none (e.g. ``ARCHIVE_DIR``)
     :param namespace: the notebook's ``globals()``: an UPPER_CASE name assigned in the cells run so
         far (the parameters cell and papermill's injected one) that is not in ``types`` is an unknown
         parameter (a misspelt ``-p`` that papermill would only warn about)
@@ -67,7 +69,7 @@ def validate(params: Mapping[str, Any], types: Mapping[str, type | tuple[type, .
     for name in nonnegative:
         if not params[name] >= 0:
             raise ParameterError(f"parameter {name} must be >= 0, got {params[name]!r}")
-    for name in dirs:
+    for name in [*dirs, *(n for n in optional_dirs if params[n] != "")]:
         try:
             check_output_dir(params[name], f"parameter {name}")
         except ValueError as exc:

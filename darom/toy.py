@@ -114,7 +114,8 @@ def _train_and_cache(cfg: dict, stem: Path) -> None:
 
 def run_toy_experiment(out: str | os.PathLike, timesteps: int, seeds: Sequence[int] = (0, 1, 2),
                        views: Sequence[str] = TOY_VIEWS, max_delay: int = TOY_MAX_DELAY,
-                       profile: str = TOY_PROFILE, eval_episodes: int = 10, jobs: int = 1) -> pd.DataFrame:
+                       profile: str = TOY_PROFILE, eval_episodes: int = 10, jobs: int = 1,
+                       archive: str | os.PathLike | None = None) -> pd.DataFrame:
     """Every (view, seed) run of the toy task, each cached in ``out`` (resumable).
 
     :param out: cache directory; one ``<view>_s<seed>_<hash>.csv`` (+ ``.json``) per run
@@ -126,6 +127,8 @@ def run_toy_experiment(out: str | os.PathLike, timesteps: int, seeds: Sequence[i
     :param eval_episodes: deterministic evaluation episodes per run
     :param jobs: runs trained at a time (worker processes when > 1; each run is seeded on its own,
         so the results do not depend on it)
+    :param archive: a folder kept across machines (:mod:`darom.archive`, e.g. committed): a run
+        missing from ``out`` is copied from ``<archive>/toy/``, and every run of ``out`` goes there
     :return: long DataFrame (view, seed, env_steps, episode_return, eval_return)
     """
     out = Path(out)
@@ -135,8 +138,18 @@ def run_toy_experiment(out: str | os.PathLike, timesteps: int, seeds: Sequence[i
             cfg = {"view": view, "seed": int(seed), "timesteps": int(timesteps), "max_delay": int(max_delay),
                    "profile": profile, "eval_episodes": int(eval_episodes)}
             runs.append((cfg, out / f"{view}_s{seed}_{config_hash(cfg)}"))
-    missing = [(cfg, stem) for cfg, stem in runs
-               if not (stem.with_suffix(".csv").exists() and stem.with_suffix(".json").exists())]
+    def have(stem: Path) -> bool:
+        return stem.with_suffix(".csv").exists() and stem.with_suffix(".json").exists()
+
+    def copy(src: Path, dst: Path) -> None:  # the curve first, the summary (which marks it done) last
+        for suffix in (".csv", ".json"):
+            atomic_write_text(dst.with_suffix(suffix), src.with_suffix(suffix).read_text())
+
+    shelf = Path(archive) / "toy" if archive is not None else None
+    for _, stem in runs:
+        if shelf is not None and not have(stem) and have(shelf / stem.name):
+            copy(shelf / stem.name, stem)
+    missing = [(cfg, stem) for cfg, stem in runs if not have(stem)]
     if jobs > 1 and len(missing) > 1:
         from darom.workers import worker_pool
 
@@ -146,6 +159,9 @@ def run_toy_experiment(out: str | os.PathLike, timesteps: int, seeds: Sequence[i
     else:
         for cfg, stem in missing:
             _train_and_cache(cfg, stem)
+    for _, stem in runs:
+        if shelf is not None and not have(shelf / stem.name):
+            copy(stem, shelf / stem.name)
     frames = []
     for cfg, stem in runs:
         curve = pd.read_csv(stem.with_suffix(".csv"))

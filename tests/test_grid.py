@@ -60,7 +60,7 @@ def local_grid(tmp_path_factory):
 
 def test_local_grid_trains_then_evaluates_and_reports_counts(local_grid):
     out, result, log = local_grid
-    assert result["training"] == {"total": 2, "done": 2, "cached": 0, "failed": 0}
+    assert result["training"] == {"total": 2, "done": 2, "cached": 0, "failed": 0, "archived": 0}
     assert result["evaluation"] == {"total": 5, "done": 5, "cached": 0, "failed": 0, "partial": 0}
     table = _table(result)
     assert list(table["delay_profile"]) == ["uniform", "bimodal", "bursty", "triangular", "exponential"]
@@ -142,7 +142,7 @@ def test_a_failed_run_is_counted_and_named_and_the_grid_goes_on(local_grid):
     (ckpt / "model.zip").write_text("not a model")  # resuming from it fails
     result = run_grid("profiles", "smoke", [0, 2], out=out, overrides=CUT, jobs=2,
                       profiles={"delay_profiles": ["uniform"]})
-    assert result["training"] == {"total": 2, "done": 0, "cached": 1, "failed": 1}
+    assert result["training"] == {"total": 2, "done": 0, "cached": 1, "failed": 1, "archived": 0}
     assert result["evaluation"] == {"total": 1, "done": 0, "cached": 0, "failed": 1, "partial": 0}
     assert set(result["failed_runs"]) == {"train darom-gru/hard/s2", "eval darom-gru/hard/uniform"}
     assert result["failed_runs"]["train darom-gru/hard/s2"]  # the error, in words
@@ -224,10 +224,27 @@ def test_an_archive_brings_a_grids_rows_to_a_machine_that_lacks_its_runs(local_g
     assert darom_main(["compute", "--runs", str(out), "--archive", str(archive), "--eval-out",
                        str(tmp_path / "eval.csv"), "--json"]) == 0
     assert len(pd.read_csv(tmp_path / "eval.csv")) == 2
+    # the finished runs' records went there too: curves and evaluations, never a model
+    records = sorted(archive.glob("runs/darom-gru/hard/s*-*"))
+    assert [r.name.split("-")[0] for r in records] == ["s0", "s1"]
+    assert {p.name for p in records[0].iterdir()} >= {"config.json", "done.json", "curves.csv"}
+    assert not list(archive.rglob("*.zip"))
     fresh = tmp_path / "fresh"  # another machine: no training run at all, a run folder at another path
-    result = run_grid("profiles", "smoke", [0, 1], out=fresh, overrides=CUT, jobs=1, trained_only=True,
-                      profiles=profiles, archive=archive)
-    assert result["training"]["done"] == 0 and not list(fresh.glob("*/*/s*/config.json"))
+    result = run_grid("profiles", "smoke", [0, 1], out=fresh, overrides=CUT, jobs=1,
+                      profiles=profiles, archive=archive)  # not trained_only: no chunk needs a run, none trains
+    assert result["training"] == {"total": 2, "done": 0, "cached": 0, "failed": 0, "archived": 2}
+    assert not list(fresh.glob("*/*/s*/config.json"))
+    # the learning curves and notebook 02's run come from the archive on that machine
+    from darom.archive import record_or_train
+    from darom.experiments import load_grid_curves
+    from darom.training import load_curves
+
+    (run0,) = out.glob("darom-gru/hard/s0-*")
+    curves = load_grid_curves("delay_profiles", "smoke", fresh, CUT, archive=archive)
+    pd.testing.assert_frame_equal(curves[("darom-gru", "hard")], load_curves(run0))
+    assert load_grid_curves("delay_profiles", "smoke", fresh, CUT) == {}  # without the archive: none
+    assert record_or_train("darom-gru", "hard", 0, None, "smoke", fresh, CUT, archive) == records[0]
+    assert not list(fresh.glob("*/*/s*/config.json"))
     assert result["evaluation"] == {"total": 2, "done": 2, "cached": 0, "failed": 0, "partial": 0}
     before = _table(first).set_index("delay_profile").loc[["uniform", "triangular"]].reset_index()
     pd.testing.assert_frame_equal(_table(result)[before.columns], before)  # the same rows, from the archive
@@ -236,6 +253,9 @@ def test_an_archive_brings_a_grids_rows_to_a_machine_that_lacks_its_runs(local_g
     for f in archive.glob("*_s1_*.json"):
         f.unlink()
     other = tmp_path / "other"
+    needs = plan("profiles", "smoke", [0, 1], other, CUT, profiles=profiles, archive=archive)
+    assert [t.id for t in needs.trainings] == ["train darom-gru/hard/s1"]  # its chunks are gone: it trains
+    assert needs.archived == ["train darom-gru/hard/s0"]
     part = run_grid("profiles", "smoke", [0, 1], out=other, overrides=CUT, jobs=1, trained_only=True,
                     profiles=profiles, archive=archive)
     assert part["evaluation"]["partial"] == 2 and part["summaries"] == []

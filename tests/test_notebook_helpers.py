@@ -26,3 +26,11 @@ def test_validate_rejects_bad_parameters(params, match):
 def test_save_numbers_writes_json(tmp_path):
     path = save_numbers(tmp_path / "n.json", {"a": 1.5})
     assert json.loads(path.read_text()) == {"a": 1.5}
+
+
+def test_an_optional_folder_may_be_empty_but_not_uncreatable(tmp_path):
+    types = dict(ARCHIVE_DIR=str)
+    assert validate(dict(ARCHIVE_DIR=""), types, optional_dirs=["ARCHIVE_DIR"]) == {"ARCHIVE_DIR": ""}
+    assert validate(dict(ARCHIVE_DIR=str(tmp_path / "a")), types, optional_dirs=["ARCHIVE_DIR"])
+    with pytest.raises(ParameterError, match="parameter ARCHIVE_DIR"):
+        validate(dict(ARCHIVE_DIR="/dev/null/archive"), types, optional_dirs=["ARCHIVE_DIR"])

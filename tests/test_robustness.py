@@ -363,13 +363,17 @@ def test_run_all_killed_between_notebooks_skips_the_finished_ones(tmp_path):
 
 
 def _recording_venv(folder: Path, real: Path) -> Path:
-    """A venv whose python records ``-m darom grid`` calls (and prints the grid's JSON line); anything
-    else goes to the real interpreter."""
+    """A venv whose python records ``-m darom grid`` calls (and prints the grid's JSON line) and
+    ``-m papermill`` calls (and writes an empty executed notebook); anything else goes to the real
+    interpreter."""
     (folder / "bin").mkdir(parents=True)
     py = folder / "bin" / "python"
     py.write_text(f"""#!/usr/bin/env bash
 if [ "$1" = -m ] && [ "$2" = darom ] && [ "$3" = grid ]; then
   echo "$@" >> "{folder}/grid_args.txt"; echo '{{"failed": 0, "failed_runs": []}}'; exit 0
+fi
+if [ "$1" = -m ] && [ "$2" = papermill ]; then
+  echo "$@" >> "{folder}/papermill_args.txt"; touch "$4"; exit 0
 fi
 exec "{real}" "$@"
 """)
@@ -380,23 +384,28 @@ exec "{real}" "$@"
 @pytest.mark.parametrize("preset,extra,archived", [("quick", [], True), ("laptop", [], True),
                                                    ("laptop", ["--no-archive"], False), ("smoke", [], False)])
 def test_run_all_grid_uses_the_committed_archive(tmp_path, preset, extra, archived):
-    """run_all.sh hands the grid figures/<preset>-episodes (a fresh machine gets the committed rows),
-    except for smoke and with --no-archive."""
+    """run_all.sh hands the grid and the notebooks figures/<preset>-episodes (a fresh machine gets the
+    committed rows, curves and toy runs), except for smoke and with --no-archive."""
     venv = Path(sys.prefix)
     if not (venv / ".darom-stamp").exists():
         pytest.skip("run_all.sh needs the bootstrapped venv")
     fake = _recording_venv(tmp_path / "venv", Path(sys.executable))
     env = {**os.environ, "DAROM_VENV": str(fake), "DAROM_OUTPUTS": str(tmp_path / "outputs"),
-           "DAROM_RUNS": str(tmp_path / "runs"), "DAROM_NOTEBOOKS": "grid"}
+           "DAROM_RUNS": str(tmp_path / "runs"),
+           "DAROM_NOTEBOOKS": "grid 00_formulation 02_training 03_main_results 04_ablations 05_delay_profiles"}
     proc = subprocess.run(["bash", str(ROOT / "run_all.sh"), "--preset", preset, "--jobs", "1", *extra],
                           env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     args = (fake / "grid_args.txt").read_text().split()
     assert args[args.index("--preset") + 1] == preset and args[args.index("--out") + 1] == str(tmp_path / "runs")
+    calls = [line.split() for line in (fake / "papermill_args.txt").read_text().splitlines()]
+    assert [Path(c[2]).stem for c in calls] == ["00_formulation", "03_main_results", "02_training", "04_ablations",
+                                               "05_delay_profiles"]
     if archived:
         assert args[args.index("--archive") + 1] == str(ROOT / "figures" / f"{preset}-episodes")
+        assert all(c[c.index("ARCHIVE_DIR") + 1] == str(ROOT / "figures" / f"{preset}-episodes") for c in calls)
     else:
-        assert "--archive" not in args
+        assert "--archive" not in args and not any("ARCHIVE_DIR" in c for c in calls)
 
 
 def test_run_all_rejects_an_unknown_option():

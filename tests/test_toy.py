@@ -22,3 +22,21 @@ def test_parallel_toy_runs_equal_sequential_ones_and_are_cached(tmp_path):
     again = run_toy_experiment(tmp_path / "b", 300, seeds=(0, 1), eval_episodes=1, jobs=2)
     pd.testing.assert_frame_equal(again, parallel)
     assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "b").iterdir()} == stamps  # nothing retrained
+
+
+def test_an_archive_gives_a_fresh_machine_the_toy_runs_without_training(tmp_path, monkeypatch):
+    import darom.toy as toy
+
+    archive = tmp_path / "archive"
+    first = run_toy_experiment(tmp_path / "a", 300, seeds=(0,), eval_episodes=1, archive=archive)
+    assert sorted(p.name for p in (archive / "toy").iterdir()) == sorted(p.name for p in (tmp_path / "a").iterdir())
+
+    def no_training(*_args):
+        raise AssertionError("a toy run in the archive was trained again")
+    monkeypatch.setattr(toy, "_train_and_cache", no_training)
+    fresh = run_toy_experiment(tmp_path / "fresh", 300, seeds=(0,), eval_episodes=1, archive=archive)
+    pd.testing.assert_frame_equal(fresh, first)
+    # a run the archive lacks is still trained (another budget: another name)
+    monkeypatch.undo()
+    other = run_toy_experiment(tmp_path / "fresh", 200, seeds=(0,), eval_episodes=1, archive=archive)
+    assert other["env_steps"].max() <= 200 and len(list((archive / "toy").iterdir())) == 8
