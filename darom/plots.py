@@ -21,13 +21,15 @@ sns.set_theme(style="whitegrid", context="paper")
 
 
 def save_figure(fig: plt.Figure, paths: Iterable[str | os.PathLike]) -> list[Path]:
-    """Save ``fig`` atomically to each path (format from the suffix) and close it."""
+    """Save ``fig`` atomically to each path (format from the suffix) and close it. A PDF carries no
+    creation date, so the same figure is the same file byte for byte (as a PNG is)."""
     out = []
     for p in paths:
         p = Path(p)
         fmt = p.suffix.lstrip(".") or "png"
-        out.append(atomic_write(p, lambda tmp, fmt=fmt: fig.savefig(tmp, format=fmt, dpi=150,
-                                                                      bbox_inches="tight")))
+        meta = {"CreationDate": None} if fmt == "pdf" else None
+        out.append(atomic_write(p, lambda tmp, fmt=fmt, meta=meta: fig.savefig(tmp, format=fmt, dpi=150,
+                                                                                bbox_inches="tight", metadata=meta)))
     plt.close(fig)
     return out
 

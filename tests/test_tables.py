@@ -108,3 +108,20 @@ def test_every_table_says_its_road():
     assert road_of(pd.DataFrame({"x": [1]})) == "steady"
     assert "not the paper's" in road_line(pd.DataFrame({"road": ["steady"]}))
     assert road_line(pd.DataFrame({"road": ["paper"]})).startswith("**Road:** the paper's")
+
+
+def test_the_same_figure_is_the_same_pdf_byte_for_byte(tmp_path):
+    import time
+
+    import matplotlib.pyplot as plt
+
+    from darom.plots import save_figure
+
+    files = []
+    for name in ("a.pdf", "b.pdf"):
+        fig, ax = plt.subplots()
+        ax.plot([0, 1], [1, 0])
+        ax.set(xlabel="env steps", ylabel="success rate (%)")
+        files += save_figure(fig, [tmp_path / name])
+        time.sleep(1.1)  # a creation date in seconds would differ
+    assert files[0].read_bytes() == files[1].read_bytes()
