@@ -19,7 +19,7 @@
 # docs/tutorials/, the claims are checked (figures/table_claims.md) and the
 # README's results blocks regenerated. The grid takes evaluation chunks and finished runs' records
 # (curves, evaluations; no models) from, and adds them to, the committed archive figures/<preset>-episodes/
-# (darom.archive: named by the episodes and the training run's config hash), and the notebooks read
+# (darom.experiments.archive: named by the episodes and the training run's config hash), and the notebooks read
 # it (ARCHIVE_DIR), so a fresh machine trains nothing to arrive at the committed tables and figures;
 # --no-archive plays and trains everything here. Environment: DAROM_RUNS, DAROM_OUTPUTS
 # (instead of runs/ and outputs/), DAROM_NOTEBOOKS (run only these, space-separated).

@@ -3,7 +3,7 @@
 Importing the package registers the Gymnasium environment
 ``darom/OnRampMerge-v0`` and needs no SUMO: the delay layer (:mod:`darom.delay`),
 the encoders, the MPC and the safety controller are pure numpy/torch. The
-environment (:mod:`darom.env`, ``gym.make``) checks that SUMO (pip
+environment (:mod:`darom.scenario.env`, ``gym.make``) checks that SUMO (pip
 ``eclipse-sumo`` + ``libsumo``) is usable and fails fast with
 :class:`SumoNotFoundError` and an install hint otherwise. Heavy parts (torch,
 SB3) load lazily: ``darom.train`` and ``darom.evaluate`` import them on first use.
@@ -20,9 +20,14 @@ import gymnasium as _gym  # noqa: E402
 
 ENV_ID = "darom/OnRampMerge-v0"
 if ENV_ID not in _gym.registry:
-    _gym.register(id=ENV_ID, entry_point="darom.env:OnRampMergeEnv")
+    _gym.register(id=ENV_ID, entry_point="darom.scenario.env:OnRampMergeEnv")
 
-_LAZY = {"train": ("darom.training", "train"), "evaluate": ("darom.evaluation", "evaluate")}
+from darom import _moved  # noqa: E402
+
+_moved.install()  # the old flat module names (models saved before the move pickle them)
+
+_LAZY = {"train": ("darom.experiments.training", "train"), "evaluate": ("darom.experiments.evaluation", "evaluate"),
+         "make_env": ("darom.agents.stack", "make_env")}
 
 
 def __getattr__(name: str) -> Any:
@@ -34,4 +39,4 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module 'darom' has no attribute {name!r}")
 
 
-__all__ = ["ENV_ID", "SumoNotFoundError", "train", "evaluate", "__version__"]
+__all__ = ["ENV_ID", "SumoNotFoundError", "make_env", "train", "evaluate", "__version__"]

@@ -1,7 +1,7 @@
 """Checks of user input that raise one clear ``ValueError`` naming the value and what is allowed.
 
 Every command validates its whole resolved input with these before it writes
-anything (see :func:`darom.presets.check_run_config`,
+anything (see :func:`darom.experiments.presets.check_run_config`,
 :func:`darom.scenario.config.merge_config`), so a bad value never leaves a
 half-made run directory behind.
 """

@@ -58,7 +58,7 @@ html_theme_options = {
 
 
 # Links from a page to a committed file outside the site (``../figures/table_main_results.md``,
-# ``../darom/env.py``) or to a folder: on GitHub they open the file; in the site a file becomes a
+# ``../darom/scenario/env.py``) or to a folder: on GitHub they open the file; in the site a file becomes a
 # download link (Sphinx copies it) and a folder its path in code. A link to a missing path stays as
 # it is, so MyST reports it and ``-W`` fails the build.
 _LINK = re.compile(r"(?<!!)\[([^\]\n]+)\]\(([^)\s#]+)\)")

@@ -7,7 +7,7 @@ in-training evaluations on fixed held-out episodes under the paper's rules (the 
 sees ``train_env``). With the default ``--steps`` (laptop's Hard budget, 20,000) and ``--eval-freq``,
 the study's paper-variant runs are the very runs ``./run_all.sh --preset laptop`` trains for Hard,
 and runs made earlier under the ``quick`` name with the same settings count as theirs
-(:func:`darom.training.equivalent_run`).
+(:func:`darom.experiments.training.equivalent_run`).
 Runs are ordinary cached training runs (under ``--out``, default ``runs/``): a rerun skips the
 finished ones and resumes an interrupted one from its checkpoint, so the study can grow
 across sittings (more seeds, more steps). It writes, small enough to commit:
@@ -65,7 +65,7 @@ def _overrides(variant: str, steps: int, eval_freq: int, road: str = "paper") ->
 
 
 def _train(job: dict[str, Any]) -> str:
-    from darom.training import train
+    from darom.experiments.training import train
 
     return str(train(job["method"], "hard", job["seed"], preset=PRESET, out=job["out"],
                      overrides=_overrides(job["variant"], job["steps"], job["eval_freq"], job["road"]), progress_bar=False,
@@ -77,7 +77,7 @@ def _run_to_collect(config: dict[str, Any], out: str) -> Path:
     name and a budget of at least its own (an extended run carries the evaluations of the run it
     grew from), the one evaluated at the most env steps, a finished one first at a tie; the
     config's own folder when none has evaluations."""
-    from darom.training import is_done, load_evals, related_runs, run_dir_for
+    from darom.experiments.runs import is_done, load_evals, related_runs, run_dir_for
 
     runs = []
     for d, theirs in related_runs(config, out, ("preset", "timesteps")):
@@ -93,7 +93,7 @@ def _label(job: dict[str, Any]) -> str:
 
 def collect(runs: dict[tuple[str, str, int], Path], bin_steps: int) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(evaluation rows, binned training-episode rows) of the study's runs, keyed (method, variant, seed)."""
-    from darom.training import load_evals
+    from darom.experiments.runs import load_evals
 
     evals, train = [], []
     for (method, variant, seed), run in sorted(runs.items()):
@@ -103,7 +103,7 @@ def collect(runs: dict[tuple[str, str, int], Path], bin_steps: int) -> tuple[pd.
             evals.append(run_evals.assign(**tags))
         curves = run / "curves.csv"
         if not curves.exists():  # a run still training (or interrupted): its newest checkpoint's curves
-            from darom._sac import latest_checkpoint
+            from darom.experiments.sac_run import latest_checkpoint
 
             ckpt = latest_checkpoint(run)
             curves = ckpt / "curves.csv" if ckpt is not None else curves
@@ -177,7 +177,7 @@ def seeds_markdown(evals: pd.DataFrame, variant: str = "paper") -> str:
     """Held-out success and collision % per method and thousand env steps, one number per training
     seed ("s0 / s1 / s2", "–" where a seed has not been evaluated that far): the block of
     ``docs/learning_curves.md`` between :data:`SEEDS_BLOCK`'s markers."""
-    from darom.methods import get_method
+    from darom.agents.methods import get_method
 
     ev = evals[evals["variant"] == variant] if len(evals) else evals
     if not len(ev):
@@ -213,8 +213,8 @@ def write_seeds_block(page: Path, evals: pd.DataFrame) -> bool:
 
 def figure(evals: pd.DataFrame, path: Path, road: str) -> None:
     """Held-out success per seed and mean collisions against env steps: one small panel per (method, variant)."""
-    from darom.methods import get_method
-    from darom.plots import fig_heldout_per_method
+    from darom.agents.methods import get_method
+    from darom.results.plots import fig_heldout_per_method
 
     def label(method: str, variant: str) -> str:
         m = get_method(method)
@@ -230,14 +230,14 @@ def figure(evals: pd.DataFrame, path: Path, road: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from darom.presets import PRESETS
+    from darom.experiments.presets import PRESETS
 
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--steps", type=int, default=PRESETS[PRESET]["timesteps"]["hard"],
                    help="env steps per run (default: laptop's Hard budget)")
     p.add_argument("--eval-freq", type=int, default=5_000, help="env steps between held-out evaluations")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--methods", nargs="+", default=list(METHODS), help="learned methods (darom.methods)")
+    p.add_argument("--methods", nargs="+", default=list(METHODS), help="learned methods (darom.agents.methods)")
     p.add_argument("--variants", nargs="+", default=["paper"], choices=list(VARIANTS))
     p.add_argument("--road", default="paper", choices=["paper", "steady"],
                    help="the road the runs drive (darom.scenario.config.ROADS; steady: beyond the paper)")
@@ -254,12 +254,12 @@ def main(argv: list[str] | None = None) -> int:
                    help="keep the existing figures' rows of the seeds with no run here (a fresh machine)")
     p.add_argument("--extend", action="store_true",
                    help="grow runs in steps: a new run starts from the final checkpoint of the same run with a "
-                        "smaller --steps (darom.training.shorter_run); such a run equals a resumed one")
+                        "smaller --steps (darom.experiments.training.shorter_run); such a run equals a resumed one")
     args = p.parse_args(argv)
     if args.steps <= 0 or args.eval_freq <= 0 or args.jobs <= 0 or min(args.seeds) < 0:
         print("error: --steps, --eval-freq and --jobs must be positive and seeds >= 0", file=sys.stderr)
         return 2
-    from darom.methods import get_method
+    from darom.agents.methods import get_method
 
     for m in args.methods:
         try:
@@ -268,7 +268,7 @@ def main(argv: list[str] | None = None) -> int:
         except (KeyError, ValueError) as exc:
             print(f"error: --methods {m}: {exc}", file=sys.stderr)
             return 2
-    from darom.training import resolve_config
+    from darom.experiments.runs import resolve_config
     from darom.utils import atomic_write
 
     jobs = [{"method": m, "variant": v, "seed": s, "steps": args.steps, "eval_freq": args.eval_freq,

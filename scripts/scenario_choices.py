@@ -3,7 +3,7 @@
 For each variant (the default scenario, the paper's road, then one choice flipped at a time) and
 difficulty, plays the MPC with the uniform delay (Ω_max = 20 steps), the MPC with ``max_delay=0``,
 the MPC with a reference speed of 20 m/s (near the paper's MPC's 19.2 m/s) and
-:class:`darom.policies.GapMergePolicy` on the undelayed env, all on the same held-out episode
+:class:`darom.agents.policies.GapMergePolicy` on the undelayed env, all on the same held-out episode
 seeds (evaluation seed 21). Every row is cached under ``outputs/scenario_choices/`` (a rerun
 resumes); the table ``figures/scenario_choices.csv`` keeps its earlier rows that are not
 measured again (with their ``road``).
@@ -23,7 +23,7 @@ from typing import Any
 
 import pandas as pd
 
-from darom.evaluation import episode_seed, evaluate, play_episode
+from darom.experiments.evaluation import episode_seed, evaluate, play_episode
 from darom.scenario.config import heldout_config, merge_config
 from darom.utils import atomic_write_json, atomic_write_text
 
@@ -48,9 +48,9 @@ def _play(job: dict[str, Any]) -> list[dict[str, Any]]:
     import gymnasium as gym
 
     import darom
-    from darom.agents import make_env
-    from darom.mpc import MPCController
-    from darom.policies import GapMergePolicy
+    from darom.agents.stack import make_env
+    from darom.agents.mpc import MPCController
+    from darom.agents.policies import GapMergePolicy
 
     if job["policy"] == "scripted":
         env, policy = gym.make(darom.ENV_ID, difficulty=job["difficulty"], config=job["config"]), GapMergePolicy()

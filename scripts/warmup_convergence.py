@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from darom.plots import fig_warmup_convergence
+from darom.results.plots import fig_warmup_convergence
 from darom.scenario.config import default_config
 from darom.scenario.warmup import convergence_table, converged_time, lane_means
 from darom.utils import atomic_write_text

@@ -3,9 +3,9 @@
 import pandas as pd
 import pytest
 
-from darom import claims
-from darom.claims import INCONCLUSIVE, NOT_REPRODUCED, REPRODUCED
-from darom.methods import get_method
+from darom.results import claims
+from darom.results.claims import INCONCLUSIVE, NOT_REPRODUCED, REPRODUCED
+from darom.agents.methods import get_method
 
 IND = "independent training seeds"
 

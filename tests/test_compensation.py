@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 import darom.delay.compensation as compensation
-import darom.mpc
-import darom.safety
+import darom.agents.mpc
+import darom.agents.safety
 import darom.scenario.observation
 from darom import spec
 from darom.delay.compensation import compensate_delay
-from darom.mpc import MPCConfig, perceive
-from darom.safety import SafetyConfig, estimate_neighbours
+from darom.agents.mpc import MPCConfig, perceive
+from darom.agents.safety import SafetyConfig, estimate_neighbours
 from darom.scenario.observation import linear_predictor
 
 LANE = spec.LANE_WIDTH
@@ -85,9 +85,9 @@ def _spy(monkeypatch, module) -> list[dict]:
 def test_the_three_callers_use_the_one_function(monkeypatch) -> None:
     past = np.array([300.0, 0.0, 20.0])
     o = make_obs([318.5, LANE, 17.0], [[22.0, LANE, -12.0], [-15.0, 0.0, 0.0]])
-    for module in (darom.scenario.observation, darom.safety, darom.mpc):
+    for module in (darom.scenario.observation, darom.agents.safety, darom.agents.mpc):
         assert module.compensate_delay is compensation.compensate_delay
-    calls = {m.__name__: _spy(monkeypatch, m) for m in (darom.scenario.observation, darom.safety, darom.mpc)}
+    calls = {m.__name__: _spy(monkeypatch, m) for m in (darom.scenario.observation, darom.agents.safety, darom.agents.mpc)}
 
     expected_paper, expected_ego = compensate_delay(o, 10), compensate_delay(o, 10, ego_past=past)
     np.testing.assert_array_equal(linear_predictor(o, 10), expected_paper)
@@ -101,7 +101,7 @@ def test_the_three_callers_use_the_one_function(monkeypatch) -> None:
     assert scene.rel_lane.tolist() == [0, -1]
 
     assert [c["ego_past"] for c in calls["darom.scenario.observation"]] == [None]  # the view: paper rule
-    for name in ("darom.safety", "darom.mpc"):
+    for name in ("darom.agents.safety", "darom.agents.mpc"):
         assert len(calls[name]) == 1 and calls[name][0]["omega"] == 10
         np.testing.assert_array_equal(calls[name][0]["ego_past"], past)
 
@@ -109,7 +109,7 @@ def test_the_three_callers_use_the_one_function(monkeypatch) -> None:
 def test_paper_rule_options_skip_the_ego_history(monkeypatch) -> None:
     past = np.array([300.0, 0.0, 20.0])
     o = make_obs([318.5, LANE, 17.0], [[22.0, LANE, -12.0]])
-    safety_calls, mpc_calls = _spy(monkeypatch, darom.safety), _spy(monkeypatch, darom.mpc)
+    safety_calls, mpc_calls = _spy(monkeypatch, darom.agents.safety), _spy(monkeypatch, darom.agents.mpc)
     estimate_neighbours(o.astype(np.float64), 10, SafetyConfig(ego_motion=False), ego_past=past)
     perceive(o, 10, MPCConfig(ego_motion=False), ego_past=past)
     assert safety_calls[0]["ego_past"] is None and mpc_calls[0]["ego_past"] is None

@@ -329,7 +329,7 @@ def test_bad_spaces_and_order() -> None:
 # ------------------------------------------------------------------- the merge env
 @pytest.mark.sumo
 def test_merge_env_full_view_episode() -> None:
-    menv = pytest.importorskip("darom.env", reason="darom/env.py (merge env) not written yet")
+    menv = pytest.importorskip("darom.scenario.env", reason="darom/scenario/env.py (merge env) not written yet")
     inner = RecordObs(menv.OnRampMergeEnv())
     env = RandomDelayWrapper(inner, profile="uniform", max_delay=20, view="full")
     x, _ = env.reset(seed=0)

@@ -62,4 +62,4 @@ def test_the_pages_the_readme_links_are_in_the_site(site):
     for doc in sorted(set(re.findall(r"\]\(docs/([\w/]+)\.md\)", readme))):
         assert (site / f"{doc}.html").exists(), f"README links docs/{doc}.md, which is not in the site"
     assert (site / "api.html").exists() and (site / "_api" / "darom.html").exists()
-    assert "darom.env.OnRampMergeEnv" in (site / "_api" / "darom.html").read_text()
+    assert "darom.scenario.env.OnRampMergeEnv" in (site / "_api" / "darom.scenario.html").read_text()

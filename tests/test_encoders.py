@@ -1,4 +1,4 @@
-"""Delay-Aware Encoders (darom.encoders): shapes per view, gradients, GRU order,
+"""Delay-Aware Encoders (darom.agents.encoders): shapes per view, gradients, GRU order,
 Transformer masking, SB3 SAC training and save/load, bad input."""
 from __future__ import annotations
 
@@ -15,9 +15,9 @@ from torch import nn
 from darom import spec
 from darom.delay import RandomDelayWrapper
 from darom.delay.layout import VIEWS, AugmentedLayout
-from darom.encoders import (ENCODERS, GRUEncoder, MLPEncoder, TransformerEncoder,
+from darom.agents.encoders import (ENCODERS, GRUEncoder, MLPEncoder, TransformerEncoder,
                             policy_kwargs_for)
-from darom.fast_sac import TRAINERS, sac_class
+from darom.agents.fast_sac import TRAINERS, sac_class
 from fakes import FakeMergeEnv
 
 K = 20
@@ -196,7 +196,7 @@ def test_fused_gru_forward_is_bit_identical_and_its_backward_is_autograds() -> N
 
 
 def test_gru_packed_gradcheck_and_bad_rows() -> None:
-    from darom.fused_gru import gru_packed
+    from darom.agents.fused_gru import gru_packed
 
     th.manual_seed(5)
     n_rows = (1, 1, 3, 3, 6)  # rows join at steps 2 and 4
@@ -291,7 +291,7 @@ def test_sac_trains_saves_and_loads(encoder: str, trainer: str, tmp_path) -> Non
 @pytest.mark.parametrize("view", VIEWS)
 def test_ablation_views_build_with_their_encoder(view: str) -> None:
     env = delayed_env(view)
-    encoder = "gru"  # the ablation table's encoder (darom.methods)
+    encoder = "gru"  # the ablation table's encoder (darom.agents.methods)
     lay = AugmentedLayout(spec.OBS_SHAPE, 2, K, view)
     assert env.observation_space.shape == (lay.size,)
     model = SAC("MlpPolicy", env, batch_size=8, learning_starts=0, buffer_size=100, seed=0, device="cpu",

@@ -11,8 +11,8 @@ import pytest
 import darom
 from darom import spec
 from darom._sumo import require_libsumo
-from darom.env import OnRampMergeEnv
-from darom.policies import CutInPolicy, GapMergePolicy, KeepLanePolicy
+from darom.scenario.env import OnRampMergeEnv
+from darom.agents.policies import CutInPolicy, GapMergePolicy, KeepLanePolicy
 from darom.scenario.observation import build_observation, same_lane_gaps
 from darom.scenario.reward import gap_penalty
 

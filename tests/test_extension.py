@@ -1,4 +1,4 @@
-"""The steady road's table (darom.extension): carried per-run scores, Student-t intervals, first checkpoints."""
+"""The steady road's table (darom.results.extension): carried per-run scores, Student-t intervals, first checkpoints."""
 from __future__ import annotations
 
 import numpy as np
@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 from scipy.stats import t
 
-from darom.extension import carried_model_steps, write_steady_table
+from darom.results.extension import carried_model_steps, write_steady_table
 
 
 def _scores(method: str, label: str, difficulty: str, success: list[float]) -> pd.DataFrame:
@@ -66,7 +66,7 @@ def test_steady_table_recomputes_student_t_intervals_and_labels_the_road(tmp_pat
 
 def test_the_two_roads_at_the_egos_entry_with_real_sumo() -> None:
     """The paper's road is filling (ego at 10 s); the steady road is full (ego after 120 s)."""
-    from darom.extension import roads_at_entry
+    from darom.results.extension import roads_at_entry
 
     df = roads_at_entry(("hard",), range(2))
     assert set(df["lane"]) == {1, 2, 3, 4, 5} and len(df) == 2 * 2 * 5
@@ -77,7 +77,7 @@ def test_the_two_roads_at_the_egos_entry_with_real_sumo() -> None:
 
 
 def test_two_episodes_of_one_bucket_are_closer_than_two_of_different_buckets() -> None:
-    from darom.extension import bucket_spread
+    from darom.results.extension import bucket_spread
 
     spread = bucket_spread("hard", range(8), buckets=2).set_index("pair")
     assert spread["pairs"].sum() == 8 * 7 // 2 and spread.loc["same bucket", "pairs"] > 0
@@ -89,7 +89,7 @@ def test_the_roads_page_is_what_the_committed_measurements_generate(tmp_path) ->
     import shutil
     from pathlib import Path
 
-    from darom.extension import update_roads_page
+    from darom.results.extension import update_roads_page
 
     root = Path(__file__).resolve().parents[1]
     page = tmp_path / "roads.md"

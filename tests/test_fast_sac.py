@@ -1,4 +1,4 @@
-"""The fast SAC trainer (darom.fast_sac) against stock SB3 SAC: same losses and same
+"""The fast SAC trainer (darom.agents.fast_sac) against stock SB3 SAC: same losses and same
 parameters after equal gradient steps from equal weights, batch and random draws,
 for every encoder; fast-trained models are plain SB3 models."""
 from __future__ import annotations
@@ -12,8 +12,8 @@ from stable_baselines3.common.logger import configure
 from darom import spec
 from darom.bench.train import DummyAugmentedEnv
 from darom.delay.layout import AugmentedLayout
-from darom.encoders import ENCODERS, policy_kwargs_for
-from darom.fast_sac import FAST_OPTIONS, FastSAC, check_trainer, sac_class, twin_q
+from darom.agents.encoders import ENCODERS, policy_kwargs_for
+from darom.agents.fast_sac import FAST_OPTIONS, FastSAC, check_trainer, sac_class, twin_q
 
 LAYOUT = AugmentedLayout(spec.OBS_SHAPE, 2, 20, "full")
 BATCH = 64

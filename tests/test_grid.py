@@ -13,9 +13,9 @@ import pandas as pd
 import pytest
 
 from darom import cli
-from darom.evaluation import evaluate
-from darom.grid import plan, run_grid
-from darom.tables import summaries_frame
+from darom.experiments.evaluation import evaluate
+from darom.experiments.grid import plan, run_grid
+from darom.results.tables import summaries_frame
 from darom.utils import config_hash
 from darom.workers import THREAD_ENV_VARS
 
@@ -136,7 +136,7 @@ def test_a_failed_run_is_counted_and_named_and_the_grid_goes_on(local_grid):
     out, _, _ = local_grid
     (task,) = plan("profiles", "smoke", [0, 2], out, CUT).trainings  # seed 0 is cached, seed 2 is new
     bad = Path(task.job["run_dir"])
-    ckpt = bad / "checkpoint" / f"step-{100:012d}"  # the layout of darom._sac.save_checkpoint
+    ckpt = bad / "checkpoint" / f"step-{100:012d}"  # the layout of darom.experiments.sac_run.save_checkpoint
     ckpt.mkdir(parents=True)
     (ckpt / "checkpoint.json").write_text('{"num_timesteps": 100}')
     (ckpt / "model.zip").write_text("not a model")  # resuming from it fails
@@ -153,7 +153,7 @@ def test_a_failed_run_is_counted_and_named_and_the_grid_goes_on(local_grid):
 
 
 def test_trained_only_evaluates_the_finished_rows_and_interim_tables_show_them(local_grid, tmp_path):
-    from darom.interim import write_interim
+    from darom.results.interim import write_interim
 
     out, _, _ = local_grid  # DAROM-GRU, Hard, seeds 0 and 1 trained; the delay-profile rows evaluated
     runs_before = sorted(p.parent for p in out.glob("*/*/s*/config.json"))
@@ -191,7 +191,7 @@ def test_trained_only_evaluates_the_finished_rows_and_interim_tables_show_them(l
 def test_trained_only_keeps_the_runs_an_equivalent_finished_run_gives(local_grid, monkeypatch):
     import copy
 
-    from darom.presets import PRESETS
+    from darom.experiments.presets import PRESETS
 
     out, _, _ = local_grid
     monkeypatch.setitem(PRESETS, "smoke-copy", copy.deepcopy(PRESETS["smoke"]))  # equal but for its name
@@ -205,8 +205,8 @@ def test_trained_only_keeps_the_runs_an_equivalent_finished_run_gives(local_grid
 
 
 def test_an_archive_brings_a_grids_rows_to_a_machine_that_lacks_its_runs(local_grid, tmp_path):
-    from darom.archive import identity, restore
-    from darom.interim import write_interim
+    from darom.experiments.archive import identity, restore
+    from darom.results.interim import write_interim
 
     out, first, _ = local_grid
     archive = tmp_path / "archive"
@@ -215,7 +215,7 @@ def test_an_archive_brings_a_grids_rows_to_a_machine_that_lacks_its_runs(local_g
     assert len(list(archive.glob("*.json"))) == 4  # 2 rows x 2 seeds, one chunk each
     # each entry keeps what playing it took (written beside the chunk by the grid), summed per row
     from darom.cli import main as darom_main
-    from darom.compute import evaluation_compute
+    from darom.experiments.compute import evaluation_compute
 
     spent = evaluation_compute(archive).set_index("profile")
     assert list(spent.index) == ["triangular", "uniform"] and (spent["chunks"] == 2).all()
@@ -235,9 +235,9 @@ def test_an_archive_brings_a_grids_rows_to_a_machine_that_lacks_its_runs(local_g
     assert result["training"] == {"total": 2, "done": 0, "cached": 0, "failed": 0, "archived": 2}
     assert not list(fresh.glob("*/*/s*/config.json"))
     # the learning curves and notebook 02's run come from the archive on that machine
-    from darom.archive import record_or_train
-    from darom.experiments import load_grid_curves
-    from darom.training import load_curves
+    from darom.experiments.archive import record_or_train
+    from darom.experiments.grid import load_grid_curves
+    from darom.experiments.runs import load_curves
 
     (run0,) = out.glob("darom-gru/hard/s0-*")
     curves = load_grid_curves("delay_profiles", "smoke", fresh, CUT, archive=archive)
@@ -277,7 +277,7 @@ def test_an_archive_brings_a_grids_rows_to_a_machine_that_lacks_its_runs(local_g
 
 
 def test_interim_carries_an_earlier_folders_rows_to_a_fresh_run_folder(local_grid, tmp_path):
-    from darom.interim import write_interim
+    from darom.results.interim import write_interim
 
     out, _, _ = local_grid
     folder = tmp_path / "interim"
@@ -345,8 +345,8 @@ def test_a_local_ray_without_the_gpus_asked_for_is_refused(tmp_path):
 
 
 def test_the_package_never_imports_ray():
-    code = ("import sys, darom, darom.grid, darom.experiments, darom.cli, darom.evaluation, darom.training, "
-            "darom.workers, darom.progress; print('ray' in sys.modules)")
+    code = ("import sys, darom, darom.experiments.grid, darom.experiments.jobs, darom.cli, darom.experiments.evaluation, darom.experiments.training, "
+            "darom.workers, darom.experiments.progress; print('ray' in sys.modules)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
                           env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert proc.stdout.strip() == "False", proc.stderr
@@ -376,7 +376,7 @@ for n in (1, 2):
 def test_a_collection_worker_built_by_env_factory_sizes_its_threads():
     code = """
 import json
-from darom.agents import env_factory
+from darom.agents.stack import env_factory
 from darom.workers import thread_report
 env = env_factory("mpc", "easy", threads=1)()
 env.close()

@@ -7,7 +7,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from darom.training import resolve_config, run_dir_for
+from darom.experiments.runs import resolve_config, run_dir_for
 
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "learnability_study.py"
 

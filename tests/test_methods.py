@@ -2,9 +2,9 @@
 import pytest
 
 from darom.delay.layout import VIEWS
-from darom.experiments import grid
-from darom.methods import ABLATION_METHODS, ABLATION_SC_METHODS, MAIN_METHODS, METHODS, get_method, reward_weights
-from darom.presets import PRESETS, apply_overrides, get_preset, parse_set
+from darom.experiments.jobs import table_cells
+from darom.agents.methods import ABLATION_METHODS, ABLATION_SC_METHODS, MAIN_METHODS, METHODS, get_method, reward_weights
+from darom.experiments.presets import PRESETS, apply_overrides, get_preset, parse_set
 
 ABLATION_ROWS = ("delayed-only", "delayed-delay", "delayed-actions", "linear-predictor")
 PAPER_ROWS = {"mpc", "drl-ormoc", "no-encoder", "darom-mlp", "darom-gru-nosc", "darom-gru", "darom-transformer",
@@ -25,10 +25,10 @@ def test_ablations_run_without_the_safety_controller_by_default():
         plain, sc = get_method(name), get_method(f"{name}-sc")
         assert (sc.view, sc.encoder, sc.reward, sc.safety) == (plain.view, plain.encoder, plain.reward, True)
         assert sc.label == plain.label + " + SC"
-    assert [m for m, _ in grid("ablation")] == list(ABLATION_METHODS)
-    assert [m for m, _ in grid("ablation_sc")] == list(ABLATION_SC_METHODS)
+    assert [m for m, _ in table_cells("ablation")] == list(ABLATION_METHODS)
+    assert [m for m, _ in table_cells("ablation_sc")] == list(ABLATION_SC_METHODS)
     with pytest.raises(ValueError, match="ablation_sc"):
-        grid("ablations")
+        table_cells("ablations")
 
 
 @pytest.mark.parametrize("name,view,encoder,safety", [
@@ -56,7 +56,7 @@ def test_drl_ormoc_trains_on_its_own_reward_weights():
 
 
 def test_presets_scale_the_budget_and_paper_is_the_papers():
-    from darom.presets import steps_for
+    from darom.experiments.presets import steps_for
 
     assert set(PRESETS) == {"smoke", "quick", "laptop", "paper"}
     paper = get_preset("paper")
@@ -71,7 +71,7 @@ def test_presets_scale_the_budget_and_paper_is_the_papers():
 
 
 def test_quick_and_laptop_spend_more_on_hard_and_laptop_has_three_seeds_and_100_episodes():
-    from darom.presets import steps_for, table_seeds
+    from darom.experiments.presets import steps_for, table_seeds
 
     for name in ("quick", "laptop"):
         cfg = get_preset(name)
@@ -85,7 +85,7 @@ def test_quick_and_laptop_spend_more_on_hard_and_laptop_has_three_seeds_and_100_
 
 
 def test_steps_for_resolves_method_then_difficulty_and_rejects_bad_budgets():
-    from darom.presets import steps_for
+    from darom.experiments.presets import steps_for
 
     cfg = {"timesteps": {"easy": 10, "medium": 20, "hard": 30},
            "timesteps_by_method": {"darom-gru": {"hard": 99}, "no-encoder": 7}}
@@ -103,7 +103,7 @@ def test_steps_for_resolves_method_then_difficulty_and_rejects_bad_budgets():
 
 
 def test_table_protocol_paper_reruns_one_model_and_rejects_unknown():
-    from darom.presets import table_seeds
+    from darom.experiments.presets import table_seeds
 
     cfg = {"train_seeds": [4, 5, 6], "table_repeats": 3, "table_protocol": "paper"}
     assert table_seeds(cfg) == ([4], [0, 1, 2], "paper")
@@ -114,8 +114,8 @@ def test_table_protocol_paper_reruns_one_model_and_rejects_unknown():
 
 
 def test_resolved_runs_hold_one_number_and_the_grid_follows_the_protocol(tmp_path):
-    from darom.experiments import evaluation_jobs, training_jobs
-    from darom.training import resolve_config
+    from darom.experiments.jobs import evaluation_jobs, training_jobs
+    from darom.experiments.runs import resolve_config
 
     cfg = resolve_config("darom-gru", "hard", 0, "laptop", overrides={"timesteps_by_method.darom-gru": 1234})
     assert cfg["timesteps"] == 1234 and "timesteps_by_method" not in cfg and "table_protocol" not in cfg
@@ -125,7 +125,7 @@ def test_resolved_runs_hold_one_number_and_the_grid_follows_the_protocol(tmp_pat
     ev = evaluation_jobs("ablation", "laptop", tmp_path)
     assert all(j["seeds"] == [0, 1, 2] and len(j["run"]) == 3 and j["episodes"] == 34 for j in ev)
     # the paper's protocol, selectable: one model, table_repeats re-runs
-    import darom.presets as presets
+    import darom.experiments.presets as presets
 
     presets.PRESETS["_paper_protocol"] = {**get_preset("laptop"), "table_protocol": "paper"}
     try:

@@ -1,4 +1,4 @@
-"""The MPC baseline (darom.mpc) on hand-built states, and one real SUMO episode."""
+"""The MPC baseline (darom.agents.mpc) on hand-built states, and one real SUMO episode."""
 from __future__ import annotations
 
 import numpy as np
@@ -7,7 +7,7 @@ from scipy.optimize import check_grad
 
 from darom import spec
 from darom.delay.layout import AugmentedLayout
-from darom.mpc import MPCConfig, MPCController, _SequenceCost, perceive
+from darom.agents.mpc import MPCConfig, MPCController, _SequenceCost, perceive
 
 LAYOUT = AugmentedLayout(spec.OBS_SHAPE, action_dim=2, max_delay=20, view="delay")
 LANE = spec.LANE_WIDTH
@@ -217,8 +217,8 @@ def test_mpc_drives_an_easy_episode_through_the_delay_layer() -> None:
 @pytest.mark.sumo
 def test_reference_speed_sets_the_mpcs_speed_on_the_papers_road() -> None:
     """The paper's MPC drives 19.2 m/s; ours tracks v_ref (30 m/s by default, 20 m/s here)."""
-    from darom.agents import make_env
-    from darom.evaluation import play_episode
+    from darom.agents.stack import make_env
+    from darom.experiments.evaluation import play_episode
 
     env = make_env("mpc", "hard", "uniform", 20, train_reward=False)
     try:

@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from darom.notebook import ParameterError, save_numbers, validate
+from darom.results.notebook import ParameterError, save_numbers, validate
 
 
 def test_validate_accepts_good_parameters_and_returns_them():

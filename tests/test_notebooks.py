@@ -9,8 +9,8 @@ import pandas as pd
 import papermill as pm
 import pytest
 
-from darom.methods import DIFFICULTIES, MAIN_METHODS
-from darom.evaluation import OUTCOMES
+from darom.agents.methods import DIFFICULTIES, MAIN_METHODS
+from darom.experiments.evaluation import OUTCOMES
 
 pytestmark = [pytest.mark.sumo, pytest.mark.slow]
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
@@ -78,7 +78,7 @@ def test_main_results_cover_every_method_and_difficulty(executed):
 
 
 def test_claims_verdicts_are_printed_and_written(executed):
-    from darom.claims import INCONCLUSIVE, NOT_REPRODUCED, REPRODUCED
+    from darom.results.claims import INCONCLUSIVE, NOT_REPRODUCED, REPRODUCED
 
     verdicts = {**_numbers(executed, "03_main_results")["claims"], **_numbers(executed, "04_ablations")["claims"]}
     last = _numbers(executed, "05_delay_profiles")["claims"]
@@ -101,8 +101,8 @@ def test_publish_and_report_on_the_executed_notebooks(executed, tmp_path):
 
     import nbformat
 
-    from darom.report import update_readme
-    from darom.tutorials import publish_notebooks
+    from darom.results.report import update_readme
+    from darom.results.tutorials import publish_notebooks
 
     published = publish_notebooks(executed["executed"], tmp_path / "tutorials")
     assert [p.name for p in published] == [f"{n}.ipynb" for n in ORDER]

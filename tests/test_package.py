@@ -30,7 +30,7 @@ def _run_without_sumo(code: str) -> subprocess.CompletedProcess:
 def test_sumo_free_layers_import_and_work_without_sumo():
     code = """
 import numpy as np
-import darom, darom.delay, darom.encoders, darom.mpc, darom.safety
+import darom, darom.delay, darom.agents.encoders, darom.agents.mpc, darom.agents.safety
 from darom.delay import sample_delays
 assert "libsumo" not in sys.modules and "traci" not in sys.modules
 d = sample_delays("bursty", 50, max_delay=20, seed=1)
@@ -42,7 +42,7 @@ print("ok", darom.ENV_ID)
     assert "ok darom/OnRampMerge-v0" in proc.stdout
 
 
-@pytest.mark.parametrize("code", ["import darom.env", "import gymnasium, darom; gymnasium.make(darom.ENV_ID)"])
+@pytest.mark.parametrize("code", ["import darom.scenario.env", "import gymnasium, darom; gymnasium.make(darom.ENV_ID)"])
 def test_the_env_without_sumo_fails_fast_with_the_install_hint(code):
     proc = _run_without_sumo(code)
     assert proc.returncode != 0
@@ -95,7 +95,7 @@ def test_a_wheel_installs_without_the_repository_and_runs_an_episode(tmp_path):
     cwd.mkdir()
     code = """
 import darom, gymnasium as gym, numpy as np
-from darom.tables import PAPER_RESULTS
+from darom.results.tables import PAPER_RESULTS
 assert darom.__file__.startswith(%r), darom.__file__
 assert PAPER_RESULTS.is_file()
 env = gym.make(darom.ENV_ID, difficulty="easy", config={"episode_limit_s": 20.0})

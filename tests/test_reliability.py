@@ -156,7 +156,7 @@ def test_a_cut_off_csv_and_a_broken_zip_are_named(tmp_path):
     csv.write_bytes(csv.read_bytes()[:-1])
     with pytest.raises(artifacts.DamagedArtifact, match="cut off: its last line"):
         artifacts.read_csv(csv, fix="f")
-    from darom.training import load_evals  # a run's in-training evaluations, read when it resumes
+    from darom.experiments.training import load_evals  # a run's in-training evaluations, read when it resumes
 
     (tmp_path / "evals.csv").write_text("env_steps,success_rate\n100,0")
     with pytest.raises(artifacts.DamagedArtifact, match=f"{tmp_path / 'evals.csv'} is damaged .*rm -r {tmp_path}"):
@@ -182,8 +182,7 @@ def test_a_torn_warm_state_is_moved_aside_and_built_again(tmp_path, capsys):
 
 
 def test_a_damaged_chunk_or_archive_entry_is_played_again(tmp_path, capsys):
-    from darom.archive import restore, store
-    from darom.grid import read_chunk
+    from darom.experiments.archive import read_chunk, restore, store
 
     job = {"method": "mpc", "difficulty": "easy", "profile": "uniform", "env_config": {}, "run": None,
            "eval_seed": 0, "a": 0, "b": 1, "path": str(tmp_path / "out" / "s0_00000-00001.json")}
@@ -200,7 +199,7 @@ def test_a_damaged_chunk_or_archive_entry_is_played_again(tmp_path, capsys):
 
 
 def test_a_torn_interim_folder_to_carry_is_named_with_its_fix(tmp_path):
-    from darom.interim import read_carry
+    from darom.results.interim import read_carry
 
     (tmp_path / "interim.json").write_text('{"preset": "laptop", "over')
     with pytest.raises(artifacts.DamagedArtifact, match=f"interim.json is damaged .*git checkout -- {tmp_path}"):
@@ -222,7 +221,7 @@ def test_a_write_that_runs_out_of_space_leaves_nothing_and_names_the_file(tmp_pa
 
 
 def test_a_checkpoint_or_model_cut_short_by_a_full_disk_leaves_nothing(tmp_path):
-    from darom import _sac
+    from darom.experiments import sac_run as _sac
 
     class Model:  # SB3's save methods as a full disk leaves them: part of the file, then ENOSPC
         num_timesteps = 50
@@ -415,9 +414,9 @@ def ray_address(tmp_path_factory):
 @pytest.mark.sumo
 @pytest.mark.slow
 def test_two_grid_drivers_on_one_run_folder_train_each_run_once_and_agree(ray_address, tmp_path):
-    from darom.evaluation import evaluate
-    from darom.grid import plan
-    from darom.tables import summaries_frame
+    from darom.experiments.evaluation import evaluate
+    from darom.experiments.grid import plan
+    from darom.results.tables import summaries_frame
 
     address, paused, go = ray_address
     out = tmp_path / "runs"
@@ -453,7 +452,7 @@ def test_two_grid_drivers_on_one_run_folder_train_each_run_once_and_agree(ray_ad
 
 
 def test_covered_steps_stop_at_a_sitting_that_was_never_recorded():
-    from darom.compute import covered_steps
+    from darom.experiments.compute import covered_steps
 
     def sitting(a, b):
         return {"steps_from": a, "steps_to": b}
@@ -482,7 +481,7 @@ def test_an_evaluation_is_named_by_its_runs_whatever_the_spelling_of_the_run_fol
     # --out, and every learned row of the quick tables was played again
     import json
 
-    from darom.evaluation import cached_summary, evaluation_key
+    from darom.experiments.evaluation import cached_summary, evaluation_key
 
     monkeypatch.chdir(tmp_path)
     rel = "runs/darom-gru/hard/s0-0123456789"

@@ -9,8 +9,8 @@ import pandas as pd
 import pytest
 
 from darom import cli
-from darom.claims import claims_markdown, check_claims
-from darom.report import DOC_PAGES, replace_block, tables_preset, update_readme
+from darom.results.claims import claims_markdown, check_claims
+from darom.results.report import DOC_PAGES, replace_block, tables_preset, update_readme
 
 ROOT = Path(__file__).resolve().parents[1]
 

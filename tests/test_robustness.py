@@ -20,7 +20,7 @@ import pandas as pd
 import pytest
 
 from darom.cli import main
-from darom.notebook import ParameterError
+from darom.results.notebook import ParameterError
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
@@ -254,8 +254,9 @@ def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 240.0) -> Non
 @pytest.mark.sumo
 @pytest.mark.slow
 def test_a_run_killed_while_writing_a_checkpoint_resumes_from_the_previous_one(tmp_path):
-    from darom import _sac
-    from darom.training import resolve_config, run_dir_for, train
+    from darom.experiments import sac_run as _sac
+    from darom.experiments.training import train
+    from darom.experiments.runs import resolve_config, run_dir_for
 
     marker, out = tmp_path / "paused", tmp_path / "runs"
     kwargs = dict(method="no-encoder", difficulty="easy", seed=7, preset="smoke", overrides={"checkpoint_freq": 100})
@@ -281,7 +282,7 @@ def test_a_run_killed_while_writing_a_checkpoint_resumes_from_the_previous_one(t
 @pytest.mark.sumo
 @pytest.mark.slow
 def test_an_evaluation_killed_mid_way_keeps_its_finished_episodes(tmp_path):
-    from darom.evaluation import evaluate
+    from darom.experiments.evaluation import evaluate
 
     out = tmp_path / "eval"
     argv = [sys.executable, "-m", "darom", "evaluate", "--method", "mpc", "--difficulty", "easy", "--episodes", "4",

@@ -1,4 +1,4 @@
-"""Safety controller (darom.safety) on hand-built observations o_t in the (31, 3) layout."""
+"""Safety controller (darom.agents.safety) on hand-built observations o_t in the (31, 3) layout."""
 from __future__ import annotations
 
 import math
@@ -11,7 +11,7 @@ from gymnasium.utils.env_checker import check_env
 
 from darom import spec
 from darom.delay.layout import AugmentedLayout
-from darom.safety import SafetyConfig, SafetyReport, SafetyWrapper, safety_filter
+from darom.agents.safety import SafetyConfig, SafetyReport, SafetyWrapper, safety_filter
 
 L = spec.VEHICLE_LENGTH
 W = spec.LANE_WIDTH
@@ -387,7 +387,7 @@ def test_wrapper_tracks_the_ego_for_delayed_rows(ego_motion: bool, first_brake: 
 def test_cancelled_lane_change_is_charged_like_an_unfiltered_one() -> None:
     """On the ramp the controller cancels a LEFT command (x < 150 m) that the bare env would
     ignore but penalise: the paper's way charges it the same -5, the release's way does not."""
-    from darom.env import OnRampMergeEnv
+    from darom.scenario.env import OnRampMergeEnv
 
     def first_steps(wrap, n: int = 3) -> list[tuple]:
         env = wrap(OnRampMergeEnv(difficulty="easy"))
@@ -410,7 +410,7 @@ def test_cancelled_lane_change_is_charged_like_an_unfiltered_one() -> None:
 
 
 def test_propose_lane_change_rejects_a_bad_command() -> None:
-    from darom.env import OnRampMergeEnv
+    from darom.scenario.env import OnRampMergeEnv
 
     with pytest.raises(ValueError, match="-1, 0 or \\+1"):
         OnRampMergeEnv.propose_lane_change(object.__new__(OnRampMergeEnv), 2)

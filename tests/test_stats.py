@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from darom import stats
+from darom.results import stats
 
 REPS = 200
 
@@ -70,7 +70,7 @@ def test_write_reliable_writes_tables_and_a_real_figure(tmp_path):
 
 def test_run_scores_reads_each_evaluations_episodes(tmp_path):
     """Per-run success rates come from each row's episodes.csv (one run per eval_seed)."""
-    from darom.experiments import evaluation_jobs
+    from darom.experiments.jobs import evaluation_jobs
 
     jobs = evaluation_jobs("ablation", "laptop", tmp_path)
     for k, job in enumerate(jobs):

@@ -4,7 +4,7 @@ import math
 import pandas as pd
 import pytest
 
-from darom.tables import format_table, summaries_frame, write_table
+from darom.results.tables import format_table, summaries_frame, write_table
 
 
 def _summary(method, label, difficulty, success, ci=1.0, profile="uniform"):
@@ -46,7 +46,7 @@ def test_delay_profile_table_and_bad_kind():
 
 
 def test_compare_with_paper_puts_the_papers_numbers_beside_ours():
-    from darom.tables import compare_with_paper
+    from darom.results.tables import compare_with_paper
 
     df = summaries_frame([_summary("darom-gru", "DAROM-GRU", "hard", 42.0)])
     both = compare_with_paper(df, "main")
@@ -55,14 +55,14 @@ def test_compare_with_paper_puts_the_papers_numbers_beside_ours():
 
 
 def test_write_frame_writes_three_formats(tmp_path):
-    from darom.tables import write_frame
+    from darom.results.tables import write_frame
 
     paths = write_frame(pd.DataFrame({"t": [1, 2], "omega_t": [0, 1]}), "example", tmp_path)
     assert set(paths) == {"csv", "md", "tex"} and r"\toprule" in paths["tex"].read_text()
 
 
 def test_summaries_frame_records_the_preset_and_each_rows_budget():
-    from darom.presets import get_preset
+    from darom.experiments.presets import get_preset
 
     df = summaries_frame([_summary("mpc", "MPC", "hard", 80.0), _summary("darom-gru", "DAROM-GRU", "hard", 99.0),
                           _summary("darom-gru", "DAROM-GRU", "easy", 99.0)], preset="quick")
@@ -73,7 +73,7 @@ def test_summaries_frame_records_the_preset_and_each_rows_budget():
 
 
 def test_heldout_curves_plot_the_mean_over_seeds_with_a_min_max_band(tmp_path, monkeypatch):
-    import darom.plots as plots
+    import darom.results.plots as plots
 
     captured = {}
     monkeypatch.setattr(plots, "save_figure", lambda fig, paths: captured.setdefault("fig", fig) and [])
@@ -97,8 +97,8 @@ def test_heldout_curves_plot_the_mean_over_seeds_with_a_min_max_band(tmp_path, m
 def test_every_table_says_its_road():
     import pandas as pd
 
-    from darom.report import road_line
-    from darom.tables import road_of, summary_road
+    from darom.results.report import road_line
+    from darom.results.tables import road_of, summary_road
 
     assert summary_road({"key": {"env_config": {}}}) == "steady"  # made before the road key: the steady road
     assert summary_road({"key": {"env_config": {"road": "paper"}, "format": 2}}) == "paper"
@@ -115,7 +115,7 @@ def test_the_same_figure_is_the_same_pdf_byte_for_byte(tmp_path):
 
     import matplotlib.pyplot as plt
 
-    from darom.plots import save_figure
+    from darom.results.plots import save_figure
 
     files = []
     for name in ("a.pdf", "b.pdf"):

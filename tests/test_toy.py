@@ -1,10 +1,10 @@
-"""The toy Pendulum RDMDP of notebook 00 (darom.toy): caching, parallel runs, every preset."""
+"""The toy Pendulum RDMDP of notebook 00 (darom.experiments.toy): caching, parallel runs, every preset."""
 from __future__ import annotations
 
 import pandas as pd
 
-from darom.presets import PRESETS
-from darom.toy import TOY_BUDGETS, TOY_SEEDS, run_toy_experiment
+from darom.experiments.presets import PRESETS
+from darom.experiments.toy import TOY_BUDGETS, TOY_SEEDS, run_toy_experiment
 
 
 def test_every_preset_has_a_toy_budget_and_seeds():
@@ -25,7 +25,7 @@ def test_parallel_toy_runs_equal_sequential_ones_and_are_cached(tmp_path):
 
 
 def test_an_archive_gives_a_fresh_machine_the_toy_runs_without_training(tmp_path, monkeypatch):
-    import darom.toy as toy
+    import darom.experiments.toy as toy
 
     archive = tmp_path / "archive"
     first = run_toy_experiment(tmp_path / "a", 300, seeds=(0,), eval_episodes=1, archive=archive)

@@ -10,11 +10,12 @@ import pytest
 from stable_baselines3 import SAC
 
 import darom
-from darom import _sac
-from darom.compute import compute_table, read_sessions, run_compute
-from darom.evaluation import OUTCOMES, evaluate
-from darom.presets import get_preset
-from darom.training import resolve_config, run_dir_for, train
+from darom.experiments import sac_run as _sac
+from darom.experiments.compute import compute_table, read_sessions, run_compute
+from darom.experiments.evaluation import OUTCOMES, evaluate
+from darom.experiments.presets import get_preset
+from darom.experiments.training import train
+from darom.experiments.runs import resolve_config, run_dir_for
 
 pytestmark = [pytest.mark.sumo, pytest.mark.slow]
 SMOKE_ENV = {"episode_limit_s": 40.0}
@@ -94,7 +95,9 @@ def test_asking_again_reuses_the_run(runs):
 def test_a_run_equal_but_for_the_preset_name_is_reused_not_retrained(runs, monkeypatch):
     import copy
 
-    from darom import presets, training
+    from darom.experiments import presets
+
+    from darom.experiments import training
 
     first = train("no-encoder", "easy", seed=7, preset="smoke", out=runs, progress_bar=False)
     monkeypatch.setitem(presets.PRESETS, "smoke-copy", copy.deepcopy(presets.PRESETS["smoke"]))
@@ -246,7 +249,7 @@ def _kill_sumo_at(monkeypatch, steps: set[int]) -> None:
     import os
     import signal
 
-    from darom.env import OnRampMergeEnv
+    from darom.scenario.env import OnRampMergeEnv
 
     original, count = OnRampMergeEnv._step, [0]
 
@@ -355,7 +358,7 @@ def test_cli_evaluate_prints_json_last(tmp_path):
 
 
 def test_fast_deterministic_actor_matches_sb3_predict(runs):
-    from darom.evaluation import load_policy
+    from darom.experiments.evaluation import load_policy
 
     run_dir = train("darom-gru", "easy", seed=0, preset="smoke", out=runs, progress_bar=False)
     fast = load_policy("darom-gru", run_dir)
@@ -380,10 +383,10 @@ def test_in_training_evaluation_keeps_the_best_model(runs):
     assert best == max(evals.to_dict("records"), key=_sac.selection_key)
     summary = evaluate("darom-mlp", "easy", episodes=1, seeds=[0, 1], run=run_dir)
     assert summary["model_env_steps"] == f"{best['env_steps']}/{best['env_steps']}"
-    from darom.evaluation import model_file
+    from darom.experiments.evaluation import model_file
 
     assert model_file(run_dir, best=False) == (run_dir / "model.zip", 300)
-    from darom.training import load_evals
+    from darom.experiments.runs import load_evals
 
     pd.testing.assert_frame_equal(load_evals(run_dir), evals)
     plain = train("darom-mlp", "easy", seed=5, preset="smoke", out=runs, progress_bar=False)
@@ -391,7 +394,7 @@ def test_in_training_evaluation_keeps_the_best_model(runs):
 
 
 def test_train_env_reaches_the_training_env_only(tmp_path):
-    from darom.experiments import evaluation_jobs
+    from darom.experiments.jobs import evaluation_jobs
 
     over = {"train_env.idle_limit_s": 5.0, "train_env.timeout_terminates": True}
     config = resolve_config("no-encoder", "easy", 0, "smoke", overrides=over)
@@ -424,8 +427,8 @@ def test_selection_breaks_ties_toward_the_higher_return_then_the_later_step():
 def test_intervals_student_t_over_training_seeds_normal_only_under_the_papers_protocol():
     from scipy.stats import t
 
-    from darom.evaluation import half_width
-    from darom.experiments import evaluation_jobs
+    from darom.experiments.evaluation import half_width
+    from darom.experiments.jobs import evaluation_jobs
 
     assert half_width([0.0, 10.0, 20.0], "t") == pytest.approx(t.ppf(0.975, 2) * 10.0 / np.sqrt(3))
     assert half_width([0.0, 10.0, 20.0], "t") == pytest.approx(24.84, abs=0.01)  # t = 4.30, 2.2x 1.96's

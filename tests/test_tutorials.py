@@ -6,7 +6,7 @@ import nbformat
 import papermill as pm
 import pytest
 
-from darom.tutorials import notebook_title, publish_notebooks
+from darom.results.tutorials import notebook_title, publish_notebooks
 
 CELLS = [
     "# 07 · A tiny tutorial\n\nReads without running.",

@@ -18,7 +18,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     """Dispatch to ``darom.bench.<args.target>.bench(args)``."""
     if args.target not in TARGETS:
         raise ValueError(f"unknown bench target {args.target!r}; allowed: {', '.join(TARGETS)}")
-    from darom.methods import check_difficulty
+    from darom.agents.methods import check_difficulty
     from darom.validation import check_number
 
     check_difficulty(args.difficulty)

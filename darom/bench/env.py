@@ -19,7 +19,7 @@ Measured in one process (one libsumo at a time), wall clock and process CPU time
 * Warm states met by the timed runs are built in an untimed pass first (the
   same seeds), so the rates are those of a filled cache.
 * ``scripted_*``: ``--episodes`` real-length episodes of
-  :class:`darom.policies.GapMergePolicy` (merges when the gap is free), only
+  :class:`darom.agents.policies.GapMergePolicy` (merges when the gap is free), only
   ``env.step``/``env.reset`` timed: steps per second, mean episode length, outcomes.
 * Reset cost, both in this run, :data:`RESETS` resets each, ms per reset:
   ``reset_ms_before``: the reset as it was before warm states (reload SUMO,
@@ -161,7 +161,7 @@ def _paper_reset_cost(difficulty: str, seed: int, before_ms: float) -> dict[str,
 
 def _scripted(env: Any, episodes: int, seed: int) -> dict[str, Any]:
     """Real-length episodes of GapMergePolicy; only env.reset/env.step are timed."""
-    from darom.policies import GapMergePolicy
+    from darom.agents.policies import GapMergePolicy
 
     policy, clock, steps, outcomes = GapMergePolicy(), _Clock(), [], Counter()
     for k in range(episodes):  # untimed: build the warm states these episodes meet

@@ -22,8 +22,8 @@ from typing import Any
 
 
 def bench(args: argparse.Namespace) -> dict[str, Any]:
-    from darom.evaluation import episode_seed, run_episodes
-    from darom.training import train
+    from darom.experiments.evaluation import episode_seed, run_episodes
+    from darom.experiments.training import train
     from darom.workers import THREAD_ENV_VARS, thread_share
 
     saved = {var: os.environ.pop(var) for var in THREAD_ENV_VARS if var in os.environ}

@@ -40,7 +40,7 @@ def play_timed(env: Any, controller: Any, seed: int) -> dict[str, Any]:
     """One episode with the MPC, timing every decision.
 
     :param env: the env from :func:`make_mpc_env`
-    :param controller: an :class:`darom.mpc.MPCController`
+    :param controller: an :class:`darom.agents.mpc.MPCController`
     :param seed: environment seed of the episode
     :return: outcome, mean speed [m/s], decision times [ms] and phases, steps
     """
@@ -75,7 +75,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
 
     :param args: ``difficulty``, ``episodes`` (>= 1), ``seed``, ``json``
     """
-    from darom.mpc import PHASES, MPCController
+    from darom.agents.mpc import PHASES, MPCController
 
     episodes = int(getattr(args, "episodes", 3))
     if episodes < 1:

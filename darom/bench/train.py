@@ -3,10 +3,10 @@
 For each Delay-Aware Encoder (none, mlp, gru, transformer) and each batch
 size (the paper's 512 and the quick preset's), one process trains, one after
 the other and from the same initial weights, stock SB3 SAC (SB3's own
-``SAC.train``; ``sac.trainer = "sb3"``) and :class:`darom.fast_sac.FastSAC`
+``SAC.train``; ``sac.trainer = "sb3"``) and :class:`darom.agents.fast_sac.FastSAC`
 (``"fast"``), one gradient step per env step, learning rate 3e-5, one torch
 thread, and reports env steps per second of each and their ratio
-``speedup = fast / stock``. Both use the encoders of :mod:`darom.encoders`
+``speedup = fast / stock``. Both use the encoders of :mod:`darom.agents.encoders`
 (the zero-skipping GRU cell loop was the fastest CPU kernel measured, so the
 fast side keeps it). ``max_param_diff`` is the largest absolute difference of
 any policy parameter after 5 gradient steps of both from the same weights,
@@ -110,8 +110,8 @@ class DummyAugmentedEnv(gym.Env):
 
 def _model(trainer: str, encoder: str, batch_size: int, buffer_size: int, learning_starts: int,
            seed: int, device: str, fast_options: dict[str, bool] | None = None) -> Any:
-    from darom.encoders import policy_kwargs_for
-    from darom.fast_sac import sac_class
+    from darom.agents.encoders import policy_kwargs_for
+    from darom.agents.fast_sac import sac_class
 
     layout = AugmentedLayout(spec.OBS_SHAPE, 2, MAX_DELAY, "full")
     extra = {"fast_options": fast_options} if fast_options else {}
@@ -228,7 +228,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     :param args: ``steps`` (timed env steps per measurement, default 300), ``seed``,
         ``device`` (cpu or cuda); optional ``encoders`` (list), ``batch_sizes`` (512, 128),
         ``learning_starts`` (100), ``equal_steps`` (5), ``ablate`` (also time the fast trainer
-        with each of :data:`darom.fast_sac.FAST_OPTIONS` flipped alone from its default:
+        with each of :data:`darom.agents.fast_sac.FAST_OPTIONS` flipped alone from its default:
         ``<option>_on_speedup`` / ``<option>_off_speedup`` against stock, in env steps, and
         ``..._update_speedup`` against the fast trainer in gradient steps), ``updates``
         (gradient steps per timing round of ``train()`` alone, default 20)
@@ -241,7 +241,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     """
     import torch
 
-    from darom.fast_sac import FAST_OPTIONS, check_device
+    from darom.agents.fast_sac import FAST_OPTIONS, check_device
 
     steps = int(getattr(args, "steps", None) or 300)
     seed = int(getattr(args, "seed", 0) or 0)

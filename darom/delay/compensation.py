@@ -21,8 +21,8 @@ lanes right in the ω_t steps after an ego lane change. Padding rows (all zero)
 and the ego row are returned unchanged.
 
 Used by :func:`darom.scenario.observation.linear_predictor` (the ablation
-view, paper rule), :func:`darom.safety.estimate_neighbours` and
-:func:`darom.mpc.perceive`.
+view, paper rule), :func:`darom.agents.safety.estimate_neighbours` and
+:func:`darom.agents.mpc.perceive`.
 """
 from __future__ import annotations
 

@@ -7,5 +7,5 @@
 * :mod:`darom.scenario.reward`: R_t from step quantities (pure functions);
 * :mod:`darom.scenario.config`: the environment's configuration dict.
 
-:class:`darom.env.OnRampMergeEnv` puts them together.
+:class:`darom.scenario.env.OnRampMergeEnv` puts them together.
 """

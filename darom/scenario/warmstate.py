@@ -12,7 +12,7 @@ Design (see docs/scenario.md, "The steady road"):
   loading SUMO with ``--load-state``: the restored road then equals the uninterrupted warm-up exactly
   at the restore instant and for about its first 5 s (tested; SUMO does not save the lane-change
   models' memory), and only statistically afterwards (tests/test_warmstate.py). tau and maxSpeed set through TraCI are part of the state; the
-  speedMode is not, so :meth:`darom.env.OnRampMergeEnv._bring_to_warm_state` sets it again.
+  speedMode is not, so :meth:`darom.scenario.env.OnRampMergeEnv._bring_to_warm_state` sets it again.
 * The file name is a SHA-256 of everything that shapes the state (:func:`warm_key`): SUMO's version,
   the network file's bytes, the route file (demand, vTypes), the driver profiles per flow, the SUMO
   options, the speed limit, ``warmup_s`` and b. Writes are atomic (a temp file beside the target, then
@@ -83,22 +83,10 @@ def build_in_subprocess(difficulty: str, config: dict[str, Any], bucket: int, pa
                       "paths": [str(p) for p in paths]})
     root = str(Path(darom.__file__).resolve().parents[1])
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([root, *filter(None, [os.environ.get("PYTHONPATH")])]))
-    proc = subprocess.run([sys.executable, "-m", "darom.scenario.warmstate"], input=job, text=True,
+    proc = subprocess.run([sys.executable, "-m", "darom.scenario.warm_build"], input=job, text=True,
                           capture_output=True, env=env, check=False)
     if proc.returncode != 0:
         raise RuntimeError(f"building warm state {bucket} failed: {proc.stderr.strip()[-2000:]}")
-
-
-def _build_main() -> None:
-    """Child side of :func:`build_in_subprocess`: read the job (JSON) from stdin."""
-    from darom.env import OnRampMergeEnv
-
-    job = json.loads(sys.stdin.read())
-    env = OnRampMergeEnv(job["difficulty"], config=job["config"])
-    try:
-        env._replay_warmup(job["bucket"], save_to=job["paths"])
-    finally:
-        env.close()
 
 
 def build_states(cache: "WarmStateCache", targets: list[Path], build: Callable[[list[str]], None]) -> None:
@@ -171,7 +159,3 @@ class WarmStateCache:
         if not target.is_file():
             build_states(self, [target], lambda tmps: build(tmps[0]))
         return target
-
-
-if __name__ == "__main__":
-    _build_main()

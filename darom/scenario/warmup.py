@@ -32,7 +32,7 @@ def fill_series(difficulty: str, seed: int, duration_s: float, every_s: float = 
     :param config: env config overrides (speed limit, profiles, demand ...)
     :returns: one row per (time, lane): ``t_s, lane, vehicles, speed_mps, flow_vph``
     """
-    from darom.env import OnRampMergeEnv
+    from darom.scenario.env import OnRampMergeEnv
     from darom.scenario.network import MERGE_EDGE
 
     if not duration_s > 0 or not every_s > 0:

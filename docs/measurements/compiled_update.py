@@ -14,7 +14,7 @@ SB3's). Variants (default: all that apply):
   all rows (no zero skipping: a row's all-zero oldest entries give h_zero[s] as row 0 of the skipping
   kernel does, so the math is the same, up to rounding) with the input products as one product;
 - ``functional_op`` / ``compiled_op`` (GRU only): the same step with the fast trainer's zero-skipping fused
-  GRU (``darom.fused_gru``, bit-identical states) wrapped as one opaque ``torch.library.custom_op`` of
+  GRU (``darom.agents.fused_gru``, bit-identical states) wrapped as one opaque ``torch.library.custom_op`` of
   fixed shapes (forward and backward ops; packed buffers padded to B*K + K rows), so inductor compiles
   everything around it and calls the GRU as an extern kernel. Eagerly (``functional_op``) its gradients
   are right; **compiled, the graph drops the GRU's weight gradients** (after one step the GRU weights
@@ -46,8 +46,8 @@ from torch.func import functional_call, grad_and_value
 
 from darom.bench.limit import limit_figures, matmul_seconds, record_matmuls
 from darom.bench.train import _model
-import darom.fused_gru as _fg
-from darom.encoders import GRU_HIDDEN, GRUEncoder
+import darom.agents.fused_gru as _fg
+from darom.agents.encoders import GRU_HIDDEN, GRUEncoder
 
 torch.set_num_threads(1)
 LOG_STD_MIN, LOG_STD_MAX = -20, 2
@@ -71,7 +71,7 @@ def gru_full(self: GRUEncoder, u: torch.Tensor) -> torch.Tensor:
     return h
 
 
-class _Ctx:  # what darom.fused_gru._GRUPacked.backward reads from its ctx
+class _Ctx:  # what darom.agents.fused_gru._GRUPacked.backward reads from its ctx
     def __init__(self, saved, n_rows):
         self.saved_tensors, self.n_rows = saved, n_rows
         self.needs_input_grad = (False, True, True, True, True, False)

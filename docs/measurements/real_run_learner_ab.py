@@ -13,8 +13,8 @@ import time
 
 import torch
 
-import darom.fast_sac as fs
-from darom.training import train
+import darom.agents.fast_sac as fs
+from darom.experiments.training import train
 
 torch.set_num_threads(1)
 label = sys.argv[1]

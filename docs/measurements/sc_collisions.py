@@ -17,9 +17,9 @@ import tempfile
 
 import pandas as pd
 
-from darom.evaluation import evaluate
-from darom.presets import get_preset
-from darom.training import resolve_config, run_dir_for
+from darom.experiments.evaluation import evaluate
+from darom.experiments.presets import get_preset
+from darom.experiments.runs import resolve_config, run_dir_for
 
 ROWS = [("darom-gru", "easy"), ("darom-gru", "medium"), ("darom-gru", "hard"), ("darom-gru-nosc", "hard")]
 

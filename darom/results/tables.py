@@ -31,14 +31,14 @@ KINDS: dict[str, dict[str, Any]] = {
 
 
 def summaries_frame(summaries: Iterable[dict[str, Any]], preset: str | None = None) -> pd.DataFrame:
-    """One numeric row per evaluation summary (see :func:`darom.evaluation.evaluate`).
+    """One numeric row per evaluation summary (see :func:`darom.experiments.evaluation.evaluate`).
 
     :param preset: when given, each row also records it (``preset``) and its training
         budget (``timesteps``, env steps per agent; empty for the MPC), so that a table
-        says which budget produced it (:mod:`darom.report` reads them)
+        says which budget produced it (:mod:`darom.results.report` reads them)
     """
-    from darom.methods import get_method
-    from darom.presets import get_preset, steps_for
+    from darom.agents.methods import get_method
+    from darom.experiments.presets import get_preset, steps_for
 
     cfg = get_preset(preset) if preset is not None else None
     rows = []
@@ -142,7 +142,7 @@ def label_ablation(df: pd.DataFrame) -> pd.DataFrame:
     return df
 
 
-PAPER_RESULTS = Path(__file__).resolve().parent / "data" / "paper_results.csv"  # package data
+PAPER_RESULTS = Path(__file__).resolve().parents[1] / "data" / "paper_results.csv"  # package data (darom/data)
 
 
 def paper_results(table: str) -> pd.DataFrame:

@@ -32,7 +32,7 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 import pandas as pd
 
-from darom.methods import get_method
+from darom.agents.methods import get_method
 
 SCORE = "success_rate"  # the score of a run (%), see the module docstring
 TARGET = "darom-gru"  # X of P(X > Y)
@@ -44,17 +44,17 @@ def run_scores(kind: str, preset: str, out: str | os.PathLike = "runs", profiles
                overrides: dict[str, Any] | None = None, skip_missing: bool = False) -> pd.DataFrame:
     """Per-run metrics of a table's grid, read from its evaluations' ``episodes.csv``.
 
-    :param kind: ``main``, ``ablation`` or ``delay_profiles`` (see :func:`darom.experiments.grid`)
+    :param kind: ``main``, ``ablation`` or ``delay_profiles`` (see :func:`darom.experiments.jobs.table_cells`)
     :param preset: the preset whose evaluations (under ``out``) are read
     :param skip_missing: leave out the rows not evaluated yet (else ``FileNotFoundError``), as
-        :mod:`darom.interim` does for a grid that is part-way
+        :mod:`darom.results.interim` does for a grid that is part-way
     :return: one row per (method, difficulty, delay profile, run) with ``run`` (the
         evaluation seed), ``protocol``, :data:`SCORE_COLUMNS` and ``model_env_steps`` (the env step
         of the model that run played; empty for a controller)
     """
-    from darom.evaluation import per_seed_metrics
-    from darom.experiments import evaluation_jobs
-    from darom.presets import get_preset, table_seeds
+    from darom.experiments.evaluation import per_seed_metrics
+    from darom.experiments.jobs import evaluation_jobs
+    from darom.experiments.presets import get_preset, table_seeds
 
     protocol = {"paper": "re-runs of one model", "training_seeds": "independent training seeds"}[
         table_seeds(get_preset(preset))[2]]
@@ -167,8 +167,8 @@ def write_reliable(scores: pd.DataFrame, folder: str | os.PathLike, difficulty: 
                    reps: int = REPS, seed: int = 0) -> dict[str, Path]:
     """Write ``table_iqm_<difficulty>.*``, ``table_probability_of_improvement.*`` and
     ``fig_reliable_<difficulty>.png`` from per-run scores (the main grid's)."""
-    from darom.plots import fig_reliable
-    from darom.tables import write_frame
+    from darom.results.plots import fig_reliable
+    from darom.results.tables import write_frame
     from darom.utils import atomic_write
 
     folder = Path(folder)

@@ -22,7 +22,6 @@
 """
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import os
@@ -35,15 +34,15 @@ import pandas as pd
 
 from darom.artifacts import has_keys, load_checked, read_csv, read_json, rerun_fix, zip_problem
 from darom.locks import writer
-from darom.methods import check_difficulty, get_method
+from darom.agents.methods import check_difficulty, get_method
 from darom.scenario.config import heldout_config
-from darom.scoring import darom_reward, jerk_stats
+from darom.scenario.scoring import darom_reward, jerk_stats
 from darom.utils import atomic_write, atomic_write_json, config_hash
 from darom.validation import check_choice
 
 METRICS = ("success_rate", "collision_rate", "no_merge_rate", "avg_return", "avg_velocity", "avg_jerk")
 EXTRA_METRICS = ("avg_abs_jerk", "merge_time", "safety_overrides", "sim_error_rate")
-# "sim_error": SUMO failed mid-episode (info["outcome"], see darom.env); counted, never dropped
+# "sim_error": SUMO failed mid-episode (info["outcome"], see darom.scenario.env); counted, never dropped
 OUTCOMES = ("success", "collision", "no_merge", "sim_error")
 # part of every evaluation key: 2 = held-out warm-state buckets and the ``road`` key (older results
 # were played on the steady road with the training buckets, and are not reused)
@@ -92,7 +91,7 @@ def load_policy(method: str, run: str | os.PathLike | None, max_delay: int = 20,
     (``best_model.zip`` when there is one and ``best``, else ``model.zip``)."""
     m = get_method(method)
     if not m.learned:
-        from darom.mpc import MPCController
+        from darom.agents.mpc import MPCController
 
         return MPCController(max_delay=max_delay)
     if run is None:
@@ -151,7 +150,7 @@ def play_episode(env: Any, policy: Any, seed: int) -> dict[str, Any]:
 
 def _worker(job: dict[str, Any], on_rows: Callable[[list[dict[str, Any]]], None] | None = None
             ) -> list[dict[str, Any]]:
-    from darom.agents import make_env
+    from darom.agents.stack import make_env
 
     policy = job["policy"]
     if policy is None and str(job["run"]).endswith(".zip"):  # a bare model file (in-training evaluation)
@@ -264,7 +263,7 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
     A learned method's run supplies what is not given: its delay profile, its Ω_max
     and its env config (``env_config`` then overrides keys of the run's).
 
-    :param method: a name of :data:`darom.methods.METHODS`
+    :param method: a name of :data:`darom.agents.methods.METHODS`
     :param difficulty: ``"easy"``, ``"medium"`` or ``"hard"``
     :param delay_profile: any profile form :func:`darom.train` takes (a name, a trace, a
         ``.csv`` of latencies); ``None``: the run's training profile (``"uniform"`` for the MPC)
@@ -303,7 +302,7 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
             if r is None:
                 raise ValueError(f"method {method!r} is learned: pass a training run directory (--run DIR)")
             _check_run(method, r)
-        from darom.training import read_run_config
+        from darom.experiments.runs import read_run_config
 
         configs = [read_run_config(r) for r in runs]
         trained = configs[0]
@@ -453,7 +452,7 @@ def _overlay(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
 
 def _check_run(method: str, run: str | os.PathLike) -> None:
     from darom.artifacts import DamagedArtifact
-    from darom.training import read_done, read_run_config
+    from darom.experiments.runs import read_done, read_run_config
 
     run = Path(run)
     if not (run / "config.json").exists():
@@ -469,51 +468,3 @@ def _check_run(method: str, run: str | os.PathLike) -> None:
         problem = zip_problem(run / name) if (run / name).exists() else None
         if problem is not None:
             raise DamagedArtifact(run / name, problem, rerun_fix(run))
-
-
-def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
-    """Options of ``python -m darom evaluate``."""
-    p.add_argument("--method", required=True)
-    p.add_argument("--difficulty", default="hard")
-    p.add_argument("--delay-profile", default=None,
-                   help="a profile name, a .csv of latencies in ms, or a trace as a JSON list "
-                        "(default: the run's training profile; uniform for the MPC)")
-    p.add_argument("--episodes", type=int, default=20, help="episodes per evaluation seed")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--run", nargs="*", default=None, help="training run directory (one, or one per seed)")
-    p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--max-delay", type=int, default=None, help="Ω_max in steps (default: the run's; 20 for the MPC)")
-    p.add_argument("--out", default=None, help="folder for episodes.csv and summary.json")
-    p.add_argument("--env", action="append", metavar="KEY=VALUE",
-                   help="merge-env config override on top of the run's, e.g. episode_limit_s=60 (repeatable)")
-    p.add_argument("--interval", default="t", help="the ± across seeds: t (Student-t, default) or normal "
-                                                   "(1.96·sd/√n, the paper's)")
-    p.add_argument("--json", action="store_true", help="print the summary as one JSON line (last line)")
-
-
-def evaluate_from_cli(args: argparse.Namespace) -> dict[str, Any]:
-    """``python -m darom evaluate``."""
-    from darom.delay.profiles import parse_profile_arg
-    from darom.presets import parse_set
-
-    run = args.run[0] if args.run and len(args.run) == 1 else (args.run or None)
-    profile = None if args.delay_profile is None else parse_profile_arg(args.delay_profile)
-    summary = evaluate(args.method, args.difficulty, profile, args.episodes, args.seeds, run,
-                       args.workers, args.max_delay, env_config=_nest(parse_set(args.env)), out=args.out,
-                       interval=args.interval)
-    summary.pop("key", None)
-    return summary
-
-
-def _nest(flat: dict[str, Any]) -> dict[str, Any]:
-    """``{"reward.events.goal": 1}`` -> ``{"reward": {"events": {"goal": 1}}}`` (CLI ``--env`` keys)."""
-    out: dict[str, Any] = {}
-    for key, value in flat.items():
-        *parents, leaf = key.split(".")
-        target = out
-        for part in parents:
-            target = target.setdefault(part, {})
-            if not isinstance(target, dict):
-                raise ValueError(f"--env {key}: {part!r} is not a nested config key")
-        target[leaf] = value
-    return out

@@ -46,12 +46,12 @@ columns, no claim) get 5,000.
   20,000 steps 14.5 min on average, an Easy / Medium run of 5,000 steps 3.0 / 3.8 min, so the 30 Hard
   and 36 Easy/Medium runs take about 4.6 h on 2 cores and the table evaluations 0.76 h of one core
   (``figures/compute_evaluation.csv``); 30,000 Hard steps would add about 3.6 h. A finished run is
-  reused by a config that differs only in the preset's name (:func:`darom.training.equivalent_run`),
+  reused by a config that differs only in the preset's name (:func:`darom.experiments.training.equivalent_run`),
   so the study's 20,000-step runs are laptop's Hard runs and quick's seed-0 Easy/Medium runs are
   laptop's.
 
 Two keys concern speed, not results: ``sac.trainer`` ("fast", the default:
-:class:`darom.fast_sac.FastSAC`, SB3's math in a faster ``train()``; "sb3":
+:class:`darom.agents.fast_sac.FastSAC`, SB3's math in a faster ``train()``; "sb3":
 SB3's own ``SAC.train``) and ``n_envs`` (env worker processes collecting
 experience, default 1; ``gradient_steps`` is multiplied by it so the updates
 per env step stay the same). Both are part of a run's config and hash.
@@ -69,7 +69,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "timesteps_by_method": {},    # method -> number or {difficulty: number}; wins over timesteps
         "sac": {"learning_rate": 3e-4, "batch_size": 32, "buffer_size": 5_000,
                 "learning_starts": 100, "train_freq": 1, "gradient_steps": 1,
-                "trainer": "fast"},   # "fast" (darom.fast_sac.FastSAC, same math) or "sb3"
+                "trainer": "fast"},   # "fast" (darom.agents.fast_sac.FastSAC, same math) or "sb3"
         "n_envs": 1,                  # env worker processes feeding the learner (1: in-process)
         "checkpoint_freq": 200,       # env steps between checkpoints (model + replay buffer)
         "eval_freq": 0,               # env steps between in-training evaluations (0: off)
@@ -183,7 +183,7 @@ SAC_KEYS: dict[str, Callable[[str, Any], Any]] = {
     "use_sde_at_warmup": check_bool,
     "optimize_memory_usage": check_bool,
     "stats_window_size": _number(integer=True, low=1),
-    # not an SB3 argument: which train() runs (darom.fast_sac.TRAINERS), popped before SAC(...)
+    # not an SB3 argument: which train() runs (darom.agents.fast_sac.TRAINERS), popped before SAC(...)
     "trainer": lambda name, value: check_choice(name, value, ("sb3", "fast")),
 }
 # Every other preset key and its rule ("sac" and "env" have their own).
@@ -235,7 +235,7 @@ def check_run_config(config: dict[str, Any]) -> dict[str, Any]:
                                      f"{', '.join('sac.' + k for k in SAC_KEYS)}")
                 SAC_KEYS[name](f"sac.{name}", v)
         elif key == "timesteps_by_method":
-            from darom.methods import get_method
+            from darom.agents.methods import get_method
 
             if not isinstance(value, dict):
                 raise ValueError(f"timesteps_by_method must be a dict method -> steps, got {value!r}")

@@ -18,14 +18,14 @@ with half the action buffer (docs/delay.md, "The toy task", has the result).
 
 Every run is a pure function of its config and cached as a small CSV under
 ``out`` (atomic writes), so :func:`run_toy_experiment` resumes where it stopped.
+``python -m darom toy`` (or ``python -m darom.toy``) runs it and writes its figure.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -33,7 +33,7 @@ import pandas as pd
 
 from darom.utils import atomic_write_text, config_hash
 
-# SAC steps per (view, seed) and training seeds, for every preset of darom.presets (laptop: as quick)
+# SAC steps per (view, seed) and training seeds, for every preset of darom.experiments.presets (laptop: as quick)
 TOY_BUDGETS: dict[str, int] = {"smoke": 300, "quick": 20_000, "laptop": 20_000, "paper": 40_000}
 TOY_SEEDS: dict[str, tuple[int, ...]] = {"smoke": (0,), "quick": (0, 1, 2), "laptop": (0, 1, 2),
                                          "paper": (0, 1, 2, 3, 4)}
@@ -127,7 +127,7 @@ def run_toy_experiment(out: str | os.PathLike, timesteps: int, seeds: Sequence[i
     :param eval_episodes: deterministic evaluation episodes per run
     :param jobs: runs trained at a time (worker processes when > 1; each run is seeded on its own,
         so the results do not depend on it)
-    :param archive: a folder kept across machines (:mod:`darom.archive`, e.g. committed): a run
+    :param archive: a folder kept across machines (:mod:`darom.experiments.archive`, e.g. committed): a run
         missing from ``out`` is copied from ``<archive>/toy/``, and every run of ``out`` goes there
     :return: long DataFrame (view, seed, env_steps, episode_return, eval_return)
     """
@@ -196,35 +196,9 @@ def curve_bands(runs: pd.DataFrame, n_points: int = 40, window: int = 5) -> pd.D
     return pd.DataFrame(rows, columns=["view", "env_steps", "mean", "low", "high", "n_seeds"])
 
 
-def main(argv: Iterable[str] | None = None) -> None:
-    """``python -m darom.toy``: run (or resume) the toy experiment, write its figure and CSVs.
+if __name__ == "__main__":  # python -m darom.toy (its old name) is python -m darom toy: a program, not the library
+    import sys
 
-    :param argv: command-line arguments (default ``sys.argv[1:]``)
-    """
-    from darom.plots import fig_toy_curves
+    from darom.cli import main
 
-    p = argparse.ArgumentParser(prog="python -m darom.toy", description=__doc__.splitlines()[0])
-    p.add_argument("--preset", default="paper", choices=sorted(TOY_BUDGETS))
-    p.add_argument("--timesteps", type=int, default=0, help="SAC steps per run (0: the preset's)")
-    p.add_argument("--seeds", type=int, nargs="+", default=None)
-    p.add_argument("--max-delay", type=int, default=TOY_MAX_DELAY)
-    p.add_argument("--profile", default=TOY_PROFILE)
-    p.add_argument("--out", default="runs/toy")
-    p.add_argument("--figures", default="figures")
-    p.add_argument("--jobs", type=int, default=1, help="runs trained at a time (worker processes)")
-    args = p.parse_args(None if argv is None else list(argv))
-    if args.jobs < 1:
-        p.error(f"--jobs must be >= 1, got {args.jobs}")
-    seeds = args.seeds or TOY_SEEDS[args.preset]
-    runs = run_toy_experiment(args.out, args.timesteps or TOY_BUDGETS[args.preset], seeds,
-                              max_delay=args.max_delay, profile=args.profile, jobs=args.jobs)
-    bands = curve_bands(runs)
-    figures = Path(args.figures)
-    atomic_write_text(figures / "toy_pendulum_curves.csv", bands.to_csv(index=False, float_format="%.2f"))
-    fig_toy_curves(bands, [figures / "fig_toy_pendulum.png"], max_delay=args.max_delay, profile=args.profile)
-    summary = runs.drop_duplicates(["view", "seed"]).groupby("view")["eval_return"].agg(["mean", "min", "max", "count"])
-    print(summary.to_string())
-
-
-if __name__ == "__main__":  # pragma: no cover
-    main()
+    sys.exit(main(["toy", *sys.argv[1:]]))

@@ -5,12 +5,12 @@ Each claim gets one verdict, ``reproduced``, ``not reproduced`` or
 CSV tables in a figures folder (``table_main_results.csv``,
 ``table_ablation.csv``, ``table_delay_profiles.csv``, and for claim 2 the rliable
 tables ``table_iqm_hard.csv`` and ``table_probability_of_improvement.csv`` of
-:mod:`darom.stats`). The output is ``table_claims.md`` (and ``.csv``).
+:mod:`darom.results.stats`). The output is ``table_claims.md`` (and ``.csv``).
 
 Intervals. A row's interval is ``[mean - ci95, mean + ci95]`` as its table
 prints it: under the ``training_seeds`` protocol (the only one that can decide a
 claim, below) Student-t, t_{0.975, n-1}·sd/√n over its n training seeds
-(:func:`darom.evaluation.half_width`); claim 2 (b) uses rliable's stratified
+(:func:`darom.experiments.evaluation.half_width`); claim 2 (b) uses rliable's stratified
 bootstrap. "A above B" means A's lower end exceeds B's upper end; "A below B"
 the reverse; anything else is an overlap.
 
@@ -310,7 +310,7 @@ def headed(frame: pd.DataFrame) -> pd.DataFrame:
 def claims_markdown(verdicts: Sequence[Verdict], claims: Sequence[int] | None = None) -> str:
     """The verdict table in Markdown, with the rule that decided each verdict."""
     df = headed(claims_frame(verdicts, claims))
-    note = (f"\nVerdicts by `darom.claims` (tests in its docstring). Intervals are the tables' 95 % intervals "
+    note = (f"\nVerdicts by `darom.results.claims` (tests in its docstring). Intervals are the tables' 95 % intervals "
             f"(Student-t over training seeds, t(0.975, n−1)·sd/√n); claim 2 (b) uses rliable's stratified "
             f"bootstrap. A verdict needs rows from >= {MIN_SEEDS} independent training seeds, else it is "
             f"inconclusive.\n")

@@ -2,7 +2,7 @@
 
 1. the SUMO merge environment (``darom/OnRampMerge-v0``), undelayed MDP;
 2. :class:`~darom.delay.RandomDelayWrapper` in the method's view -> x_t = (o_t, u_t, ω_t);
-3. :class:`~darom.safety.SafetyWrapper` when the method uses the safety controller;
+3. :class:`~darom.agents.safety.SafetyWrapper` when the method uses the safety controller;
 4. :class:`ScaleAugmented` for learned methods: a fixed, documented rescaling
    of x_t to O(1) values for the networks (the controllers below it work in
    physical units).
@@ -19,7 +19,7 @@ import numpy as np
 
 from darom import ENV_ID, spec
 from darom.delay.layout import AugmentedLayout
-from darom.methods import Method, check_difficulty, get_method, reward_weights
+from darom.agents.methods import Method, check_difficulty, get_method, reward_weights
 
 # Scales (divisors) of the ego row [x, y, v] and neighbour rows [dx, dy, dv].
 EGO_SCALE = (100.0, 10.0, 10.0)  # m, m, m/s
@@ -81,7 +81,7 @@ def make_env(method: str | Method, difficulty: str = "hard", delay_profile: Any 
     env = gym.make(ENV_ID, difficulty=difficulty, config=config, render_mode=render_mode)
     env = RandomDelayWrapper(env, profile=delay_profile, max_delay=max_delay, view=m.view)
     if m.safety:
-        from darom.safety import SafetyWrapper
+        from darom.agents.safety import SafetyWrapper
 
         env = SafetyWrapper(env)
     if m.learned:

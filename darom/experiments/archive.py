@@ -5,22 +5,22 @@ its run folder, and the models there are too large to commit. A sitting on a fre
 therefore starts without the runs of the last one, and a table row needs *all* its training
 seeds trained on one machine before it can be evaluated. Evaluation episodes are small:
 with ``--archive DIR`` the grid copies every evaluation chunk it finds or plays (the
-episodes ``[a, b)`` of one evaluation seed of one row, :mod:`darom.grid`) into ``DIR``, and
+episodes ``[a, b)`` of one evaluation seed of one row, :mod:`darom.experiments.grid`) into ``DIR``, and
 takes a chunk from ``DIR`` instead of playing it. A row whose seeds are each either archived
 or trained here is then complete, even when no machine ever held all its runs.
 
 A chunk is named by what decides its episodes, never by a path (:func:`identity`): method,
 difficulty, delay profile, env config, evaluation seed, ``a``, ``b`` and the training run
 by its folder under the run folder (``<method>/<difficulty>/s<seed>-<config hash>``,
-:func:`darom.training.run_dir_for`), so a run with the same config has the same name on any
+:func:`darom.experiments.training.run_dir_for`), so a run with the same config has the same name on any
 machine. An archived chunk is that run's evaluation as it was played; a run retrained
 elsewhere is not played again for it (as with any cached result). An entry also keeps what
-playing it took (``compute``: wall and CPU seconds, host; :mod:`darom.compute`).
+playing it took (``compute``: wall and CPU seconds, host; :mod:`darom.experiments.compute`).
 
 A finished training run's *record* goes there too, under ``runs/`` by the same folder name
 (:func:`store_run`): its config, ``done.json``, learning curves, held-out evaluations and what
 training took (:data:`RUN_RECORD`, a few kB), never its models. The learning-curve figures read
-it where the run is not on this machine (:func:`run_record`), and :func:`darom.grid.plan` leaves
+it where the run is not on this machine (:func:`run_record`), and :func:`darom.experiments.grid.plan` leaves
 out a training run whose record is archived and whose chunks are all there: a fresh machine then
 trains nothing to arrive at the committed tables and figures.
 """
@@ -31,8 +31,21 @@ import os
 from pathlib import Path
 from typing import Any
 
-from darom.evaluation import EVALUATION_FORMAT
+from darom.experiments.evaluation import EVALUATION_FORMAT
 from darom.utils import atomic_write_json, atomic_write_text, config_hash
+
+
+def read_chunk(path: str | os.PathLike) -> list[dict[str, Any]] | None:
+    """The episodes of a chunk file, or ``None`` when it is missing or damaged (then it is moved aside
+    with a warning, :func:`darom.artifacts.read_json`, and played again)."""
+    from darom.artifacts import read_json
+
+    def check(value: Any) -> str | None:
+        if not isinstance(value, list) or not all(isinstance(r, dict) and "seed" in r and "outcome" in r
+                                                  for r in value):
+            return "not a list of episodes"
+        return None
+    return read_json(path, fix=None, check=check)
 
 
 def identity(job: dict[str, Any], out: str | os.PathLike) -> dict[str, Any]:
@@ -63,8 +76,6 @@ def entry_path(archive: str | os.PathLike, ident: dict[str, Any]) -> Path:
 def store(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathLike) -> Path | None:
     """Copy a played chunk (``job["path"]``) into the archive; returns the entry, or ``None``
     when the chunk has not been played. An entry already there is left as it is."""
-    from darom.grid import read_chunk
-
     episodes = read_chunk(job["path"])  # a damaged chunk is set aside (and played again), never archived
     if episodes is None:
         return None
@@ -72,7 +83,7 @@ def store(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathLik
     dst = entry_path(archive, ident)
     if _read_entry(dst) is None:  # missing, or damaged and set aside
         from darom.artifacts import has_keys, read_json
-        from darom.compute import chunk_compute_path
+        from darom.experiments.compute import chunk_compute_path
 
         spent = read_json(chunk_compute_path(job["path"]), fix=None, check=has_keys("wall_s", "cpu_s"))
         atomic_write_json(dst, {"identity": ident, "episodes": episodes, **({"compute": spent} if spent else {})})
@@ -99,8 +110,6 @@ def restore(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathL
     :raises DamagedArtifact: an archive file whose identity is not the chunk's (edited)
     """
     from darom.artifacts import DamagedArtifact, quote
-    from darom.grid import read_chunk
-
     dst = Path(job["path"])
     if read_chunk(dst) is not None:
         return True
@@ -128,7 +137,7 @@ def run_entry(archive: str | os.PathLike, run_dir: str | os.PathLike, out: str |
 def store_run(run_dir: str | os.PathLike, out: str | os.PathLike, archive: str | os.PathLike) -> Path | None:
     """Copy a finished run's record (:data:`RUN_RECORD`) into the archive; returns the entry, or
     ``None`` when the run has not finished. An entry already there is left as it is."""
-    from darom.training import is_done
+    from darom.experiments.runs import is_done
 
     run_dir = Path(run_dir)
     if not is_done(run_dir):
@@ -155,7 +164,7 @@ def _under(value: Any, out: str | os.PathLike) -> bool:
 def archived_run(entry: str | os.PathLike) -> Path | None:
     """An archive entry of a run (:func:`run_entry`) when it is complete (its ``done.json`` and
     ``curves.csv`` are there), else ``None``."""
-    from darom.training import is_done
+    from darom.experiments.runs import is_done
 
     entry = Path(entry)
     return entry if (entry / "curves.csv").exists() and is_done(entry) else None
@@ -174,11 +183,12 @@ def record_or_train(method: str, difficulty: str, seed: int, timesteps: int | No
                     out: str | os.PathLike = "runs", overrides: dict[str, Any] | None = None,
                     archive: str | os.PathLike | None = None) -> Path:
     """A run's folder when it finished here; else its archived record (curves and evaluations, no
-    model), saying so; else the run, trained here (:func:`darom.training.train`, resumable).
+    model), saying so; else the run, trained here (:func:`darom.experiments.training.train`, resumable).
 
     :param archive: the folder of :func:`store_run` (``None``: train what is not here)
     """
-    from darom.training import is_done, resolve_config, run_dir_for, train
+    from darom.experiments.training import train
+    from darom.experiments.runs import is_done, resolve_config, run_dir_for
 
     run_dir = run_dir_for(resolve_config(method, difficulty, seed, preset, timesteps, overrides=overrides), out)
     if not is_done(run_dir) and archive is not None:

@@ -6,10 +6,10 @@ delay does cost a compensating MPC. Its learned rows are not retrained here: the
 that was played on that road before the paper's road became the default (3 training seeds,
 50,000 Hard steps, 5,000 on Easy and Medium; per-run scores in ``figures/steady/laptop/``) is
 carried. This module relabels those rows as the steady road's, recomputes their intervals from
-the per-run scores (Student-t, :func:`darom.evaluation.half_width`) and says which model each
+the per-run scores (Student-t, :func:`darom.experiments.evaluation.half_width`) and says which model each
 row played: those runs kept the *first* of equally good in-training evaluations, so a Hard run
 that never merged in a held-out evaluation played its 5,000-step model (``first_checkpoint``),
-which the selection rule of today (:func:`darom._sac.selection_key`) no longer does. Their
+which the selection rule of today (:func:`darom.experiments.sac_run.selection_key`) no longer does. Their
 evaluation episodes came from the warm-state buckets of training (the held-out split came
 later). The MPC rows, with and without delay, are measured on held-out buckets by
 ``scripts/scenario_choices.py`` (variant ``steady``).
@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from darom.evaluation import half_width
-from darom.stats import SCORE_COLUMNS
-from darom.tables import write_table
+from darom.experiments.evaluation import half_width
+from darom.results.stats import SCORE_COLUMNS
+from darom.results.tables import write_table
 from darom.utils import atomic_write_text
 
 PROTOCOL = "independent training seeds (steady road, carried; evaluated on the training buckets)"
@@ -48,9 +48,9 @@ def carried_model_steps(evals: pd.DataFrame) -> pd.DataFrame:
 
 
 def steady_rows(scores: pd.DataFrame, evals: pd.DataFrame) -> pd.DataFrame:
-    """Table rows (``<metric>_mean``/``_ci95``, :mod:`darom.tables`) of carried per-run scores.
+    """Table rows (``<metric>_mean``/``_ci95``, :mod:`darom.results.tables`) of carried per-run scores.
 
-    :param scores: per-run scores (``run_scores_*.csv`` of :func:`darom.stats.run_scores`)
+    :param scores: per-run scores (``run_scores_*.csv`` of :func:`darom.results.stats.run_scores`)
     :param evals: the Hard runs' held-out evaluations (:func:`carried_model_steps`)
     """
     steps = carried_model_steps(evals).set_index(["method", "seed"])
@@ -228,7 +228,7 @@ def update_roads_page(page: str | os.PathLike = "docs/roads.md",
                       choices: str | os.PathLike = "figures/scenario_choices.csv",
                       spread: str | os.PathLike = "figures/steady/bucket_spread.csv") -> bool:
     """Regenerate the measured blocks of the roads page from the committed CSVs; returns whether it changed."""
-    from darom.report import replace_block
+    from darom.results.report import replace_block
 
     page = Path(page)
     text = page.read_text()

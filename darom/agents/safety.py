@@ -276,7 +276,7 @@ class SafetyWrapper(gym.Wrapper):
     a delay wrapper's stack the executed (filtered) action is what enters the
     action buffer u_t. With ``charge_proposed_lane_change`` (default) it tells the
     merge env the agent's proposed lane-change command
-    (:meth:`darom.env.OnRampMergeEnv.propose_lane_change`), so a cancelled command
+    (:meth:`darom.scenario.env.OnRampMergeEnv.propose_lane_change`), so a cancelled command
     is charged the -5 lane-change penalty as without the controller. Every step sets ``info["safety_override"]`` (bool) and
     ``info["safety"]`` (:meth:`SafetyReport.as_dict`).
 

@@ -1,6 +1,6 @@
 """A GRU over packed, growing batches with a hand-written backward (the GRU encoder's fast kernel).
 
-:class:`darom.encoders.GRUEncoder` runs its GRU over u_t only where u_t is
+:class:`darom.agents.encoders.GRUEncoder` runs its GRU over u_t only where u_t is
 live: rows are sorted by the length of their live part and step s runs the
 cell on the first ``n_rows[s]`` rows (``n_rows`` never decreases; rows that
 join at step s start from row 0's state, the state of an all-zero sequence).

@@ -6,12 +6,12 @@ and the notebooks need every row. This module shows what the finished part
 says while the rest trains:
 
 1. ``python -m darom grid --preset P --trained-only`` evaluates every row whose
-   training runs are finished (:func:`darom.grid.plan`); those evaluations are
+   training runs are finished (:func:`darom.experiments.grid.plan`); those evaluations are
    the grid's own and are reused when the whole grid runs;
 2. :func:`write_interim` writes the rows evaluated so far as the usual tables
    (``table_main_results``, ``table_ablation``, ``table_delay_profiles``), the
    rliable tables and figure over the Hard rows there are, and the claims'
-   verdicts (:func:`darom.claims.write_claims`: a claim whose rows are missing
+   verdicts (:func:`darom.results.claims.write_claims`: a claim whose rows are missing
    is ``inconclusive``, "missing"), into a folder of their own (never the
    committed ``figures/`` of the quick run), with ``interim.json`` listing the
    rows evaluated and the rows still missing.
@@ -20,7 +20,7 @@ A sitting on a fresh machine has lost the last sitting's run folder. ``--carry F
 (an earlier interim folder of the same preset and overrides, e.g. the committed one)
 keeps the rows it holds that are not evaluated here: their table rows and per-run scores
 are copied as they are, and ``interim.json`` names them under ``carried``. (Rows made with
-``grid --archive`` need no carrying: their episodes come back, :mod:`darom.archive`.)
+``grid --archive`` need no carrying: their episodes come back, :mod:`darom.experiments.archive`.)
 
 The tables and claims are computed by the same functions as the notebooks'.
 """
@@ -41,13 +41,13 @@ def evaluated_rows(preset: str, runs: str | os.PathLike = "runs", overrides: dic
                    ) -> dict[str, tuple[list[dict[str, Any]], list[str], list[str]]]:
     """Per grid kind: the summaries of the rows evaluated so far, the ids of the rest, the ids of all (grid order).
 
-    :param preset: a name of :data:`darom.presets.PRESETS`
+    :param preset: a name of :data:`darom.experiments.presets.PRESETS`
     :param runs: the run folder of the grid
     :param overrides: the grid's preset overrides (``--set``)
     :param seeds: the grid's training seeds (default: the preset's)
     """
-    from darom.evaluation import cached_summary
-    from darom.grid import plan
+    from darom.experiments.evaluation import cached_summary
+    from darom.experiments.grid import plan
 
     out: dict[str, tuple[list[dict[str, Any]], list[str], list[str]]] = {}
     for kind in KINDS:
@@ -84,7 +84,7 @@ def read_carry(folder: str | os.PathLike, preset: str, overrides: dict[str, Any]
 
 
 def _ids(df: Any) -> list[str]:
-    from darom.grid import row_id
+    from darom.experiments.grid import row_id
 
     return [row_id(*k) for k in zip(df["method"], df["difficulty"], df["delay_profile"])]
 
@@ -105,10 +105,10 @@ def write_interim(preset: str, runs: str | os.PathLike = "runs", folder: str | o
     """
     import pandas as pd
 
-    from darom.claims import write_claims
-    from darom.presets import get_preset
-    from darom.stats import run_scores, write_reliable, write_scores
-    from darom.tables import label_ablation, summaries_frame, write_table
+    from darom.results.claims import write_claims
+    from darom.experiments.presets import get_preset
+    from darom.results.stats import run_scores, write_reliable, write_scores
+    from darom.results.tables import label_ablation, summaries_frame, write_table
 
     get_preset(preset)
     carried = read_carry(carry, preset, overrides) if carry is not None else {}  # before stale files go

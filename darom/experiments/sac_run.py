@@ -1,8 +1,8 @@
 """The SB3 side of training: model construction, learning curves, checkpoints
 (model + replay buffer) and resumption, in-training evaluation keeping the
-best model. :func:`darom.training.train` is the public entry point.
+best model. :func:`darom.experiments.training.train` is the public entry point.
 
-The learner is SB3's ``SAC`` or :class:`darom.fast_sac.FastSAC` (config
+The learner is SB3's ``SAC`` or :class:`darom.agents.fast_sac.FastSAC` (config
 ``sac.trainer``, "sb3" or "fast"). With ``n_envs`` > 1, experience comes from
 ``n_envs`` env worker processes (SB3 ``SubprocVecEnv``, one libsumo each) and
 ``gradient_steps`` is multiplied by ``n_envs`` (SB3 collects ``train_freq``
@@ -25,8 +25,8 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 
-from darom.agents import make_env, merge_layout
-from darom.scoring import darom_reward
+from darom.agents.stack import make_env, merge_layout
+from darom.scenario.scoring import darom_reward
 from darom.utils import atomic_write, atomic_write_json
 
 CURVE_COLUMNS = ["env_steps", "episode", "episode_return", "train_return", "success", "outcome",
@@ -93,7 +93,7 @@ class CheckpointAndEval(BaseCallback):
         super().__init__()
         self.run_dir, self.config, self.curves = run_dir, config, curves
         evals = run_dir / "evals.csv"  # a resumed run continues its evaluation history
-        from darom.training import load_evals
+        from darom.experiments.runs import load_evals
 
         self.evals: list[dict[str, float]] = load_evals(run_dir).to_dict("records") if evals.exists() else []
         self.best = max(self.evals, key=selection_key, default=None)
@@ -115,7 +115,7 @@ class CheckpointAndEval(BaseCallback):
         return True
 
     def _evaluate(self) -> None:
-        from darom.evaluation import run_episodes
+        from darom.experiments.evaluation import run_episodes
 
         cfg = self.config
         snapshot = self.run_dir / "checkpoint" / "eval_model.zip"
@@ -212,7 +212,7 @@ def load_checkpoint(ckpt: Path, config: dict[str, Any], env: Any, device: str) -
     :raises DamagedArtifact: a damaged file of the checkpoint (it names the file and the fix)
     """
     from darom.artifacts import DamagedArtifact, load_checked, read_csv
-    from darom.fast_sac import sac_class
+    from darom.agents.fast_sac import sac_class
 
     fix = checkpoint_fix(ckpt)
     steps = checkpoint_steps(ckpt)
@@ -259,8 +259,8 @@ def sac_kwargs(config: dict[str, Any]) -> tuple[str, dict[str, Any]]:
 
 
 def _build_model(config: dict[str, Any], env: Any, device: str) -> SAC:
-    from darom.encoders import policy_kwargs_for
-    from darom.fast_sac import sac_class
+    from darom.agents.encoders import policy_kwargs_for
+    from darom.agents.fast_sac import sac_class
 
     layout = merge_layout(config["method"]["view"], config["max_delay"])
     trainer, kwargs = sac_kwargs(config)
@@ -296,14 +296,14 @@ def run_training(config: dict[str, Any], run_dir: Path, progress_bar: bool = Tru
                  device: str = "auto", callbacks: list[BaseCallback] | None = None) -> dict[str, Any]:
     """Train (resuming from ``checkpoint/`` when there is one) and write the run's files.
 
-    :param callbacks: more SB3 callbacks (e.g. :func:`darom.progress.sb3_callback`)
+    :param callbacks: more SB3 callbacks (e.g. :func:`darom.experiments.progress.sb3_callback`)
 
     :return: ``{"resumed_from": env steps of the checkpoint resumed (0 for a fresh run),
         "num_timesteps": env steps at the end}``
     """
     import torch
 
-    from darom.fast_sac import sac_class
+    from darom.agents.fast_sac import sac_class
 
     torch.set_num_threads(int(config.get("torch_threads", 1)))
     env = make_training_env(config)

@@ -43,14 +43,14 @@ equal batch it gives the same losses and parameters up to float32 rounding
 
 - **the encoders' fast kernels** (options ``fused_gru`` and ``folded_attention``, issue 24): the GRU
   encoder's zero-skipping GRU as one autograd Function with a hand-written backward
-  (:mod:`darom.fused_gru`; bit-identical states, so also in ``learn()``'s action choice), and, inside
+  (:mod:`darom.agents.fused_gru`; bit-identical states, so also in ``learn()``'s action choice), and, inside
   :meth:`FastSAC.train` only, the Transformer's ego attention with the query folded into the key and
   value projections (equal up to rounding; actions chosen in ``learn()`` keep the row-wise form, so a
   saved model acts bit-identically when SB3 loads it). Measured in
   ``docs/measurements/sac_update_limit.md``: 1.22x (GRU) at batch 128, 1.62x (Transformer) at 512.
 
 The encoders' own kernels (zero-skipping GRU, ego-query attention) live in
-:mod:`darom.encoders`.
+:mod:`darom.agents.encoders`.
 """
 from __future__ import annotations
 
@@ -217,9 +217,9 @@ class FastSAC(SAC):
 
     def _set_kernels(self, training: bool = False) -> None:
         """The encoders' fast kernels where their options are on: the fused GRU
-        (:mod:`darom.fused_gru`, bit-identical states, so always) and, inside :meth:`train`
+        (:mod:`darom.agents.fused_gru`, bit-identical states, so always) and, inside :meth:`train`
         only, the Transformer's folded ego attention
-        (:meth:`darom.encoders.TransformerEncoder.ego_summary`, equal up to rounding): actions
+        (:meth:`darom.agents.encoders.TransformerEncoder.ego_summary`, equal up to rounding): actions
         chosen in ``learn()`` stay bit-identical to those of the saved model loaded by SB3.
 
         :param training: inside :meth:`train`

@@ -2,20 +2,20 @@
 ``python -m darom grid --preset P --tables main,ablation,profiles [--backend local|ray]``.
 
 :func:`plan` lists the training runs and the evaluations the tables need
-(:func:`darom.experiments.training_jobs`, :func:`~darom.experiments.evaluation_jobs`);
+(:func:`darom.experiments.jobs.training_jobs`, :func:`~darom.experiments.jobs.evaluation_jobs`);
 those already in the run folder (a training run with ``done.json``, an
 evaluation whose ``summary.json`` holds the same key) are *cached* and skipped.
 :func:`run_grid` runs the rest as tasks, each evaluation after the training
 runs it needs:
 
-- a **training task** is :func:`darom.training.train` (it resumes from its last
+- a **training task** is :func:`darom.experiments.training.train` (it resumes from its last
   checkpoint, so a retried or rerun task only does the missing steps) and keeps
-  ``progress.json`` in its run directory (:mod:`darom.progress`);
+  ``progress.json`` in its run directory (:mod:`darom.experiments.progress`);
 - an **evaluation chunk** plays episodes ``[a, b)`` of one evaluation seed of one
   table row and writes them as one JSON file (atomically) under
   ``<row>/chunks/<key hash>/``; when a row's chunks are all there the driver
-  merges them with :func:`darom.evaluation.write_summary`, the code that
-  :func:`darom.evaluation.evaluate` ends in, so the merged summary equals a
+  merges them with :func:`darom.experiments.evaluation.write_summary`, the code that
+  :func:`darom.experiments.evaluation.evaluate` ends in, so the merged summary equals a
   single-process evaluation of the same episodes.
 
 Backends: ``local`` runs tasks in ``jobs`` spawn worker processes; ``ray``
@@ -55,7 +55,7 @@ class Task:
 
 @dataclass
 class Row:
-    """One evaluation of a table row (one :func:`darom.evaluation.evaluate` call)."""
+    """One evaluation of a table row (one :func:`darom.experiments.evaluation.evaluate` call)."""
 
     id: str
     key: dict[str, Any]
@@ -75,7 +75,7 @@ class Plan:
 
 
 def parse_tables(tables: str | Sequence[str]) -> list[str]:
-    """Table names (``main``, ``ablation``, ``profiles``) -> grid kinds of :func:`darom.experiments.grid`."""
+    """Table names (``main``, ``ablation``, ``profiles``) -> table kinds of :func:`darom.experiments.jobs.table_cells`."""
     names = [t.strip() for t in (tables.split(",") if isinstance(tables, str) else tables) if t.strip()]
     bad = [t for t in names if t not in TABLES]
     if bad or not names:
@@ -85,7 +85,7 @@ def parse_tables(tables: str | Sequence[str]) -> list[str]:
 
 def parse_methods(methods: str | Sequence[str] | None) -> set[str] | None:
     """``"a,b"`` or a list -> a set of method names (``None``: every method); unknown names raise ``ValueError``."""
-    from darom.methods import METHODS
+    from darom.agents.methods import METHODS
 
     if methods is None:
         return None
@@ -118,20 +118,20 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
     :param chunk_episodes: evaluation episodes per task
     :param profiles: evaluation delay profiles per grid kind (default: all five for ``profiles``, else uniform)
     :param trained_only: train nothing: a training run that is neither finished nor reusable (an
-        equivalent finished run, :func:`darom.training.equivalent_run`, which its task only links) is
+        equivalent finished run, :func:`darom.experiments.training.equivalent_run`, which its task only links) is
         skipped, and so is every row that needs it (``Plan.skipped``): such a row is ``partial``, the
         chunks of its other seeds run (and are kept), it is not merged; the rest is evaluated
-    :param archive: a folder of evaluation chunks (:mod:`darom.archive`): every chunk file of the
+    :param archive: a folder of evaluation chunks (:mod:`darom.experiments.archive`): every chunk file of the
         run folder is copied there, and a missing one is restored from there; a seed whose chunks
         are all there needs no training run. Finished runs' records (curves, evaluations) go there
         too, and a training run that no chunk needs and whose record is there is left out
         (``Plan.archived``): its figures read the record
     :param methods: only these methods' training runs and rows (default: every method of the tables)
     """
-    from darom.archive import archived_run, restore, run_entry, store, store_run
-    from darom.evaluation import cached_summary, evaluation_key
-    from darom.experiments import evaluation_jobs, training_jobs
-    from darom.training import equivalent_run, is_done, resolve_config, run_dir_for
+    from darom.experiments.archive import archived_run, read_chunk, restore, run_entry, store, store_run
+    from darom.experiments.evaluation import cached_summary, evaluation_key
+    from darom.experiments.jobs import evaluation_jobs, training_jobs
+    from darom.experiments.runs import equivalent_run, is_done, resolve_config, run_dir_for
     from darom.utils import config_hash
 
     kinds = parse_tables(tables)
@@ -195,19 +195,6 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
     return Plan(trainings, cached, list(rows.values()), skipped, archived)
 
 
-def read_chunk(path: str | os.PathLike) -> list[dict[str, Any]] | None:
-    """The episodes of a chunk file, or ``None`` when it is missing or damaged (then it is moved aside
-    with a warning, :func:`darom.artifacts.read_json`, and played again)."""
-    from darom.artifacts import read_json
-
-    def check(value: Any) -> str | None:
-        if not isinstance(value, list) or not all(isinstance(r, dict) and "seed" in r and "outcome" in r
-                                                  for r in value):
-            return "not a list of episodes"
-        return None
-    return read_json(path, fix=None, check=check)
-
-
 def run_task(kind: str, job: dict[str, Any], threads: int) -> str | dict[str, str]:
     """Run one task in a worker (local process or Ray task); returns the path it wrote, or
     ``{"elsewhere": holder}`` for a training run that another process is writing (:mod:`darom.locks`)."""
@@ -216,7 +203,7 @@ def run_task(kind: str, job: dict[str, Any], threads: int) -> str | dict[str, st
     limit_threads(threads)
     if kind == "train":
         from darom.locks import Busy, describe
-        from darom.training import train
+        from darom.experiments.training import train
 
         try:
             return str(train(job["method"], job["difficulty"], job["seed"], preset=job["preset"], out=job["out"],
@@ -224,28 +211,30 @@ def run_task(kind: str, job: dict[str, Any], threads: int) -> str | dict[str, st
                              progress_file=Path(job["run_dir"]) / "progress.json", wait=False))
         except Busy as busy:
             return {"elsewhere": describe(busy.holder)}
-    from darom.evaluation import episode_seed, run_episodes
+    from darom.experiments.archive import read_chunk
+    from darom.experiments.evaluation import episode_seed, run_episodes
     from darom.utils import atomic_write_text
 
     if read_chunk(job["path"]) is None:  # else a retried chunk that had finished
-        from darom.compute import chunk_compute_path, cpu_seconds, stamp
+        from darom.experiments.compute import chunk_compute_path, cpu_seconds, stamp
         from darom.utils import atomic_write_json
 
         start, cpu = time.time(), cpu_seconds()
         seeds = [episode_seed(job["eval_seed"], i) for i in range(job["a"], job["b"])]
         rows = run_episodes(None, job["method"], job["difficulty"], job["profile"], seeds,
                             env_config=job["env_config"], run=job["run"], workers=1)
-        # what playing it took, in compute/ beside it (the archive keeps it with the episodes, darom.compute)
+        # what playing it took, in compute/ beside it (the archive keeps it with the episodes, darom.experiments.compute)
         atomic_write_json(chunk_compute_path(job["path"]), stamp(time.time() - start, cpu_seconds() - cpu))
         atomic_write_text(job["path"], json.dumps(rows))  # keeps the column order of play_episode
     return job["path"]
 
 
 def merge_chunks(row: Row) -> dict[str, Any]:
-    """Merge a row's chunk files into ``episodes.csv`` and ``summary.json`` (:func:`darom.evaluation.write_summary`)."""
+    """Merge a row's chunk files into ``episodes.csv`` and ``summary.json`` (:func:`darom.experiments.evaluation.write_summary`)."""
     import pandas as pd
 
-    from darom.evaluation import cached_summary, episode_frame, write_summary
+    from darom.experiments.archive import read_chunk
+    from darom.experiments.evaluation import cached_summary, episode_frame, write_summary
     from darom.locks import writer
 
     with writer(row.out):  # one writer per evaluation folder; another driver may have merged it meanwhile
@@ -348,7 +337,7 @@ class _Ray:
 
 def _check(tables: Any, preset: str, seeds: Any, backend: str, address: str | None, jobs: int,
            out: Any, chunk_episodes: int, cpus: float, gpus: float, retries: int) -> None:
-    from darom.presets import get_preset
+    from darom.experiments.presets import get_preset
 
     get_preset(preset)
     parse_tables(tables)
@@ -380,7 +369,7 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
     """Run (the missing part of) a grid; returns counts of done / cached / failed work.
 
     :param tables: ``main``, ``ablation``, ``profiles``, comma-separated or a list
-    :param preset: a name of :data:`darom.presets.PRESETS`
+    :param preset: a name of :data:`darom.experiments.presets.PRESETS`
     :param seeds: training seeds (default: the preset's)
     :param backend: ``local`` (worker processes) or ``ray``
     :param address: a Ray cluster (``auto``, ``HOST:PORT``); none starts a local Ray of ``jobs`` CPUs
@@ -395,7 +384,7 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
     :param profiles: evaluation delay profiles per grid kind
     :param log: where progress lines go (default stderr)
     :param trained_only: train nothing; evaluate the rows whose training runs are finished (see :func:`plan`)
-    :param archive: a folder of evaluation chunks shared with other machines (:mod:`darom.archive`,
+    :param archive: a folder of evaluation chunks shared with other machines (:mod:`darom.experiments.archive`,
         e.g. committed): chunks are taken from it, and every chunk played goes into it
     :param methods: only these methods' runs and rows (e.g. ``["linear-predictor"]``)
     """
@@ -455,7 +444,7 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
                         continue
                     state[tid] = "done"
                     if archive is not None and tasks[tid].kind == "eval":
-                        from darom.archive import store
+                        from darom.experiments.archive import store
 
                         store(tasks[tid].job, out, archive)
                     say(f"done {tid}")
@@ -479,7 +468,7 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
         if runner is not None:
             runner.close()
     if archive is not None:  # the records of the runs trained here (or elsewhere, meanwhile) join the archive
-        from darom.archive import store_run
+        from darom.experiments.archive import store_run
 
         for t in p.trainings:
             if state[t.id] in ("done", "cached"):
@@ -492,7 +481,7 @@ def _look_elsewhere(tasks: dict[str, Task], state: dict[str, str], elsewhere: di
     """Look again at the training runs another process writes (every ``every_s``): one it finished
     is cached; one it left unfinished (killed) waits to be submitted again, and is taken over."""
     from darom.locks import busy
-    from darom.training import is_done
+    from darom.experiments.runs import is_done
 
     for tid, seen in list(elsewhere.items()):
         if time.time() - seen < every_s:
@@ -511,7 +500,7 @@ def _look_elsewhere(tasks: dict[str, Task], state: dict[str, str], elsewhere: di
 
 
 def _report(say: Any, p: Plan, state: dict[str, str], start: float) -> None:
-    from darom.progress import format_line, read_progress
+    from darom.experiments.progress import format_line, read_progress
 
     counts = {k: sum(1 for t in p.trainings if state[t.id] == k) for k in ("done", "queued", "waiting", "failed")}
     chunks = [c for r in p.rows for c in r.chunks]
@@ -556,7 +545,7 @@ def _result(preset: str, tables: Any, backend: str, out: Any, p: Plan, state: di
 def grid_summaries(kind: str, preset: str, out: str | os.PathLike = "runs", profiles: Sequence[str] | None = None,
                    overrides: dict[str, Any] | None = None, seeds: Sequence[int] | None = None) -> list[dict[str, Any]]:
     """The finished summaries of a table's rows, in grid order (``FileNotFoundError`` if one is missing)."""
-    from darom.evaluation import cached_summary
+    from darom.experiments.evaluation import cached_summary
 
     rows = plan([k for k, v in TABLES.items() if v == kind][0], preset, seeds, out, overrides,
                 profiles={kind: profiles} if profiles else None).rows
@@ -566,36 +555,40 @@ def grid_summaries(kind: str, preset: str, out: str | os.PathLike = "runs", prof
     return [cached_summary(r.out, r.key) for r in rows]
 
 
-def add_grid_arguments(p: Any) -> None:
-    """Options of ``python -m darom grid``."""
-    from darom.presets import PRESETS
+def evaluate_grid(kind: str, preset: str, out: str | os.PathLike = "runs", jobs: int = 1,
+                  profiles: Sequence[str] = ("uniform",), overrides: dict[str, Any] | None = None,
+                  **grid_options: Any) -> list[dict[str, Any]]:
+    """Train what is missing, then evaluate a table's rows (:func:`darom.experiments.jobs.evaluation_jobs`,
+    through :func:`run_grid`); returns the summaries in table order. Finished evaluations are reused.
 
-    p.add_argument("--preset", default="quick", help=", ".join(PRESETS))
-    p.add_argument("--tables", default="main,ablation,profiles", help="comma-separated: main, ablation, profiles")
-    p.add_argument("--seeds", type=int, nargs="+", default=None, help="training seeds (default: the preset's)")
-    p.add_argument("--backend", default="local", help="local (worker processes) or ray")
-    p.add_argument("--address", default=None, help="Ray cluster: auto or HOST:PORT (default: start a local Ray)")
-    p.add_argument("--jobs", type=int, default=2, help="worker processes, or CPUs of a local Ray")
-    p.add_argument("--out", default=os.environ.get("DAROM_RUNS", "runs"), help="run folder (shared on a cluster)")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a preset key (repeatable)")
-    p.add_argument("--chunk-episodes", type=int, default=50, help="evaluation episodes per task")
-    p.add_argument("--cpus-per-task", type=float, default=1.0, help="Ray num_cpus of each task")
-    p.add_argument("--gpus-per-run", type=float, default=0.0, help="Ray num_gpus of a training run, e.g. 0.25")
-    p.add_argument("--retries", type=int, default=2, help="Ray max_retries of a task")
-    p.add_argument("--progress-interval", type=float, default=30.0, help="seconds between progress reports")
-    p.add_argument("--trained-only", action="store_true",
-                   help="train nothing: evaluate only the rows whose training runs are finished")
-    p.add_argument("--methods", default=None, help="comma-separated: only these methods' runs and rows")
-    p.add_argument("--archive", default=None, metavar="DIR",
-                   help="folder of evaluation chunks and run records kept across machines (e.g. committed): "
-                        "taken from, added to")
-    p.add_argument("--json", action="store_true", help="print the counts as one JSON line (last line)")
+    :param grid_options: more options of :func:`darom.experiments.grid.run_grid` (``backend="ray"``, ``address``, ...)
+    """
+    result = run_grid([kind], preset, out=out, jobs=jobs, overrides=overrides, profiles={kind: tuple(profiles)},
+                      **grid_options)
+    if result["failed"]:
+        raise RuntimeError(f"{result['failed']} runs of the {kind} grid failed: {result['failed_runs']}")
+    return grid_summaries(kind, preset, out, tuple(profiles), overrides, grid_options.get("seeds"))
 
 
-def grid_from_cli(args: Any) -> dict[str, Any]:
-    """``python -m darom grid``."""
-    from darom.presets import parse_set
+def load_grid_curves(kind: str, preset: str, out: str | os.PathLike = "runs",
+                     overrides: dict[str, Any] | None = None,
+                     archive: str | os.PathLike | None = None) -> dict[tuple[str, str], Any]:
+    """Learning curves (``curves.csv``) of a table's runs, first training seed.
 
-    return run_grid(args.tables, args.preset, args.seeds, args.backend, args.address, args.jobs, args.out,
-                    parse_set(args.set), args.chunk_episodes, args.cpus_per_task, args.gpus_per_run, args.retries,
-                    args.progress_interval, trained_only=args.trained_only, archive=args.archive, methods=args.methods)
+    :param archive: where a run that is not under ``out`` has its record (:func:`darom.experiments.archive.run_record`)
+    """
+    from darom.agents.methods import get_method
+    from darom.experiments.archive import run_record
+    from darom.experiments.jobs import table_cells
+    from darom.experiments.presets import get_preset
+    from darom.experiments.runs import load_curves, resolve_config, run_dir_for
+
+    seed = get_preset(preset)["train_seeds"][0]
+    curves = {}
+    for method, difficulty in table_cells(kind):
+        if get_method(method).learned:
+            d = run_record(run_dir_for(resolve_config(method, difficulty, seed, preset, overrides=overrides), out),
+                           out, archive)
+            if d is not None:
+                curves[(method, difficulty)] = load_curves(d)
+    return curves

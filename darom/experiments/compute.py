@@ -3,7 +3,7 @@
 Every sitting of a run's training (the first, each resume after an interruption, the sitting that
 extends a shorter run) appends one entry: wall seconds, CPU seconds (this process and the children
 it reaped: SUMO under the TraCI backend, env workers with ``n_envs`` > 1), the env steps it started
-and ended at, and the host. A run reused from an equivalent one (:func:`darom.training.equivalent_run`)
+and ended at, and the host. A run reused from an equivalent one (:func:`darom.experiments.training.equivalent_run`)
 or extended from a shorter one carries that run's entries, so a run's entries cover its steps from 0.
 A sitting killed with SIGKILL writes nothing; its steps then stay uncovered and the run's record says
 ``complete: False`` (the steps redone after the resume are counted once, in the resumed sitting).
@@ -58,7 +58,7 @@ def chunk_compute_path(chunk: str | os.PathLike) -> Path:
 
 
 def evaluation_compute(archive: str | os.PathLike) -> pd.DataFrame:
-    """The evaluation compute held in an archive (:mod:`darom.archive`), one row per (method,
+    """The evaluation compute held in an archive (:mod:`darom.experiments.archive`), one row per (method,
     difficulty, delay profile): chunks, episodes, env steps played, wall and CPU seconds summed over
     the measured chunks, ``episodes_unmeasured`` (chunks archived without a record) and the hosts."""
     cols = ["method", "difficulty", "profile", "chunks", "episodes", "env_steps", "wall_s", "cpu_s",

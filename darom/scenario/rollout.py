@@ -1,6 +1,6 @@
 """Play one episode for a notebook: per-step records (reward components,
 speed, lane, delay, safety overrides) and, optionally, rendered frames saved
-as a GIF. Evaluation uses :mod:`darom.evaluation`; this is for looking."""
+as a GIF. Evaluation uses :mod:`darom.experiments.evaluation`; this is for looking."""
 from __future__ import annotations
 
 import os
@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from darom.scoring import darom_reward
+from darom.scenario.scoring import darom_reward
 from darom.utils import atomic_write
 
 
@@ -18,7 +18,7 @@ def rollout(env: Any, policy: Any, seed: int, render_every: int = 0,
             max_steps: int | None = None) -> tuple[pd.DataFrame, list[np.ndarray], str]:
     """Run one deterministic episode.
 
-    :param env: an environment stack (:func:`darom.agents.make_env`, ``render_mode="rgb_array"``
+    :param env: an environment stack (:func:`darom.agents.stack.make_env`, ``render_mode="rgb_array"``
         for frames)
     :param policy: anything with SB3's ``predict``
     :param seed: the episode's seed

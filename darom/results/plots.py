@@ -216,7 +216,7 @@ def fig_toy_curves(bands: pd.DataFrame, paths: Iterable[str | os.PathLike], max_
                    profile: str = "uniform") -> list[Path]:
     """Learning curves of the toy task: mean over training seeds and min..max band, one per view.
 
-    :param bands: :func:`darom.toy.curve_bands` output (view, env_steps, mean, low, high, n_seeds)
+    :param bands: :func:`darom.experiments.toy.curve_bands` output (view, env_steps, mean, low, high, n_seeds)
     :param paths: where to save the figure
     :param max_delay: Ω_max (steps of 0.05 s), for the title
     :param profile: delay profile name, for the title
@@ -237,7 +237,7 @@ def fig_toy_curves(bands: pd.DataFrame, paths: Iterable[str | os.PathLike], max_
 
 def fig_scenario(lanes: Sequence[tuple[np.ndarray, float]], paths: Iterable[str | os.PathLike],
                  annotations: Mapping[str, tuple[float, float]] | None = None) -> list[Path]:
-    """The road drawn from the network's lane shapes (:func:`darom.render.lane_shapes`)."""
+    """The road drawn from the network's lane shapes (:func:`darom.scenario.render.lane_shapes`)."""
     from matplotlib.patches import Polygon
 
     fig, ax = plt.subplots(figsize=(11, 2.8))
@@ -282,8 +282,8 @@ def fig_reliable(iqm: pd.DataFrame, poi: pd.DataFrame, paths: Iterable[str | os.
     per method with its stratified-bootstrap 95 % interval; right, P(DAROM-GRU > Y) per
     method Y with its interval (drawn by ``rliable.plot_utils``), 0.5 marked.
 
-    :param iqm: :func:`darom.stats.iqm_estimates` output
-    :param poi: :func:`darom.stats.improvement_probabilities` output
+    :param iqm: :func:`darom.results.stats.iqm_estimates` output
+    :param poi: :func:`darom.results.stats.improvement_probabilities` output
     """
     from rliable import plot_utils
 

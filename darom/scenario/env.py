@@ -602,7 +602,7 @@ class OnRampMergeEnv(gym.Env):
         The lane-change event (-5) of that step then charges this proposed command rather than
         the executed one: the paper's reward r(x_t, a_t) is that of the agent's action a_t, so a
         command that the safety controller cancels is charged as one it lets through
-        (docs/scenario.md). Used by :class:`darom.safety.SafetyWrapper`; applies to one step only.
+        (docs/scenario.md). Used by :class:`darom.agents.safety.SafetyWrapper`; applies to one step only.
 
         :param command: -1 right, 0 keep, +1 left (:func:`darom.spec.decode_lane_change`)
         """
@@ -623,7 +623,7 @@ class OnRampMergeEnv(gym.Env):
         """A top-down RGB frame (H, W, 3) uint8 of the road, the ego in red (render_mode "rgb_array")."""
         if self.render_mode != "rgb_array":
             return None
-        from darom.render import RoadRenderer, vehicles_from_sumo
+        from darom.scenario.render import RoadRenderer, vehicles_from_sumo
 
         if self._renderer is None:
             self._renderer = RoadRenderer(self.net_file, px_per_m=self.config["render_px_per_m"],

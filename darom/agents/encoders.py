@@ -54,7 +54,7 @@ from torch.nn import functional as F
 
 from darom import spec
 from darom.delay.layout import AugmentedLayout, check_view
-from darom.fused_gru import gru_packed
+from darom.agents.fused_gru import gru_packed
 
 OBS_HIDDEN: int = 64  # observation stream width (mlp, gru)
 FUSION_HIDDEN: tuple[int, int] = (128, 256)  # fusion widths (mlp, gru)
@@ -209,7 +209,7 @@ class GRUEncoder(_DelayAwareEncoder):
         The result depends only on where u_t is exactly zero, not on ω_t.
         ``gru_kernel`` picks the implementation: ``"cell"`` (the reference
         ``nn.GRUCell`` loop, :meth:`action_summary_cell`) or ``"fused"``
-        (:func:`darom.fused_gru.gru_packed`, same equations, fewer operations
+        (:func:`darom.agents.fused_gru.gru_packed`, same equations, fewer operations
         and a hand-written backward; the fast trainer's).
 
         :param u: action buffer u_t, shape (B, K, action_dim), index 0 the newest a_(t-1)

@@ -1,0 +1,164 @@
+"""The package's layout (issue 27): stages as subpackages, imports that only point down the stages,
+no import cycle, modules a reader takes in at one sitting, and the old flat names still importable."""
+from __future__ import annotations
+
+import ast
+import importlib
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "darom"
+# the stages, bottom to top: a module may import its own stage and the stages below it
+STAGES = ["darom", "darom.delay", "darom.scenario", "darom.agents", "darom.experiments", "darom.results",
+          "darom.bench", "darom.cli"]
+MAX_LINES = 400
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for path in PACKAGE.rglob("*.py"):
+        parts = list(path.relative_to(ROOT).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(parts)] = path
+    return out
+
+
+def _is_main_block(node: ast.AST) -> bool:
+    """``if __name__ == "__main__":`` (a script's entry point, not part of the library's imports)."""
+    return (isinstance(node, ast.If) and isinstance(node.test, ast.Compare)
+            and isinstance(node.test.left, ast.Name) and node.test.left.id == "__name__")
+
+
+def _imports(tree: ast.AST, package: str) -> list[str]:
+    """Every module name ``tree`` imports, at any depth (functions included), but in a main block."""
+    found, todo = [], [tree]
+    while todo:
+        node = todo.pop()
+        if _is_main_block(node):
+            continue
+        if isinstance(node, ast.Import):
+            found += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                parts = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(parts + ([base] if base else []))
+            found += [base] + [f"{base}.{a.name}" for a in node.names]
+        todo.extend(ast.iter_child_nodes(node))
+    return found
+
+
+def import_graph() -> dict[str, set[str]]:
+    """module -> the package's modules it imports (a parent package it lies in is not an edge)."""
+    modules = _modules()
+
+    def resolve(name: str) -> str | None:
+        while name and name not in modules:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    graph = {}
+    for name, path in modules.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        targets = {resolve(n) for n in _imports(ast.parse(path.read_text()), package) if n.startswith("darom")}
+        graph[name] = {t for t in targets if t and t != name and not name.startswith(t + ".")}
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v), on.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def stage(module: str) -> int:
+    if module == "darom.__main__":  # ``python -m darom``: the command line's entry point
+        return len(STAGES) - 1
+    return max(i for i, s in enumerate(STAGES) if module == s or module.startswith(s + ".") or s == "darom")
+
+
+def test_the_import_graph_has_no_cycle():
+    assert cycles(import_graph()) == []
+
+
+def test_the_cycle_check_finds_a_cycle():
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_imports_point_down_the_stages():
+    up = sorted(f"{m} -> {t}" for m, ts in import_graph().items() for t in ts if stage(t) > stage(m))
+    assert up == []
+
+
+def test_every_stage_is_a_subpackage_and_the_top_level_holds_only_shared_leaves():
+    for s in STAGES[1:]:
+        assert (ROOT / s.replace(".", "/") / "__init__.py").exists(), s
+    top = sorted(p.stem for p in PACKAGE.glob("*.py"))
+    assert top == ["__init__", "__main__", "_moved", "_sumo", "artifacts", "locks", "spec", "utils", "validation",
+                   "workers"]
+    leaves = {f"darom.{m}" for m in top if not m.startswith("__")}
+    graph = import_graph()
+    assert all(stage(t) == 0 for m in leaves for t in graph[m]), "a shared leaf imports a stage"
+
+
+def test_no_module_is_longer_than_a_sitting():
+    long = {str(p.relative_to(ROOT)): n for p in PACKAGE.rglob("*.py")
+            if (n := len(p.read_text().splitlines())) > MAX_LINES}
+    assert long == {}
+
+
+@pytest.mark.parametrize("old, new", [("darom.encoders", "darom.agents.encoders"), ("darom.env", "darom.scenario.env"),
+                                      ("darom.grid", "darom.experiments.grid"), ("darom._sac", "darom.experiments.sac_run"),
+                                      ("darom.tables", "darom.results.tables")])
+def test_an_old_module_name_is_the_same_module(old, new):
+    assert importlib.import_module(old) is importlib.import_module(new)
+
+
+def test_a_model_pickled_under_the_old_names_loads():
+    """An SB3 zip saved before the move names its features extractor ``darom.encoders.GRUEncoder``."""
+    from darom.agents.encoders import GRUEncoder
+
+    assert pickle.loads(b"cdarom.encoders\nGRUEncoder\n.") is GRUEncoder
+    from darom.agents import make_env
+    from darom.agents.stack import make_env as stack_make_env
+
+    assert make_env is stack_make_env
+    import darom
+
+    assert darom.make_env is stack_make_env
+
+
+def test_the_old_toy_command_still_runs():
+    got = subprocess.run([sys.executable, "-m", "darom.toy", "--preset", "nope"], capture_output=True, text=True,
+                         cwd=ROOT)
+    assert got.returncode == 2 and got.stderr.strip() == "error: unknown --preset 'nope'; allowed: laptop, paper, quick, smoke"
