@@ -23,7 +23,9 @@ from typing import Any
 
 import pandas as pd
 
-from darom.experiments.evaluation import episode_seed, evaluate, play_episode
+from darom.experiments.evaluation import evaluate
+
+from darom.experiments.episodes import episode_seed, play_episode
 from darom.scenario.config import heldout_config, merge_config
 from darom.utils import atomic_write_json, atomic_write_text
 

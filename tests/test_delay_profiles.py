@@ -9,7 +9,8 @@ import pytest
 from scipy import stats
 
 from darom.delay import (PROFILES, DelayProfile, TraceProfile, make_profile, sample_delays)
-from darom.delay.profiles import CallableProfile, draw_delay, delay_streams
+from darom.delay.profiles import CallableProfile, delay_streams
+from darom.delay.specs import draw_delay
 
 N = 30_000
 P_MIN = 1e-3  # fixed seeds: these tests are deterministic, the threshold only guards the design

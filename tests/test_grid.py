@@ -14,7 +14,8 @@ import pytest
 
 from darom import cli
 from darom.experiments.evaluation import evaluate
-from darom.experiments.grid import plan, run_grid
+from darom.experiments.grid import run_grid, sync_archive
+from darom.experiments.plan import plan
 from darom.results.tables import summaries_frame
 from darom.utils import config_hash
 from darom.workers import THREAD_ENV_VARS
@@ -211,7 +212,10 @@ def test_an_archive_brings_a_grids_rows_to_a_machine_that_lacks_its_runs(local_g
     out, first, _ = local_grid
     archive = tmp_path / "archive"
     profiles = {"delay_profiles": ["uniform", "triangular"]}  # rows no other test re-evaluates
-    plan("profiles", "smoke", [0, 1], out, CUT, profiles=profiles, archive=archive)  # stores, plays nothing
+    p = plan("profiles", "smoke", [0, 1], out, CUT, profiles=profiles, archive=archive)
+    assert not archive.exists()  # the plan only reads: it lists what the archive is to get
+    assert len(p.to_store) == 4 and p.to_restore == [] and len(p.records) == 2
+    sync_archive(p, out, archive)  # stores, plays nothing
     assert len(list(archive.glob("*.json"))) == 4  # 2 rows x 2 seeds, one chunk each
     # each entry keeps what playing it took (written beside the chunk by the grid), summed per row
     from darom.cli import main as darom_main

@@ -415,7 +415,7 @@ def ray_address(tmp_path_factory):
 @pytest.mark.slow
 def test_two_grid_drivers_on_one_run_folder_train_each_run_once_and_agree(ray_address, tmp_path):
     from darom.experiments.evaluation import evaluate
-    from darom.experiments.grid import plan
+    from darom.experiments.plan import plan
     from darom.results.tables import summaries_frame
 
     address, paused, go = ray_address

@@ -22,7 +22,7 @@ from typing import Any
 
 
 def bench(args: argparse.Namespace) -> dict[str, Any]:
-    from darom.experiments.evaluation import episode_seed, run_episodes
+    from darom.experiments.episodes import episode_seed, run_episodes
     from darom.experiments.training import train
     from darom.workers import THREAD_ENV_VARS, thread_share
 

@@ -49,7 +49,8 @@ import numpy as np
 from darom import spec
 from darom.delay.channel import DelayChannel
 from darom.delay.layout import AugmentedLayout
-from darom.delay.profiles import delay_streams, draw_delay, make_profile
+from darom.delay.profiles import delay_streams
+from darom.delay.specs import draw_delay, make_profile
 
 BENCH_ENCODERS: tuple[str, ...] = ("none", "mlp", "gru", "transformer")
 BATCH_SIZES: tuple[int, ...] = (512, 128)  # paper, quick preset

@@ -40,7 +40,7 @@ def bench(args: argparse.Namespace) -> Any:
 
 def train(args: argparse.Namespace) -> dict[str, Any]:
     """``train``: one agent (:func:`darom.experiments.training.train`) -> its run folder and method."""
-    from darom.delay.profiles import parse_profile_arg
+    from darom.delay.specs import parse_profile_arg
     from darom.experiments.presets import parse_set
     from darom.experiments.runs import read_run_config
     from darom.experiments.training import train as train_run
@@ -67,7 +67,7 @@ def nest(flat: dict[str, Any]) -> dict[str, Any]:
 
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     """``evaluate``: the paper's protocol (:func:`darom.experiments.evaluation.evaluate`) -> its summary."""
-    from darom.delay.profiles import parse_profile_arg
+    from darom.delay.specs import parse_profile_arg
     from darom.experiments.evaluation import evaluate as run_evaluation
     from darom.experiments.presets import parse_set
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from darom.delay.channel import DelayChannel
 from darom.delay.layout import VIEWS, AugmentedLayout
-from darom.delay.profiles import (PROFILES, CallableProfile, DelayProfile, TraceProfile,
-                                  make_profile, sample_delays)
+from darom.delay.profiles import PROFILES, CallableProfile, DelayProfile, TraceProfile
+from darom.delay.specs import make_profile, sample_delays
 from darom.delay.wrapper import RandomDelayWrapper
 
 __all__ = ["RandomDelayWrapper", "AugmentedLayout", "VIEWS", "PROFILES", "sample_delays",

@@ -24,7 +24,8 @@ from typing import Any
 import numpy as np
 
 from darom.delay.channel import DelayChannel
-from darom.delay.profiles import PROFILES, check_max_delay, sample_delays
+from darom.delay.profiles import PROFILES, check_max_delay
+from darom.delay.specs import sample_delays
 
 IID_PROFILES: tuple[str, ...] = ("uniform", "bimodal", "triangular", "exponential")
 

@@ -38,8 +38,8 @@ from gymnasium import spaces
 
 from darom.delay.channel import DelayChannel
 from darom.delay.layout import AugmentedLayout, check_view
-from darom.delay.profiles import (DEFAULT_MAX_DELAY, check_max_delay, delay_streams,
-                                  draw_delay, make_profile)
+from darom.delay.profiles import DEFAULT_MAX_DELAY, check_max_delay, delay_streams
+from darom.delay.specs import draw_delay, make_profile
 
 Predictor = Callable[[np.ndarray, int], np.ndarray]
 

@@ -20,7 +20,7 @@ playing it took (``compute``: wall and CPU seconds, host; :mod:`darom.experiment
 A finished training run's *record* goes there too, under ``runs/`` by the same folder name
 (:func:`store_run`): its config, ``done.json``, learning curves, held-out evaluations and what
 training took (:data:`RUN_RECORD`, a few kB), never its models. The learning-curve figures read
-it where the run is not on this machine (:func:`run_record`), and :func:`darom.experiments.grid.plan` leaves
+it where the run is not on this machine (:func:`run_record`), and :func:`darom.experiments.plan.plan` leaves
 out a training run whose record is archived and whose chunks are all there: a fresh machine then
 trains nothing to arrive at the committed tables and figures.
 """
@@ -98,6 +98,11 @@ def _read_entry(path: Path) -> dict[str, Any] | None:
         problem = has_keys("identity", "episodes")(value)
         return problem or (None if isinstance(value["episodes"], list) else "its episodes are not a list")
     return read_json(path, fix=None, check=check)
+
+
+def archived_chunk(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathLike) -> bool:
+    """Whether the archive holds a chunk (it only reads; a torn entry is set aside, as on restore)."""
+    return _read_entry(entry_path(archive, identity(job, out))) is not None
 
 
 def restore(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathLike) -> bool:

@@ -23,235 +23,27 @@
 from __future__ import annotations
 
 import contextlib
-import json
 import os
-from concurrent.futures import as_completed
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
-import numpy as np
 import pandas as pd
 
-from darom.artifacts import has_keys, load_checked, read_csv, read_json, rerun_fix, zip_problem
+from darom.artifacts import has_keys, read_csv, read_json
+from darom.experiments.episodes import (DeterministicActor, check_run, episode_seed, load_policy,  # noqa: F401
+                                        model_file, play_episode, run_episodes)  # also reachable from here
+from darom.experiments.metrics import (EXTRA_METRICS, INTERVALS, METRICS, OUTCOMES, half_width,  # noqa: F401
+                                       per_seed_metrics, summarize)
 from darom.locks import writer
 from darom.agents.methods import check_difficulty, get_method
 from darom.scenario.config import heldout_config
-from darom.scenario.scoring import darom_reward, jerk_stats
 from darom.utils import atomic_write, atomic_write_json, config_hash
 from darom.validation import check_choice
 
-METRICS = ("success_rate", "collision_rate", "no_merge_rate", "avg_return", "avg_velocity", "avg_jerk")
-EXTRA_METRICS = ("avg_abs_jerk", "merge_time", "safety_overrides", "sim_error_rate")
-# "sim_error": SUMO failed mid-episode (info["outcome"], see darom.scenario.env); counted, never dropped
-OUTCOMES = ("success", "collision", "no_merge", "sim_error")
 # part of every evaluation key: 2 = held-out warm-state buckets and the ``road`` key (older results
 # were played on the steady road with the training buckets, and are not reused)
 EVALUATION_FORMAT = 2
-# the 95 % interval of a mean over n seeds: "t" (Student-t, t_{0.975, n-1}·sd/√n: n = 3 training
-# seeds give t = 4.30) or "normal" (1.96·sd/√n, the paper's, kept where a table follows its protocol)
-INTERVALS: dict[str, str] = {"t": "t(0.975, n−1)·sd/√n", "normal": "1.96·sd/√n (the paper's)"}
 
-
-def episode_seed(seed: int, index: int) -> int:
-    """Environment seed of evaluation episode ``index`` under evaluation seed ``seed``."""
-    return 1_000_003 * (int(seed) + 1) + int(index)
-
-
-class DeterministicActor:
-    """SB3 SAC's deterministic ``predict`` without its per-call overhead (mode
-    switch, checks): the actor's mean action, squashed and rescaled to the
-    action space exactly as ``SAC.predict(obs, deterministic=True)``.
-
-    :param model: a loaded SB3 ``SAC`` model
-    """
-
-    def __init__(self, model: Any) -> None:
-        import torch
-
-        self.model, self._torch = model, torch
-        self.actor = model.policy.actor
-        model.policy.set_training_mode(False)
-        self.low = model.action_space.low.astype(np.float32)
-        self.high = model.action_space.high.astype(np.float32)
-        self.obs_shape = model.observation_space.shape
-
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, None]:
-        obs = np.asarray(observation, dtype=np.float32)
-        single = obs.shape == self.obs_shape
-        with self._torch.no_grad():
-            squashed = self.actor(self._torch.as_tensor(obs.reshape(-1, *self.obs_shape)),
-                                  deterministic=True).numpy()
-        action = np.clip(self.low + 0.5 * (squashed + 1.0) * (self.high - self.low), self.low, self.high)
-        return (action[0] if single else action), None
-
-
-def load_policy(method: str, run: str | os.PathLike | None, max_delay: int = 20, best: bool = True) -> Any:
-    """The policy of a method: the MPC controller, or the SAC model of a run
-    (``best_model.zip`` when there is one and ``best``, else ``model.zip``)."""
-    m = get_method(method)
-    if not m.learned:
-        from darom.agents.mpc import MPCController
-
-        return MPCController(max_delay=max_delay)
-    if run is None:
-        raise ValueError(f"method {method!r} is learned: pass a training run directory (--run DIR)")
-    run = Path(run)
-    _check_run(method, run)
-    from stable_baselines3 import SAC
-
-    return DeterministicActor(load_checked(model_file(run, best)[0], lambda p: SAC.load(p, device="cpu"),
-                                           fix=rerun_fix(run)))
-
-
-def model_file(run: str | os.PathLike, best: bool = True) -> tuple[Path, int | None]:
-    """(the model a run's evaluation plays, the env step it was saved at: ``model_env_steps``).
-
-    :param run: a training run directory
-    :param best: ``best_model.zip`` when there is one (its step from ``best_model.json``), else
-        ``model.zip`` (the run's final step, from ``done.json``)
-    """
-    run = Path(run)
-    if best and (run / "best_model.zip").exists():
-        info = run / "best_model.json"
-        return run / "best_model.zip", int(json.loads(info.read_text())["env_steps"]) if info.exists() else None
-    done = run / "done.json"
-    steps = json.loads(done.read_text()).get("num_timesteps") if done.exists() else None
-    return run / "model.zip", int(steps) if steps is not None else None
-
-
-def play_episode(env: Any, policy: Any, seed: int) -> dict[str, Any]:
-    """Run one deterministic episode and return its per-episode metrics."""
-    obs, info = env.reset(seed=int(seed))
-    speeds, ret, overrides, merge_time, steps = [], 0.0, 0, float("nan"), 0
-    start_time = info.get("time", 0.0)
-    done = False
-    while not done:
-        action, _ = policy.predict(obs, deterministic=True)
-        obs, _, terminated, truncated, info = env.step(action)
-        done = terminated or truncated
-        steps += 1
-        speeds.append(float(info["speed"]))
-        ret += darom_reward(info["rewards"])
-        overrides += int(bool(info.get("safety_override", False)))
-        if info.get("merged") and np.isnan(merge_time):
-            merge_time = float(info["time"]) - float(start_time)
-    jerk, abs_jerk = jerk_stats(np.asarray(speeds))
-    hit = info.get("collision") or {}
-    return {"seed": int(seed), "outcome": info.get("outcome", "no_merge"), "sim_error": info.get("sim_error", ""),
-            # a collision's "collider" / "victim" ego, and its partner's speed (m/s): a rear-end hit of a
-            # slow ego by fast traffic is a collision the safety controller cannot veto
-            "collision_role": hit.get("ego_role", ""), "collision_ego_speed": hit.get("ego_speed", float("nan")),
-            "collision_partner_speed": hit.get("partner_speed", float("nan")),
-            "return": ret,
-            "velocity": float(np.mean(speeds)), "jerk": jerk, "abs_jerk": abs_jerk,
-            "merge_time": merge_time, "safety_overrides": overrides, "steps": steps}
-
-
-def _worker(job: dict[str, Any], on_rows: Callable[[list[dict[str, Any]]], None] | None = None
-            ) -> list[dict[str, Any]]:
-    from darom.agents.stack import make_env
-
-    policy = job["policy"]
-    if policy is None and str(job["run"]).endswith(".zip"):  # a bare model file (in-training evaluation)
-        from stable_baselines3 import SAC
-
-        policy = DeterministicActor(SAC.load(job["run"], device="cpu"))
-    elif policy is None:
-        policy = load_policy(job["method"], job["run"], job["max_delay"])
-    learned_run = job["run"] is not None and get_method(job["method"]).learned and not str(job["run"]).endswith(".zip")
-    steps = {"model_env_steps": model_file(job["run"])[1]} if learned_run else {}
-    env = make_env(job["method"], job["difficulty"], job["delay_profile"], job["max_delay"],
-                   job["env_config"], train_reward=False)
-    rows = []
-    try:
-        for s in job["seeds"]:
-            rows.append({**play_episode(env, policy, s), **steps})
-            if on_rows is not None:
-                on_rows(rows[-1:])
-        return rows
-    finally:
-        env.close()
-
-
-def run_episodes(policy: Any, method: str, difficulty: str, delay_profile: Any, seeds: Sequence[int],
-                 max_delay: int = 20, env_config: dict[str, Any] | None = None, run: Any = None,
-                 workers: int = 1, in_subprocess: bool = False,
-                 on_rows: Callable[[list[dict[str, Any]]], None] | None = None) -> list[dict[str, Any]]:
-    """Play the episodes with the given environment seeds; one row each. They are held out: on a
-    ``"restore"`` road their warm states are never those of training (:func:`darom.scenario.config.heldout_config`).
-
-    :param policy: an object with SB3's ``predict``, or ``None`` to load it from ``run``
-        (a training run directory, or a bare SB3 ``.zip`` model file)
-    :param workers: worker processes (each builds its own env and sizes its thread
-        pools to its share of the cores, :mod:`darom.workers`); 1 runs in this process
-        unless ``in_subprocess``
-    :param on_rows: called with the rows of finished episodes as they finish (to save progress)
-    """
-    base = {"method": method, "difficulty": difficulty, "delay_profile": delay_profile,
-            "max_delay": max_delay, "env_config": heldout_config(env_config), "run": run}
-    seeds = [int(s) for s in seeds]
-    if workers <= 1 and not in_subprocess:
-        import torch
-
-        torch.set_num_threads(1)
-        return _worker({**base, "policy": policy, "seeds": seeds}, on_rows)
-    n = max(1, min(int(workers), len(seeds)))
-    if policy is not None and run is None and get_method(method).learned:
-        raise ValueError("worker processes load the model themselves: pass run= instead of a policy")
-    size = -(-len(seeds) // (4 * n if on_rows is not None else n))  # smaller chunks report progress sooner
-    chunks = [seeds[i:i + size] for i in range(0, len(seeds), size)]
-    jobs = [{**base, "policy": policy if not get_method(method).learned else None, "seeds": c} for c in chunks]
-    from darom.workers import worker_pool
-
-    by_seed = {}
-    with worker_pool(n) as pool:
-        for fut in as_completed([pool.submit(_worker, job) for job in jobs]):
-            rows = fut.result()
-            by_seed.update((r["seed"], r) for r in rows)
-            if on_rows is not None:
-                on_rows(rows)
-    return [by_seed[s] for s in seeds]
-
-
-def per_seed_metrics(episodes: pd.DataFrame) -> pd.DataFrame:
-    """The paper's metrics of each evaluation seed (one row per ``eval_seed`` of ``episodes.csv``)."""
-    per_seed = []
-    for seed, g in episodes.groupby("eval_seed"):
-        row = {"eval_seed": int(seed), **{f"{o}_rate": 100.0 * float((g["outcome"] == o).mean()) for o in OUTCOMES}}
-        g = g[g["outcome"] != "sim_error"]
-        row.update(avg_return=g["return"].mean(), avg_velocity=g["velocity"].mean(), avg_jerk=g["jerk"].mean(),
-                   avg_abs_jerk=g["abs_jerk"].mean(), merge_time=g["merge_time"].mean(),
-                   safety_overrides=g["safety_overrides"].mean())
-        if "model_env_steps" in g:  # the env step of the model this seed played (learned methods)
-            row["model_env_steps"] = g["model_env_steps"].max()
-        per_seed.append(row)
-    return pd.DataFrame(per_seed)
-
-
-def half_width(values: Sequence[float], interval: str = "t") -> float:
-    """The half-width of the 95 % interval of the mean of ``values`` (NaN for fewer than 2).
-
-    :param values: one value per seed
-    :param interval: a key of :data:`INTERVALS`
-    """
-    from scipy.stats import t
-
-    if interval not in INTERVALS:
-        raise ValueError(f"unknown interval {interval!r}; allowed: {', '.join(INTERVALS)}")
-    x = np.asarray(values, dtype=float)
-    n = len(x)
-    if n < 2:
-        return float("nan")
-    q = float(t.ppf(0.975, n - 1)) if interval == "t" else 1.96
-    return q * float(x.std(ddof=1)) / float(np.sqrt(n))
-
-
-def summarize(episodes: pd.DataFrame, interval: str = "t") -> dict[str, dict[str, float]]:
-    """Paper metrics per evaluation seed, then mean and 95 % half-width across seeds (:func:`half_width`)."""
-    df = per_seed_metrics(episodes)
-    return {key: {"mean": float(df[key].astype(float).mean()), "ci95": half_width(df[key], interval)}
-            for key in METRICS + EXTRA_METRICS}
 
 
 def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, episodes: int = 20,
@@ -279,7 +71,8 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
         evaluation keeps its finished episodes (``episodes.partial.json``) and plays only the rest
     :raises ValueError: any bad input, before an episode is played or a file written
     """
-    from darom.delay.profiles import check_max_delay, profile_spec
+    from darom.delay.profiles import check_max_delay
+    from darom.delay.specs import profile_spec
     from darom.scenario.config import merge_config
     from darom.validation import check_number, check_output_dir
 
@@ -301,7 +94,7 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
         for r in runs:
             if r is None:
                 raise ValueError(f"method {method!r} is learned: pass a training run directory (--run DIR)")
-            _check_run(method, r)
+            check_run(method, r)
         from darom.experiments.runs import read_run_config
 
         configs = [read_run_config(r) for r in runs]
@@ -448,23 +241,3 @@ def _overlay(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
     for k, v in override.items():
         out[k] = _overlay(out[k], v) if isinstance(out.get(k), dict) and isinstance(v, dict) else v
     return out
-
-
-def _check_run(method: str, run: str | os.PathLike) -> None:
-    from darom.artifacts import DamagedArtifact
-    from darom.experiments.runs import read_done, read_run_config
-
-    run = Path(run)
-    if not (run / "config.json").exists():
-        raise FileNotFoundError(f"{run} is not a training run (no config.json)")
-    trained = read_run_config(run)["method"]["name"]
-    if trained != method:
-        raise ValueError(f"run {run} trained method {trained!r}, not {method!r}")
-    if not (run / "model.zip").exists() and not (run / "best_model.zip").exists():
-        raise FileNotFoundError(f"no model in {run}: train it first")
-    read_done(run)  # what names the models' steps (model_file), checked
-    read_json(run / "best_model.json", fix=rerun_fix(run), check=has_keys("env_steps"))
-    for name in ("best_model.zip", "model.zip"):  # checked before an episode is played
-        problem = zip_problem(run / name) if (run / name).exists() else None
-        if problem is not None:
-            raise DamagedArtifact(run / name, problem, rerun_fix(run))

@@ -1,12 +1,10 @@
 """The paper's grid from one command, on this machine or on a Ray cluster:
 ``python -m darom grid --preset P --tables main,ablation,profiles [--backend local|ray]``.
 
-:func:`plan` lists the training runs and the evaluations the tables need
-(:func:`darom.experiments.jobs.training_jobs`, :func:`~darom.experiments.jobs.evaluation_jobs`);
-those already in the run folder (a training run with ``done.json``, an
-evaluation whose ``summary.json`` holds the same key) are *cached* and skipped.
-:func:`run_grid` runs the rest as tasks, each evaluation after the training
-runs it needs:
+"The grid" is all the training runs and evaluations some tables need. :func:`darom.experiments.plan.plan`
+lists them and what of them is cached; :func:`run_grid` copies what the archive gives and takes
+(:func:`sync_archive`), then runs the rest as tasks (:mod:`darom.experiments.executors`), each
+evaluation after the training runs it needs:
 
 - a **training task** is :func:`darom.experiments.training.train` (it resumes from its last
   checkpoint, so a retried or rerun task only does the missing steps) and keeps
@@ -18,215 +16,22 @@ runs it needs:
   :func:`darom.experiments.evaluation.evaluate` ends in, so the merged summary equals a
   single-process evaluation of the same episodes.
 
-Backends: ``local`` runs tasks in ``jobs`` spawn worker processes; ``ray``
-submits each task to Ray with ``num_cpus``, fractional ``num_gpus`` (training)
-and ``max_retries``; without ``address`` it starts a local Ray of ``jobs`` CPUs.
-Ray is imported only here, and only for ``backend="ray"``. Every worker sizes
-its thread pools to its share of the cores (:mod:`darom.workers`). The driver
-prints progress lines to stderr and writes ``<out>/grid-<preset>-<tables>.json``; a
+The driver prints progress lines to stderr and writes ``<out>/grid-<preset>-<tables>.json``; a
 failed task is counted and named, the rest of the grid goes on.
 """
 from __future__ import annotations
 
-import json
 import os
 import re
 import sys
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence, TextIO
 
-TABLES = {"main": "main", "ablation": "ablation", "profiles": "delay_profiles", "delay_profiles": "delay_profiles"}
+from darom.experiments.plan import TABLES, Plan, Row, Task, parse_methods, parse_tables, plan  # noqa: F401
+
 BACKENDS = ("local", "ray")
 _ADDRESS = re.compile(r"^(auto|local|(ray://)?[A-Za-z0-9_.\-]+:\d+)$")
-
-
-@dataclass
-class Task:
-    """One unit of work: a training run or an evaluation chunk."""
-
-    id: str
-    kind: str  # "train" or "eval"
-    job: dict[str, Any]
-    deps: tuple[str, ...] = ()
-    row: str | None = None  # the evaluation row of a chunk
-
-
-@dataclass
-class Row:
-    """One evaluation of a table row (one :func:`darom.experiments.evaluation.evaluate` call)."""
-
-    id: str
-    key: dict[str, Any]
-    out: Path
-    cached: bool
-    chunks: list[Task] = field(default_factory=list)
-    partial: bool = False  # a seed is neither trained nor archived (``trained_only``): chunks run, no merge
-
-
-@dataclass
-class Plan:
-    trainings: list[Task]
-    cached_trainings: list[str]
-    rows: list[Row]
-    skipped: list[str] = field(default_factory=list)  # training runs and rows left out (``trained_only``)
-    archived: list[str] = field(default_factory=list)  # training runs no chunk needs, their record archived
-
-
-def parse_tables(tables: str | Sequence[str]) -> list[str]:
-    """Table names (``main``, ``ablation``, ``profiles``) -> table kinds of :func:`darom.experiments.jobs.table_cells`."""
-    names = [t.strip() for t in (tables.split(",") if isinstance(tables, str) else tables) if t.strip()]
-    bad = [t for t in names if t not in TABLES]
-    if bad or not names:
-        raise ValueError(f"unknown table {', '.join(bad) or repr(tables)}; allowed: main, ablation, profiles")
-    return list(dict.fromkeys(TABLES[t] for t in names))
-
-
-def parse_methods(methods: str | Sequence[str] | None) -> set[str] | None:
-    """``"a,b"`` or a list -> a set of method names (``None``: every method); unknown names raise ``ValueError``."""
-    from darom.agents.methods import METHODS
-
-    if methods is None:
-        return None
-    names = [m.strip() for m in (methods.split(",") if isinstance(methods, str) else methods) if m.strip()]
-    bad = [m for m in names if m not in METHODS]
-    if bad or not names:
-        raise ValueError(f"unknown method {', '.join(bad) or repr(methods)}; allowed: {', '.join(METHODS)}")
-    return set(names)
-
-
-def row_id(method: str, difficulty: str, profile: str) -> str:
-    """A table row's id: the name of its evaluation in a plan (``eval M/D/P``)."""
-    return f"eval {method}/{difficulty}/{profile}"
-
-
-def _default_profiles(kind: str) -> tuple[str, ...]:
-    from darom.delay import PROFILES
-
-    return tuple(PROFILES) if kind == "delay_profiles" else ("uniform",)
-
-
-def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None = None,
-         out: str | os.PathLike = "runs", overrides: dict[str, Any] | None = None, chunk_episodes: int = 50,
-         profiles: dict[str, Sequence[str]] | None = None, trained_only: bool = False,
-         archive: str | os.PathLike | None = None, methods: Sequence[str] | None = None) -> Plan:
-    """List the work of a grid and what of it is cached (reads the run folder; writes only with ``archive``).
-
-    :param tables: e.g. ``"main,ablation,profiles"``
-    :param seeds: training seeds (default: the preset's ``train_seeds``)
-    :param chunk_episodes: evaluation episodes per task
-    :param profiles: evaluation delay profiles per grid kind (default: all five for ``profiles``, else uniform)
-    :param trained_only: train nothing: a training run that is neither finished nor reusable (an
-        equivalent finished run, :func:`darom.experiments.training.equivalent_run`, which its task only links) is
-        skipped, and so is every row that needs it (``Plan.skipped``): such a row is ``partial``, the
-        chunks of its other seeds run (and are kept), it is not merged; the rest is evaluated
-    :param archive: a folder of evaluation chunks (:mod:`darom.experiments.archive`): every chunk file of the
-        run folder is copied there, and a missing one is restored from there; a seed whose chunks
-        are all there needs no training run. Finished runs' records (curves, evaluations) go there
-        too, and a training run that no chunk needs and whose record is there is left out
-        (``Plan.archived``): its figures read the record
-    :param methods: only these methods' training runs and rows (default: every method of the tables)
-    """
-    from darom.experiments.archive import archived_run, read_chunk, restore, run_entry, store, store_run
-    from darom.experiments.evaluation import cached_summary, evaluation_key
-    from darom.experiments.jobs import evaluation_jobs, training_jobs
-    from darom.experiments.runs import equivalent_run, is_done, resolve_config, run_dir_for
-    from darom.utils import config_hash
-
-    kinds = parse_tables(tables)
-    keep = parse_methods(methods)
-    trainings, cached, skipped, by_dir = [], [], [], {}
-    for j in training_jobs(kinds, preset, seeds):
-        if keep is not None and j["method"] not in keep:
-            continue
-        config = resolve_config(j["method"], j["difficulty"], j["seed"], preset, overrides=overrides)
-        run_dir = run_dir_for(config, out)
-        tid = f"train {j['method']}/{j['difficulty']}/s{j['seed']}"
-        by_dir[str(run_dir)] = tid
-        if is_done(run_dir):
-            cached.append(tid)
-            if archive is not None:
-                store_run(run_dir, out, archive)
-        elif trained_only and equivalent_run(config, out) is None:
-            skipped.append(tid)
-        else:
-            trainings.append(Task(tid, "train", {**j, "out": str(out), "overrides": overrides,
-                                                  "run_dir": str(run_dir)}))
-    rows: dict[str, Row] = {}
-    for kind in kinds:
-        for e in evaluation_jobs(kind, preset, out, (profiles or {}).get(kind) or _default_profiles(kind),
-                                 overrides, seeds):
-            if e["out"] in rows or (keep is not None and e["method"] not in keep):
-                continue
-            runs = e["run"] if isinstance(e["run"], list) else [e["run"]] * len(e["seeds"])
-            key = evaluation_key(e["method"], e["difficulty"], e["profile"], e["episodes"], e["seeds"], runs,
-                                 env_config=e["env_config"], interval=e["interval"])
-            rid = row_id(e["method"], e["difficulty"], e["profile"])
-            row = rows[e["out"]] = Row(rid, key, Path(e["out"]), cached_summary(e["out"], key) is not None)
-            folder = Path(e["out"]) / "chunks" / config_hash(key)
-            for s, r in zip(e["seeds"], runs):
-                jobs = []
-                for a in range(0, e["episodes"], chunk_episodes):
-                    b = min(a + chunk_episodes, e["episodes"])
-                    jobs.append({"method": e["method"], "difficulty": e["difficulty"], "profile": e["profile"],
-                                 "env_config": e["env_config"], "run": r, "eval_seed": s, "a": a, "b": b,
-                                 "path": str(folder / f"s{s}_{a:05d}-{b:05d}.json")})
-                for j in jobs:  # with an archive: a chunk played here goes there, an archived one comes here
-                    if archive is not None and store(j, out, archive) is None:
-                        restore(j, out, archive)
-                have = all(read_chunk(j["path"]) is not None for j in jobs)  # a damaged one is set aside
-                if row.cached:
-                    continue
-                dep = by_dir.get(str(r))
-                if dep in skipped and not have:  # not trained here, not archived: the row waits for it
-                    row.partial = True
-                    continue
-                deps = () if have or not dep or dep in cached else (dep,)
-                row.chunks += [Task(f"{rid} s{s} [{j['a']}:{j['b']})", "eval", j, deps, row.id) for j in jobs]
-            if row.partial:
-                skipped.append(rid)
-    archived = []
-    if archive is not None:  # a run whose episodes and record are all archived is not trained again
-        needed = {d for row in rows.values() for c in row.chunks for d in c.deps}
-        archived = [t.id for t in trainings
-                    if t.id not in needed and archived_run(run_entry(archive, t.job["run_dir"], out)) is not None]
-        trainings = [t for t in trainings if t.id not in archived]
-    return Plan(trainings, cached, list(rows.values()), skipped, archived)
-
-
-def run_task(kind: str, job: dict[str, Any], threads: int) -> str | dict[str, str]:
-    """Run one task in a worker (local process or Ray task); returns the path it wrote, or
-    ``{"elsewhere": holder}`` for a training run that another process is writing (:mod:`darom.locks`)."""
-    from darom.workers import limit_threads
-
-    limit_threads(threads)
-    if kind == "train":
-        from darom.locks import Busy, describe
-        from darom.experiments.training import train
-
-        try:
-            return str(train(job["method"], job["difficulty"], job["seed"], preset=job["preset"], out=job["out"],
-                             overrides=job["overrides"], progress_bar=False,
-                             progress_file=Path(job["run_dir"]) / "progress.json", wait=False))
-        except Busy as busy:
-            return {"elsewhere": describe(busy.holder)}
-    from darom.experiments.archive import read_chunk
-    from darom.experiments.evaluation import episode_seed, run_episodes
-    from darom.utils import atomic_write_text
-
-    if read_chunk(job["path"]) is None:  # else a retried chunk that had finished
-        from darom.experiments.compute import chunk_compute_path, cpu_seconds, stamp
-        from darom.utils import atomic_write_json
-
-        start, cpu = time.time(), cpu_seconds()
-        seeds = [episode_seed(job["eval_seed"], i) for i in range(job["a"], job["b"])]
-        rows = run_episodes(None, job["method"], job["difficulty"], job["profile"], seeds,
-                            env_config=job["env_config"], run=job["run"], workers=1)
-        # what playing it took, in compute/ beside it (the archive keeps it with the episodes, darom.experiments.compute)
-        atomic_write_json(chunk_compute_path(job["path"]), stamp(time.time() - start, cpu_seconds() - cpu))
-        atomic_write_text(job["path"], json.dumps(rows))  # keeps the column order of play_episode
-    return job["path"]
 
 
 def merge_chunks(row: Row) -> dict[str, Any]:
@@ -255,86 +60,6 @@ def merge_chunks(row: Row) -> dict[str, Any]:
         return write_summary(row.key, pd.concat(frames, ignore_index=True), row.out)
 
 
-class _Local:
-    """``jobs`` spawn worker processes (:func:`darom.workers.worker_pool`)."""
-
-    def __init__(self, jobs: int) -> None:
-        from darom.workers import thread_share
-
-        self.jobs, self.threads = jobs, thread_share(jobs)
-        self._start()
-
-    def _start(self) -> None:
-        from darom.workers import worker_pool
-
-        self._cm = worker_pool(self.jobs, self.threads)
-        self.pool = self._cm.__enter__()
-
-    def submit(self, task: Task) -> Any:
-        from concurrent.futures.process import BrokenProcessPool
-
-        try:
-            return self.pool.submit(run_task, task.kind, task.job, self.threads)
-        except BrokenProcessPool:  # a worker died (its tasks are failed): go on with a new pool
-            self.close()
-            self._start()
-            return self.pool.submit(run_task, task.kind, task.job, self.threads)
-
-    def wait(self, handles: list[Any], timeout: float) -> list[Any]:
-        from concurrent.futures import FIRST_COMPLETED, wait
-
-        return list(wait(handles, timeout=timeout, return_when=FIRST_COMPLETED)[0]) if handles else []
-
-    def result(self, handle: Any) -> Any:
-        return handle.result()
-
-    def close(self) -> None:
-        self.pool.shutdown(wait=True, cancel_futures=True)
-        self._cm.__exit__(None, None, None)
-
-
-class _Ray:
-    """Each task a Ray task with declared resources, retried ``retries`` times."""
-
-    def __init__(self, address: str | None, jobs: int, cpus: float, gpus: float, retries: int) -> None:
-        import ray
-
-        self.ray, self.started = ray, False
-        if not ray.is_initialized():
-            try:
-                if address:
-                    ray.init(address=address, log_to_driver=False)
-                else:
-                    ray.init(address="local", num_cpus=jobs, include_dashboard=False, log_to_driver=False)
-            except Exception as exc:  # ConnectionError, a RuntimeError from ray start, ...
-                raise ValueError(f"cannot start or reach Ray at address {address or 'local'!r}: {exc}") from None
-            self.started = True
-            have = ray.cluster_resources()
-            if cpus > have.get("CPU", 0) or gpus > have.get("GPU", 0):  # the tasks could never start
-                ray.shutdown()
-                raise ValueError(f"a task asks for {cpus} CPUs and {gpus} GPUs; this machine's Ray has "
-                                 f"{have.get('CPU', 0)} CPUs and {have.get('GPU', 0)} GPUs")
-        self.threads = max(1, int(cpus))
-        # a training task gets a fresh worker process (max_calls=1): one libsumo, torch memory freed after
-        self.train = ray.remote(max_calls=1)(run_task).options(num_cpus=cpus, num_gpus=gpus, max_retries=retries,
-                                                               retry_exceptions=True)
-        self.eval = ray.remote(run_task).options(num_cpus=cpus, num_gpus=0, max_retries=retries,
-                                                 retry_exceptions=True)
-
-    def submit(self, task: Task) -> Any:
-        return (self.train if task.kind == "train" else self.eval).remote(task.kind, task.job, self.threads)
-
-    def wait(self, handles: list[Any], timeout: float) -> list[Any]:
-        return self.ray.wait(handles, num_returns=1, timeout=timeout)[0] if handles else []
-
-    def result(self, handle: Any) -> Any:
-        return self.ray.get(handle)
-
-    def close(self) -> None:
-        if self.started:
-            self.ray.shutdown()
-
-
 def _check(tables: Any, preset: str, seeds: Any, backend: str, address: str | None, jobs: int,
            out: Any, chunk_episodes: int, cpus: float, gpus: float, retries: int) -> None:
     from darom.experiments.presets import get_preset
@@ -357,6 +82,20 @@ def _check(tables: Any, preset: str, seeds: Any, backend: str, address: str | No
         existing = existing.parent
     if not existing.is_dir() or not os.access(existing, os.W_OK):
         raise ValueError(f"run folder {str(out)!r} is not writable ({existing} is not a writable folder)")
+
+
+def sync_archive(p: Plan, out: str | os.PathLike, archive: str | os.PathLike) -> None:
+    """Do the archive's part of a plan: copy the chunks played here and the finished runs' records
+    into ``archive``, and the chunks it holds (that are missing here) into the run folder
+    (:mod:`darom.experiments.archive`)."""
+    from darom.experiments.archive import restore, store, store_run
+
+    for job in p.to_store:
+        store(job, out, archive)
+    for job in p.to_restore:
+        restore(job, out, archive)
+    for run_dir in p.records:
+        store_run(run_dir, out, archive)
 
 
 def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None = None, backend: str = "local",
@@ -396,6 +135,8 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
         check_output_dir(archive, "--archive (the folder of evaluation chunks)")
     log = log or sys.stderr
     p = plan(tables, preset, seeds, out, overrides, chunk_episodes, profiles, trained_only, archive, methods)
+    if archive is not None:
+        sync_archive(p, out, archive)
     rows = {r.id: r for r in p.rows}
     tasks = {t.id: t for t in p.trainings + [c for r in p.rows for c in r.chunks]}
     state = {tid: "waiting" for tid in tasks}
@@ -416,11 +157,13 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
         say(f"trained only: {len(p.skipped) - len(rows_out)} training runs not finished, so {len(rows_out)} "
             f"rows skipped (the episodes of their trained seeds are played and kept): "
             f"{', '.join(r[5:] for r in rows_out)}")
+    from darom.experiments.executors import LocalExecutor, RayExecutor
+
     runner = None
     in_flight: dict[Any, str] = {}
     try:
         if tasks:
-            runner = _Ray(address, jobs, cpus_per_task, gpus_per_run, retries) if backend == "ray" else _Local(jobs)
+            runner = RayExecutor(address, jobs, cpus_per_task, gpus_per_run, retries) if backend == "ray" else LocalExecutor(jobs)
         last_report = time.time()
         elsewhere: dict[str, float] = {}  # training runs another process writes: when they were last looked at
         while any(s in ("waiting", "queued", "elsewhere") for s in state.values()):

@@ -56,7 +56,8 @@ def resolve_config(method: str, difficulty: str = "hard", seed: int = 0, preset:
     :param overrides: preset keys to change, e.g. ``{"sac.batch_size": 256}``
     :raises ValueError: any bad value (types and ranges of every key are checked)
     """
-    from darom.delay.profiles import check_max_delay, profile_spec
+    from darom.delay.profiles import check_max_delay
+    from darom.delay.specs import profile_spec
 
     if not isinstance(method, str):
         raise ValueError(f"method must be a method name, got {method!r}")

@@ -115,7 +115,8 @@ class CheckpointAndEval(BaseCallback):
         return True
 
     def _evaluate(self) -> None:
-        from darom.experiments.evaluation import run_episodes
+        from darom.experiments.episodes import run_episodes
+        from darom.experiments.metrics import per_seed_metrics
 
         cfg = self.config
         snapshot = self.run_dir / "checkpoint" / "eval_model.zip"
@@ -126,14 +127,11 @@ class CheckpointAndEval(BaseCallback):
                             seeds=[10_000_000 + cfg["seed"] * 1000 + i for i in range(cfg["eval_episodes"])],
                             max_delay=cfg["max_delay"], env_config=cfg["env"], run=str(snapshot),
                             in_subprocess=True)
-        outcomes = [r["outcome"] for r in rows]
-        success = float(np.mean([o == "success" for o in outcomes]))
+        metrics = per_seed_metrics(pd.DataFrame(rows).assign(eval_seed=0)).iloc[0]  # the tables' own metrics
         self.evals = [e for e in self.evals if e["env_steps"] < self.num_timesteps]
-        self.evals.append({"env_steps": self.num_timesteps, "success_rate": 100 * success,
-                           "collision_rate": 100 * float(np.mean([o == "collision" for o in outcomes])),
-                           "no_merge_rate": 100 * float(np.mean([o == "no_merge" for o in outcomes])),
-                           "avg_return": float(np.mean([r["return"] for r in rows])),
-                           "avg_velocity": float(np.mean([r.get("velocity", np.nan) for r in rows]))})
+        self.evals.append({"env_steps": self.num_timesteps,
+                           **{k: float(metrics[k]) for k in ("success_rate", "collision_rate", "no_merge_rate",
+                                                             "avg_return", "avg_velocity")}})
         atomic_write(self.run_dir / "evals.csv", lambda tmp: pd.DataFrame(self.evals).to_csv(tmp, index=False))
         if self.best is None or selection_key(self.evals[-1]) > selection_key(self.best):
             self.best = self.evals[-1]
@@ -302,8 +300,6 @@ def run_training(config: dict[str, Any], run_dir: Path, progress_bar: bool = Tru
         "num_timesteps": env steps at the end}``
     """
     import torch
-
-    from darom.agents.fast_sac import sac_class
 
     torch.set_num_threads(int(config.get("torch_threads", 1)))
     env = make_training_env(config)

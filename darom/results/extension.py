@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from darom.experiments.evaluation import half_width
+from darom.experiments.metrics import half_width
 from darom.results.stats import SCORE_COLUMNS
 from darom.results.tables import write_table
 from darom.utils import atomic_write_text
@@ -228,7 +228,7 @@ def update_roads_page(page: str | os.PathLike = "docs/roads.md",
                       choices: str | os.PathLike = "figures/scenario_choices.csv",
                       spread: str | os.PathLike = "figures/steady/bucket_spread.csv") -> bool:
     """Regenerate the measured blocks of the roads page from the committed CSVs; returns whether it changed."""
-    from darom.results.report import replace_block
+    from darom.results.blocks import replace_block
 
     page = Path(page)
     text = page.read_text()

@@ -6,7 +6,7 @@ and the notebooks need every row. This module shows what the finished part
 says while the rest trains:
 
 1. ``python -m darom grid --preset P --trained-only`` evaluates every row whose
-   training runs are finished (:func:`darom.experiments.grid.plan`); those evaluations are
+   training runs are finished (:func:`darom.experiments.plan.plan`); those evaluations are
    the grid's own and are reused when the whole grid runs;
 2. :func:`write_interim` writes the rows evaluated so far as the usual tables
    (``table_main_results``, ``table_ablation``, ``table_delay_profiles``), the
@@ -47,7 +47,7 @@ def evaluated_rows(preset: str, runs: str | os.PathLike = "runs", overrides: dic
     :param seeds: the grid's training seeds (default: the preset's)
     """
     from darom.experiments.evaluation import cached_summary
-    from darom.experiments.grid import plan
+    from darom.experiments.plan import plan
 
     out: dict[str, tuple[list[dict[str, Any]], list[str], list[str]]] = {}
     for kind in KINDS:
@@ -84,7 +84,7 @@ def read_carry(folder: str | os.PathLike, preset: str, overrides: dict[str, Any]
 
 
 def _ids(df: Any) -> list[str]:
-    from darom.experiments.grid import row_id
+    from darom.experiments.plan import row_id
 
     return [row_id(*k) for k in zip(df["method"], df["difficulty"], df["delay_profile"])]
 

@@ -52,7 +52,7 @@ def run_scores(kind: str, preset: str, out: str | os.PathLike = "runs", profiles
         evaluation seed), ``protocol``, :data:`SCORE_COLUMNS` and ``model_env_steps`` (the env step
         of the model that run played; empty for a controller)
     """
-    from darom.experiments.evaluation import per_seed_metrics
+    from darom.experiments.metrics import per_seed_metrics
     from darom.experiments.jobs import evaluation_jobs
     from darom.experiments.presets import get_preset, table_seeds
 

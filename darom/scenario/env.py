@@ -40,12 +40,8 @@ mainline and reach the end of the downstream edge (x = 629 m).
   ``sumo_seed``, ``warm_bucket`` (None on a replayed road), ``settle_s`` and ``entry_time``.
   A SUMO fault while reset() sets up the road starts a fresh SUMO and sets up the same road again,
   up to ``RESET_ATTEMPTS`` times, then raises ``RuntimeError``.
-* Backends (config ``backend``): ``libsumo`` runs SUMO in this process (fast, one
-  simulation per process: a second live libsumo env raises ``RuntimeError``);
-  ``traci`` runs it as a subprocess over a socket with its own connection label
-  (about 10x slower, any number per process); ``auto`` (default) takes libsumo
-  when this process's is free, else TraCI, so Gymnasium's ``check_env`` and a
-  notebook with two envs just work. Both give the same episode for a seed.
+* Backends (config ``backend``): ``libsumo``, ``traci`` or ``auto`` (:mod:`darom.scenario.session`);
+  both give the same episode for a seed.
 * SUMO faults: a SUMO error inside ``step`` (the TraCI process died, the ego was
   removed behind the env's back) ends the episode, truncated, with
   ``info["outcome"] = "sim_error"`` and the error in ``info["sim_error"]``; the
@@ -57,27 +53,22 @@ neighbour rows are those of the previous step.
 """
 from __future__ import annotations
 
-import contextlib
-import importlib.metadata
-import io
-import itertools
 import math
 import os
-import shutil
-import subprocess
 import tempfile
 import weakref
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from darom._sumo import require_libsumo, require_traci, sim_error_types, sumo_binary, sumo_home
+from darom._sumo import require_libsumo, require_traci, sumo_home
 from darom.scenario import demand as dm, warmstate as ws
 from darom.scenario.config import RELEASE_WARMUP_S, default_config as _default_config, merge_config
 from darom.scenario.network import DOWNSTREAM_EDGE, MERGE_EDGE, MERGE_END_JUNCTION, RAMP_EDGE, net_file
 from darom.scenario.observation import linear_predictor as _linear_predictor, observe_states, same_lane_gaps
 from darom.scenario.reward import COMPONENTS, reward_components, select_event, total_reward
+from darom.scenario.session import SIM_ERRORS, SumoSession
 from darom.spec import (
     ACTION_HIGH, ACTION_LOW, DT, EGO_ROW, KEEP, MERGE_START_X, N_NEIGHBOURS, OBS_SHAPE, decode_lane_change,
     merge_lane_of,
@@ -88,20 +79,15 @@ EGO = dm.EGO_ID
 sumo_home()  # fail fast with the install hint when SUMO is missing
 _TC = require_traci().constants  # the same values in libsumo
 _VAR_POSITION, _VAR_SPEED = _TC.VAR_POSITION, _TC.VAR_SPEED
-_SIM_ERRORS = sim_error_types()
-_LABELS = itertools.count()
-_SUMO_VERSION = importlib.metadata.version("eclipse-sumo")  # part of every warm-state key
 IDLE_SPEED = 0.1  # m/s: below it the ego counts as standing still (config idle_limit_s)
 _CONTEXT_MARGIN = 1.0  # m added to the subscription radius (SUMO's set is a superset); exact radius in numpy
 _MERGE_END_PREFIX = f":{MERGE_END_JUNCTION}_"
 _INSERT_GRACE_S = 60.0  # s after vehicle.add within which the ego must have been inserted
 RESET_ATTEMPTS = 3  # a SUMO fault while reset() sets up the road: this many fresh starts, then an error
-# every load can save its state exactly (RNG streams included, full precision)
-_SAVE_STATE_OPTIONS = ("--save-state.rng", "true", "--save-state.precision", "17", "--precision", "17")
 _LOW, _HIGH = tuple(float(v) for v in ACTION_LOW), tuple(float(v) for v in ACTION_HIGH)
 
 
-class OnRampMergeEnv(gym.Env):
+class OnRampMergeEnv(SumoSession, ws.WarmStates, gym.Env):
     """The DAROM on-ramp merging environment.
 
     :param difficulty: "easy", "medium" or "hard" (mainline demand of the paper's table)
@@ -111,8 +97,6 @@ class OnRampMergeEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(round(1 / DT))}
     undelayed_rows: tuple[int, ...] = (EGO_ROW,)
-    _live: ClassVar[weakref.ref | None] = None
-    _live_pid: ClassVar[int] = -1
 
     @staticmethod
     def default_config() -> dict[str, Any]:
@@ -143,7 +127,7 @@ class OnRampMergeEnv(gym.Env):
             self._claim_libsumo()  # after every check, so a bad argument never holds the claim
         self._closed = False
         self._tmpdir = tempfile.mkdtemp(prefix="darom-env-")
-        self._finalizer = weakref.finalize(self, OnRampMergeEnv._release, self._tmpdir, self._sumo)
+        self._finalizer = weakref.finalize(self, SumoSession._release, self._tmpdir, self._sumo)
         self.route_file = os.path.join(self._tmpdir, "onramp.rou.xml")
         atomic_write_text(self.route_file, route)
         self.observation_space = gym.spaces.Box(-1e3, 1e3, shape=OBS_SHAPE, dtype=np.float32)
@@ -156,222 +140,6 @@ class OnRampMergeEnv(gym.Env):
         self.warm_bucket: int | None = None
         self.settle_s = 0.0
         self._warm_cache = ws.WarmStateCache(cfg["warm_state_dir"] or ws.default_cache_dir())
-
-    # ------------------------------------------------------------------ SUMO backends
-    @staticmethod
-    def _libsumo_taken() -> bool:
-        cls = OnRampMergeEnv
-        other = cls._live() if cls._live is not None else None
-        return other is not None and cls._live_pid == os.getpid() and not other._closed
-
-    def _choose_backend(self, backend: str) -> str:
-        """``libsumo`` or ``traci`` for the config's ``backend`` (``auto``: libsumo when free)."""
-        if backend != "auto":
-            return backend
-        return "traci" if self._libsumo_taken() else "libsumo"
-
-    def _claim_libsumo(self) -> None:
-        cls = OnRampMergeEnv
-        if self._libsumo_taken():
-            raise RuntimeError(
-                "another OnRampMergeEnv is live in this process: libsumo runs one simulation per process. "
-                "close() it first, use config backend='traci' (or 'auto') for a second simulation in this "
-                "process, or run environments in worker processes (stable_baselines3 SubprocVecEnv)")
-        cls._live, cls._live_pid = weakref.ref(self), os.getpid()
-
-    def _start_traci(self, args: list[str]) -> Any:
-        """Start SUMO as a subprocess and connect to it under a label of its own."""
-        traci = require_traci()
-        from sumolib.miscutils import getFreeSocketPort
-
-        for _ in range(3):  # a port taken between choosing and binding it: try another
-            port = getFreeSocketPort()
-            proc = subprocess.Popen([sumo_binary("sumo"), *args, "--remote-port", str(port)],
-                                    stdout=subprocess.DEVNULL)
-            label = f"darom-{os.getpid()}-{next(_LABELS)}"
-            try:
-                with contextlib.redirect_stdout(io.StringIO()):  # traci prints each retry
-                    traci.connect(port, numRetries=600, proc=proc, waitBetweenRetries=0.05, label=label)
-            except _SIM_ERRORS:
-                _stop(proc)
-                continue
-            self._sumo.update(conn=traci.getConnection(label), process=proc)
-            return self._sumo["conn"]
-        raise RuntimeError("could not start SUMO over TraCI (three tries)")
-
-    def _start_or_load(self, args: list[str]) -> Any:
-        """Load the episode into the running SUMO, or start one (again, after a fault)."""
-        sumo = self._sumo
-        if sumo["started"] and not sumo.get("dead"):
-            try:
-                self._ls.load(args)
-                return self._ls
-            except _SIM_ERRORS:  # SUMO died between episodes: start a fresh one below
-                pass
-        OnRampMergeEnv._stop_sumo(sumo)
-        if self.backend == "libsumo":
-            if self._ls.simulation.isLoaded():  # left over by other code or an env that was never closed
-                self._ls.close()
-            self._ls.start([sumo_binary("sumo"), *args])
-        else:
-            self._ls = self._start_traci(args)
-        sumo.update(started=True, dead=False)
-        return self._ls
-
-    @property
-    def sumo_process(self) -> subprocess.Popen | None:
-        """The SUMO subprocess of the TraCI backend (None with libsumo or before the first reset)."""
-        return self._sumo["process"]
-
-    @staticmethod
-    def _stop_sumo(sumo: dict[str, Any]) -> None:
-        """Close this env's simulation, whichever backend; never raises."""
-        try:
-            if sumo["backend"] == "libsumo":
-                ls = require_libsumo()
-                if sumo["started"] and ls.simulation.isLoaded():
-                    ls.close()
-            elif sumo["conn"] is not None:
-                with contextlib.suppress(Exception):
-                    sumo["conn"].close(wait=False)
-                _stop(sumo["process"])
-        except Exception:  # pragma: no cover - best effort at interpreter exit
-            pass
-        sumo.update(started=False, conn=None, process=None)
-
-    @staticmethod
-    def _release(tmpdir: str, sumo: dict[str, Any]) -> None:
-        OnRampMergeEnv._stop_sumo(sumo)
-        shutil.rmtree(tmpdir, ignore_errors=True)
-
-    def close(self) -> None:
-        """Close SUMO and free this process's libsumo for another env (idempotent)."""
-        if self._closed:
-            return
-        self._closed = True
-        self._finalizer()
-        if OnRampMergeEnv._live is not None and OnRampMergeEnv._live() is self:
-            OnRampMergeEnv._live = None
-
-    # ------------------------------------------------------------------ SUMO set-up
-    def sumo_args(self, seed: int) -> list[str]:
-        """SUMO command-line options (binary excluded) of an episode with SUMO seed ``seed``."""
-        return [
-            "--net-file", self.net_file, "--route-files", self.route_file,
-            "--step-length", str(DT), "--seed", str(int(seed)),
-            "--collision.check-junctions", "true", "--collision.action", self.config["collision_action"],
-            "--time-to-teleport", "-1", "--no-step-log", "true", "--no-warnings", "true",
-            "--duration-log.disable", "true", "--xml-validation", "never",
-            *self.config["sumo_options"],
-        ]
-
-    def _apply_profiles(self, departed: tuple[str, ...], rng: np.random.Generator) -> None:
-        """Sample (from ``rng``) and set the driver profile of every vehicle that departed this step."""
-        ls = self._ls
-        for vid in departed:
-            profile = self._flow_profile.get(vid.split(".", 1)[0])
-            if profile is None:
-                continue
-            tau, max_speed = profile.sample(rng)
-            ls.vehicle.setTau(vid, tau)
-            ls.vehicle.setMaxSpeed(vid, max_speed)
-            if profile.speed_mode is not None:
-                ls.vehicle.setSpeedMode(vid, profile.speed_mode)
-
-    def _load(self, args: list[str]) -> None:
-        """Load ``args`` into this env's SUMO (starting one if needed, either backend), then set the
-        config's speed limit on every lane (not saved in a SUMO state)."""
-        ls = self._start_or_load(args)
-        if self.config["speed_limit"] is not None:
-            for lane in ls.lane.getIDList():
-                ls.lane.setMaxSpeed(lane, float(self.config["speed_limit"]))
-
-    def _start_traffic(self, sumo_seed: int, state_file: str | None = None) -> None:
-        """Load an empty road with SUMO seed ``sumo_seed``, or the saved state ``state_file``."""
-        self.sumo_seed = int(sumo_seed)
-        extra = ["--load-state", state_file] if state_file else []
-        self._load([*self.sumo_args(self.sumo_seed), *_SAVE_STATE_OPTIONS, *extra])
-
-    def _traffic_step(self, rng: np.random.Generator | None = None) -> tuple[str, ...]:
-        """One SUMO step; profiles of the departed vehicles from ``rng`` (default: the episode's)."""
-        self._ls.simulationStep()
-        departed = self._ls.simulation.getDepartedIDList()
-        self._apply_profiles(departed, self.np_random if rng is None else rng)
-        return departed
-
-    def _state_every_steps(self) -> int:
-        """Steps between the saved states of one bucket (``settle_state_every_s``)."""
-        return max(1, int(round(self.config["settle_state_every_s"] / DT)))
-
-    def warm_offsets(self) -> int:
-        """How many states one bucket saves: t = warmup_s + j·settle_state_every_s, j = 0, 1, ..."""
-        return int(round(self.config["settle_max_s"] / DT)) // self._state_every_steps() + 1
-
-    def warm_state_key(self, bucket: int, offset: int = 0) -> str:
-        """Cache key of bucket b's state number ``offset`` (see :mod:`darom.scenario.warmstate`)."""
-        cfg = self.config
-        profiles = {flow: [p.name, p.tau_s, p.max_speed_mps, p.speed_mode] for flow, p in self._flow_profile.items()}
-        options = [a for a in self.sumo_args(0) if a not in (self.net_file, self.route_file)]
-        return ws.warm_key(sumo=_SUMO_VERSION, net=ws.file_digest(self.net_file), route=self._route_xml,
-                           profiles=profiles, options=options, speed_limit=cfg["speed_limit"],
-                           warmup_s=float(cfg["warmup_s"]), bucket=int(bucket), step=DT,
-                           offset_steps=int(offset) * self._state_every_steps())
-
-    def _replay_warmup(self, bucket: int, save_to: list[str] | None = None) -> None:
-        """Bucket b's warm-up from an empty road (what a saved warm state holds), one continuous run.
-
-        :param save_to: paths of the states to save: number j at t = warmup_s + j·settle_state_every_s
-        """
-        self._start_traffic(ws.bucket_sumo_seed(bucket))
-        rng = ws.bucket_rng(bucket)
-        for _ in range(int(round(self.config["warmup_s"] / DT))):
-            self._traffic_step(rng)
-        for j, path in enumerate(save_to or []):
-            if j:
-                for _ in range(self._state_every_steps()):
-                    self._traffic_step(rng)
-            self._ls.simulation.saveState(path)
-
-    def prepare_warm_states(self, buckets: int | None = None) -> int:
-        """Build the missing warm states of the config's split's first ``buckets`` buckets (default: all;
-        ``warm_start`` "restore" only); returns how many were built. Resets build on demand anyway:
-        this moves the cost up front."""
-        n = self.config["warm_state_buckets"] if buckets is None else int(buckets)
-        first = self.config["warm_state_buckets"] if self.config["warm_state_split"] == "heldout" else 0
-        built = 0
-        for b in range(first, first + n):
-            if not self._warm_cache.path(self.warm_state_key(b, self.warm_offsets() - 1)).is_file():
-                self._bring_to_warm_state(b, self.warm_offsets() - 1)
-                built += 1
-        return built
-
-    def _bring_to_warm_state(self, bucket: int, offset: int = 0) -> None:
-        """Bring SUMO to bucket b's road at t = warmup_s + offset·settle_state_every_s, always by loading
-        a saved state: from the cache (a miss builds all of the bucket's states), or, with
-        ``warm_state_cache`` off, built afresh into private files.
-        States are built in a fresh Python process (:func:`darom.scenario.warmstate.build_in_subprocess`):
-        libsumo's random-stream draw counters, which the state records, survive a restart inside
-        one process, so only a fresh process writes the same state whoever builds it.
-        Loading in both cases makes the episode the same whether the cache is on or off: SUMO's
-        state omits the lane-change models' memory (SUMO issue #2380), so a restored road matches
-        the uninterrupted warm-up exactly at the restore instant and for some seconds, then only
-        statistically (tests/test_warmstate.py)."""
-        offsets = range(self.warm_offsets())
-        if self.config["warm_state_cache"]:
-            cache = self._warm_cache
-            paths = [cache.path(self.warm_state_key(bucket, j)) for j in offsets]
-            if not paths[offset].is_file():
-                ws.build_states(cache, paths, lambda tmps: ws.build_in_subprocess(
-                    self.difficulty, self.config, bucket, tmps))
-        else:
-            paths = [os.path.join(self._tmpdir, f"warm-{j}.xml") for j in offsets]
-            ws.build_in_subprocess(self.difficulty, self.config, bucket, paths)
-        self._start_traffic(ws.bucket_sumo_seed(bucket), str(paths[offset]))
-        ls = self._ls
-        for vid in ls.vehicle.getIDList():  # tau and maxSpeed are in the state, speedMode is not
-            profile = self._flow_profile.get(vid.split(".", 1)[0])
-            if profile is not None and profile.speed_mode is not None:
-                ls.vehicle.setSpeedMode(vid, profile.speed_mode)
 
     # ------------------------------------------------------------------ gym API
     def _set_up_traffic(self, bucket: int | None, sumo_seed: int | None, settle_steps: int,
@@ -423,7 +191,7 @@ class OnRampMergeEnv(gym.Env):
                 self._set_up_traffic(bucket, sumo_seed if replay else None, settle_steps,
                                      np.random.default_rng(traffic_seed))
                 break
-            except _SIM_ERRORS as exc:  # SUMO died or failed: a fresh one replays the same set-up
+            except SIM_ERRORS as exc:  # SUMO died or failed: a fresh one replays the same set-up
                 self._sumo["dead"] = True
                 if attempt == RESET_ATTEMPTS:
                     raise RuntimeError(f"SUMO failed in reset() {RESET_ATTEMPTS} times in a row (SUMO seed "
@@ -504,7 +272,7 @@ class OnRampMergeEnv(gym.Env):
         a_lk, a_lc = self._check_action(action)
         try:
             return self._step(a_lk, a_lc)
-        except _SIM_ERRORS as exc:
+        except SIM_ERRORS as exc:
             return self._sim_error(exc)
 
     def _sim_error(self, exc: BaseException) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -630,12 +398,3 @@ class OnRampMergeEnv(gym.Env):
                                           lane_px=self.config["render_lane_px"])
         vehicles = vehicles_from_sumo(self._ls) if self._sumo["started"] else []
         return self._renderer.draw(vehicles, ego=self._obs[EGO_ROW, :2])
-
-
-def _stop(proc: subprocess.Popen | None) -> None:
-    """Kill a SUMO subprocess and reap it (no-op when None or already gone)."""
-    if proc is not None and proc.poll() is None:
-        proc.kill()
-    if proc is not None:
-        with contextlib.suppress(Exception):
-            proc.wait(timeout=10)

@@ -22,6 +22,7 @@ Design (see docs/scenario.md, "The steady road"):
 from __future__ import annotations
 
 import hashlib
+import importlib.metadata
 import json
 import os
 import subprocess
@@ -31,6 +32,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+
+from darom.spec import DT
 
 _BUCKET_TAG = 0x5EED_D4  # mixes the bucket index into its own seed streams
 CACHE_ENV_VAR = "DAROM_WARM_STATE_DIR"
@@ -159,3 +162,88 @@ class WarmStateCache:
         if not target.is_file():
             build_states(self, [target], lambda tmps: build(tmps[0]))
         return target
+
+
+_SUMO_VERSION = importlib.metadata.version("eclipse-sumo")  # part of every warm-state key
+
+
+class WarmStates:
+    """The warm-state part of :class:`darom.scenario.env.OnRampMergeEnv` (the steady road's
+    ``warm_start = "restore"``): the keys of a bucket's saved states, building them (in a fresh
+    process, :func:`build_in_subprocess`) and restoring one. It uses the env's SUMO session
+    (``_start_traffic``, ``_traffic_step``, ``_ls``) and ``config``, ``difficulty``, ``net_file``,
+    ``route_file``, ``_route_xml``, ``_flow_profile``, ``_tmpdir``, ``_warm_cache``."""
+
+    def _state_every_steps(self) -> int:
+        """Steps between the saved states of one bucket (``settle_state_every_s``)."""
+        return max(1, int(round(self.config["settle_state_every_s"] / DT)))
+
+    def warm_offsets(self) -> int:
+        """How many states one bucket saves: t = warmup_s + j·settle_state_every_s, j = 0, 1, ..."""
+        return int(round(self.config["settle_max_s"] / DT)) // self._state_every_steps() + 1
+
+    def warm_state_key(self, bucket: int, offset: int = 0) -> str:
+        """Cache key of bucket b's state number ``offset`` (see :mod:`darom.scenario.warmstate`)."""
+        cfg = self.config
+        profiles = {flow: [p.name, p.tau_s, p.max_speed_mps, p.speed_mode] for flow, p in self._flow_profile.items()}
+        options = [a for a in self.sumo_args(0) if a not in (self.net_file, self.route_file)]
+        return warm_key(sumo=_SUMO_VERSION, net=file_digest(self.net_file), route=self._route_xml,
+                           profiles=profiles, options=options, speed_limit=cfg["speed_limit"],
+                           warmup_s=float(cfg["warmup_s"]), bucket=int(bucket), step=DT,
+                           offset_steps=int(offset) * self._state_every_steps())
+
+    def _replay_warmup(self, bucket: int, save_to: list[str] | None = None) -> None:
+        """Bucket b's warm-up from an empty road (what a saved warm state holds), one continuous run.
+
+        :param save_to: paths of the states to save: number j at t = warmup_s + j·settle_state_every_s
+        """
+        self._start_traffic(bucket_sumo_seed(bucket))
+        rng = bucket_rng(bucket)
+        for _ in range(int(round(self.config["warmup_s"] / DT))):
+            self._traffic_step(rng)
+        for j, path in enumerate(save_to or []):
+            if j:
+                for _ in range(self._state_every_steps()):
+                    self._traffic_step(rng)
+            self._ls.simulation.saveState(path)
+
+    def prepare_warm_states(self, buckets: int | None = None) -> int:
+        """Build the missing warm states of the config's split's first ``buckets`` buckets (default: all;
+        ``warm_start`` "restore" only); returns how many were built. Resets build on demand anyway:
+        this moves the cost up front."""
+        n = self.config["warm_state_buckets"] if buckets is None else int(buckets)
+        first = self.config["warm_state_buckets"] if self.config["warm_state_split"] == "heldout" else 0
+        built = 0
+        for b in range(first, first + n):
+            if not self._warm_cache.path(self.warm_state_key(b, self.warm_offsets() - 1)).is_file():
+                self._bring_to_warm_state(b, self.warm_offsets() - 1)
+                built += 1
+        return built
+
+    def _bring_to_warm_state(self, bucket: int, offset: int = 0) -> None:
+        """Bring SUMO to bucket b's road at t = warmup_s + offset·settle_state_every_s, always by loading
+        a saved state: from the cache (a miss builds all of the bucket's states), or, with
+        ``warm_state_cache`` off, built afresh into private files.
+        States are built in a fresh Python process (:func:`darom.scenario.warmstate.build_in_subprocess`):
+        libsumo's random-stream draw counters, which the state records, survive a restart inside
+        one process, so only a fresh process writes the same state whoever builds it.
+        Loading in both cases makes the episode the same whether the cache is on or off: SUMO's
+        state omits the lane-change models' memory (SUMO issue #2380), so a restored road matches
+        the uninterrupted warm-up exactly at the restore instant and for some seconds, then only
+        statistically (tests/test_warmstate.py)."""
+        offsets = range(self.warm_offsets())
+        if self.config["warm_state_cache"]:
+            cache = self._warm_cache
+            paths = [cache.path(self.warm_state_key(bucket, j)) for j in offsets]
+            if not paths[offset].is_file():
+                build_states(cache, paths, lambda tmps: build_in_subprocess(
+                    self.difficulty, self.config, bucket, tmps))
+        else:
+            paths = [os.path.join(self._tmpdir, f"warm-{j}.xml") for j in offsets]
+            build_in_subprocess(self.difficulty, self.config, bucket, paths)
+        self._start_traffic(bucket_sumo_seed(bucket), str(paths[offset]))
+        ls = self._ls
+        for vid in ls.vehicle.getIDList():  # tau and maxSpeed are in the state, speedMode is not
+            profile = self._flow_profile.get(vid.split(".", 1)[0])
+            if profile is not None and profile.speed_mode is not None:
+                ls.vehicle.setSpeedMode(vid, profile.speed_mode)

@@ -2,7 +2,7 @@
 import time, numpy as np, torch as th
 from torch import nn
 from darom.delay.channel import DelayChannel
-from darom.delay.profiles import sample_delays
+from darom.delay.specs import sample_delays
 th.set_num_threads(1)
 def omegas(n, K=20, seed=0):
     d = sample_delays("uniform", n, K, seed)

@@ -1,0 +1,177 @@
+"""The plan of a grid: which training runs and evaluation chunks some tables need, and which of them
+are already done (:func:`plan`). It decides and reads; it never writes: running the plan is
+:mod:`darom.experiments.grid`'s, and copying to and from the archive is listed in the plan for it.
+
+A training run with ``done.json`` is *cached*, and so is an evaluation whose ``summary.json`` holds
+the same key. An evaluation is cut into *chunks* (episodes ``[a, b)`` of one evaluation seed, one
+task each, under ``<row>/chunks/<key hash>/``), each after the training run it needs.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+TABLES = {"main": "main", "ablation": "ablation", "profiles": "delay_profiles", "delay_profiles": "delay_profiles"}
+
+
+@dataclass
+class Task:
+    """One unit of work: a training run or an evaluation chunk."""
+
+    id: str
+    kind: str  # "train" or "eval"
+    job: dict[str, Any]
+    deps: tuple[str, ...] = ()
+    row: str | None = None  # the evaluation row of a chunk
+
+
+@dataclass
+class Row:
+    """One evaluation of a table row (one :func:`darom.experiments.evaluation.evaluate` call)."""
+
+    id: str
+    key: dict[str, Any]
+    out: Path
+    cached: bool
+    chunks: list[Task] = field(default_factory=list)
+    partial: bool = False  # a seed is neither trained nor archived (``trained_only``): chunks run, no merge
+
+
+@dataclass
+class Plan:
+    """The work of a grid: what to train, what to play, what is cached, what the archive gives and takes."""
+
+    trainings: list[Task]
+    cached_trainings: list[str]
+    rows: list[Row]
+    skipped: list[str] = field(default_factory=list)  # training runs and rows left out (``trained_only``)
+    archived: list[str] = field(default_factory=list)  # training runs no chunk needs, their record archived
+    records: list[str] = field(default_factory=list)  # finished run folders whose records go to the archive
+    to_store: list[dict[str, Any]] = field(default_factory=list)  # chunk jobs played here, for the archive
+    to_restore: list[dict[str, Any]] = field(default_factory=list)  # chunk jobs the archive holds
+
+
+def parse_tables(tables: str | Sequence[str]) -> list[str]:
+    """Table names (``main``, ``ablation``, ``profiles``) -> table kinds of :func:`darom.experiments.jobs.table_cells`."""
+    names = [t.strip() for t in (tables.split(",") if isinstance(tables, str) else tables) if t.strip()]
+    bad = [t for t in names if t not in TABLES]
+    if bad or not names:
+        raise ValueError(f"unknown table {', '.join(bad) or repr(tables)}; allowed: main, ablation, profiles")
+    return list(dict.fromkeys(TABLES[t] for t in names))
+
+
+def parse_methods(methods: str | Sequence[str] | None) -> set[str] | None:
+    """``"a,b"`` or a list -> a set of method names (``None``: every method); unknown names raise ``ValueError``."""
+    from darom.agents.methods import METHODS
+
+    if methods is None:
+        return None
+    names = [m.strip() for m in (methods.split(",") if isinstance(methods, str) else methods) if m.strip()]
+    bad = [m for m in names if m not in METHODS]
+    if bad or not names:
+        raise ValueError(f"unknown method {', '.join(bad) or repr(methods)}; allowed: {', '.join(METHODS)}")
+    return set(names)
+
+
+def row_id(method: str, difficulty: str, profile: str) -> str:
+    """A table row's id: the name of its evaluation in a plan (``eval M/D/P``)."""
+    return f"eval {method}/{difficulty}/{profile}"
+
+
+def _default_profiles(kind: str) -> tuple[str, ...]:
+    from darom.delay import PROFILES
+
+    return tuple(PROFILES) if kind == "delay_profiles" else ("uniform",)
+
+
+def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None = None,
+         out: str | os.PathLike = "runs", overrides: dict[str, Any] | None = None, chunk_episodes: int = 50,
+         profiles: dict[str, Sequence[str]] | None = None, trained_only: bool = False,
+         archive: str | os.PathLike | None = None, methods: Sequence[str] | None = None) -> Plan:
+    """List the work of a grid and what of it is cached. It only reads (the run folder, the archive):
+    what is to be copied to and from the archive is listed in the plan (:func:`darom.experiments.grid.sync_archive`
+    copies it).
+
+    :param tables: e.g. ``"main,ablation,profiles"``
+    :param seeds: training seeds (default: the preset's ``train_seeds``)
+    :param chunk_episodes: evaluation episodes per task
+    :param profiles: evaluation delay profiles per grid kind (default: all five for ``profiles``, else uniform)
+    :param trained_only: train nothing: a training run that is neither finished nor reusable (an
+        equivalent finished run, :func:`darom.experiments.training.equivalent_run`, which its task only links) is
+        skipped, and so is every row that needs it (``Plan.skipped``): such a row is ``partial``, the
+        chunks of its other seeds run (and are kept), it is not merged; the rest is evaluated
+    :param archive: a folder of evaluation chunks (:mod:`darom.experiments.archive`): every chunk file of the
+        run folder is to go there (``Plan.to_store``), and a missing one it holds is to come from there
+        (``Plan.to_restore``); a seed whose chunks are all there needs no training run. Finished runs'
+        records (curves, evaluations) are to go there too (``Plan.records``), and a training run that no
+        chunk needs and whose record is there is left out (``Plan.archived``): its figures read the record
+    :param methods: only these methods' training runs and rows (default: every method of the tables)
+    """
+    from darom.experiments.archive import archived_chunk, archived_run, read_chunk, run_entry
+    from darom.experiments.evaluation import cached_summary, evaluation_key
+    from darom.experiments.jobs import evaluation_jobs, training_jobs
+    from darom.experiments.runs import equivalent_run, is_done, resolve_config, run_dir_for
+    from darom.utils import config_hash
+
+    kinds = parse_tables(tables)
+    keep = parse_methods(methods)
+    trainings, cached, skipped, by_dir, records, to_store, to_restore = [], [], [], {}, [], [], []
+    for j in training_jobs(kinds, preset, seeds):
+        if keep is not None and j["method"] not in keep:
+            continue
+        config = resolve_config(j["method"], j["difficulty"], j["seed"], preset, overrides=overrides)
+        run_dir = run_dir_for(config, out)
+        tid = f"train {j['method']}/{j['difficulty']}/s{j['seed']}"
+        by_dir[str(run_dir)] = tid
+        if is_done(run_dir):
+            cached.append(tid)
+            records.append(str(run_dir))
+        elif trained_only and equivalent_run(config, out) is None:
+            skipped.append(tid)
+        else:
+            trainings.append(Task(tid, "train", {**j, "out": str(out), "overrides": overrides,
+                                                  "run_dir": str(run_dir)}))
+    rows: dict[str, Row] = {}
+    for kind in kinds:
+        for e in evaluation_jobs(kind, preset, out, (profiles or {}).get(kind) or _default_profiles(kind),
+                                 overrides, seeds):
+            if e["out"] in rows or (keep is not None and e["method"] not in keep):
+                continue
+            runs = e["run"] if isinstance(e["run"], list) else [e["run"]] * len(e["seeds"])
+            key = evaluation_key(e["method"], e["difficulty"], e["profile"], e["episodes"], e["seeds"], runs,
+                                 env_config=e["env_config"], interval=e["interval"])
+            rid = row_id(e["method"], e["difficulty"], e["profile"])
+            row = rows[e["out"]] = Row(rid, key, Path(e["out"]), cached_summary(e["out"], key) is not None)
+            folder = Path(e["out"]) / "chunks" / config_hash(key)
+            for s, r in zip(e["seeds"], runs):
+                jobs = []
+                for a in range(0, e["episodes"], chunk_episodes):
+                    b = min(a + chunk_episodes, e["episodes"])
+                    jobs.append({"method": e["method"], "difficulty": e["difficulty"], "profile": e["profile"],
+                                 "env_config": e["env_config"], "run": r, "eval_seed": s, "a": a, "b": b,
+                                 "path": str(folder / f"s{s}_{a:05d}-{b:05d}.json")})
+                here = [read_chunk(j["path"]) is not None for j in jobs]  # a damaged one is set aside
+                if archive is not None:  # a chunk played here goes there, an archived one comes here
+                    to_store += [j for j, h in zip(jobs, here) if h]
+                    to_restore += [j for j, h in zip(jobs, here) if not h and archived_chunk(j, out, archive)]
+                have = all(h or j in to_restore for j, h in zip(jobs, here))
+                if row.cached:
+                    continue
+                dep = by_dir.get(str(r))
+                if dep in skipped and not have:  # not trained here, not archived: the row waits for it
+                    row.partial = True
+                    continue
+                deps = () if have or not dep or dep in cached else (dep,)
+                row.chunks += [Task(f"{rid} s{s} [{j['a']}:{j['b']})", "eval", j, deps, row.id) for j in jobs]
+            if row.partial:
+                skipped.append(rid)
+    archived = []
+    if archive is not None:  # a run whose episodes and record are all archived is not trained again
+        needed = {d for row in rows.values() for c in row.chunks for d in c.deps}
+        archived = [t.id for t in trainings
+                    if t.id not in needed and archived_run(run_entry(archive, t.job["run_dir"], out)) is not None]
+        trainings = [t for t in trainings if t.id not in archived]
+    return Plan(trainings, cached, list(rows.values()), skipped, archived,
+                records if archive is not None else [], to_store, to_restore)
