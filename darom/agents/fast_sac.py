@@ -57,6 +57,7 @@ from __future__ import annotations
 from typing import Any
 
 import torch as th
+from darom.validation import check_choice
 from stable_baselines3 import SAC
 from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.utils import polyak_update
@@ -71,8 +72,7 @@ def check_trainer(trainer: Any) -> str:
 
     :param trainer: ``"sb3"`` (SB3's own ``SAC.train``) or ``"fast"`` (:class:`FastSAC`)
     """
-    if trainer not in TRAINERS:
-        raise ValueError(f"unknown sac.trainer {trainer!r}; allowed: {', '.join(TRAINERS)}")
+    check_choice("sac.trainer", trainer, tuple(TRAINERS))
     return trainer
 
 

@@ -14,6 +14,9 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from darom.scenario.demand import DIFFICULTIES, check_difficulty  # noqa: F401 (the scenario's rule)
+from darom.validation import check_choice
+
 # Reward weights w_k (env config "reward_weights") that differ from the
 # environment's defaults, by reward name. "darom" is the paper's reward: every
 # component weighted 0.1 (the release's total scale).
@@ -96,7 +99,6 @@ MAIN_METHODS: tuple[str, ...] = tuple(m.name for m in _ALL if m.group == "main")
 ABLATION_METHODS: tuple[str, ...] = tuple(m.name for m in _ALL if m.group == "ablation") + ("darom-gru",)
 # the option: the same ablation table with the safety controller on every variant
 ABLATION_SC_METHODS: tuple[str, ...] = tuple(m.name for m in _ALL if m.group == "ablation-sc") + ("darom-gru",)
-DIFFICULTIES: tuple[str, ...] = ("easy", "medium", "hard")
 
 
 def get_method(name: str) -> Method:
@@ -107,15 +109,7 @@ def get_method(name: str) -> Method:
         raise ValueError(f"unknown method {name!r}; allowed methods: {', '.join(METHODS)}") from None
 
 
-def check_difficulty(difficulty: str) -> str:
-    """Return ``difficulty`` or raise ``ValueError`` naming the allowed ones."""
-    if difficulty not in DIFFICULTIES:
-        raise ValueError(f"unknown difficulty {difficulty!r}; allowed: {', '.join(DIFFICULTIES)}")
-    return difficulty
-
-
 def reward_weights(reward: str) -> dict[str, float]:
     """Weight overrides of a named reward (empty for the DAROM reward)."""
-    if reward not in REWARDS:
-        raise ValueError(f"unknown reward {reward!r}; allowed: {', '.join(REWARDS)}")
+    check_choice("reward", reward, tuple(REWARDS))
     return dict(REWARDS[reward])

@@ -10,14 +10,14 @@ from __future__ import annotations
 import argparse
 import importlib
 from typing import Any
+from darom.validation import check_choice
 
 TARGETS = ("env", "mpc", "train", "evaluate", "memory")
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Dispatch to ``darom.bench.<args.target>.bench(args)``."""
-    if args.target not in TARGETS:
-        raise ValueError(f"unknown bench target {args.target!r}; allowed: {', '.join(TARGETS)}")
+    check_choice("bench target", args.target, tuple(TARGETS))
     from darom.agents.methods import check_difficulty
     from darom.validation import check_number
 

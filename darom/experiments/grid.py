@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any, Sequence, TextIO
 
 from darom.experiments.plan import TABLES, Plan, Row, Task, parse_methods, parse_tables, plan  # noqa: F401
+from darom.validation import check_choice
 
 BACKENDS = ("local", "ray")
 _ADDRESS = re.compile(r"^(auto|local|(ray://)?[A-Za-z0-9_.\-]+:\d+)$")
@@ -68,8 +69,7 @@ def _check(tables: Any, preset: str, seeds: Any, backend: str, address: str | No
     parse_tables(tables)
     if seeds is not None and (not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds)):
         raise ValueError(f"seeds must be non-negative integers, got {seeds!r}")
-    if backend not in BACKENDS:
-        raise ValueError(f"unknown backend {backend!r}; allowed: {', '.join(BACKENDS)}")
+    check_choice("backend", backend, tuple(BACKENDS))
     if address is not None and (backend != "ray" or not _ADDRESS.match(str(address))):
         raise ValueError(f"--address {address!r} needs --backend ray and is auto, local or HOST:PORT")
     for name, value, low in (("jobs", jobs, 1), ("chunk_episodes", chunk_episodes, 1), ("retries", retries, 0)):

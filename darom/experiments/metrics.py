@@ -12,6 +12,7 @@ from typing import Sequence
 
 import numpy as np
 import pandas as pd
+from darom.validation import check_choice
 
 METRICS = ("success_rate", "collision_rate", "no_merge_rate", "avg_return", "avg_velocity", "avg_jerk")
 EXTRA_METRICS = ("avg_abs_jerk", "merge_time", "safety_overrides", "sim_error_rate")
@@ -45,8 +46,7 @@ def half_width(values: Sequence[float], interval: str = "t") -> float:
     """
     from scipy.stats import t
 
-    if interval not in INTERVALS:
-        raise ValueError(f"unknown interval {interval!r}; allowed: {', '.join(INTERVALS)}")
+    check_choice("interval", interval, tuple(INTERVALS))
     x = np.asarray(values, dtype=float)
     n = len(x)
     if n < 2:

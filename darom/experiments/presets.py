@@ -292,8 +292,7 @@ def table_seeds(config: dict[str, Any]) -> tuple[list[int], list[int], str]:
     first seed's model is re-run ``table_repeats`` times (evaluation seeds 0..n-1).
     """
     protocol = config.get("table_protocol", "training_seeds")
-    if protocol not in PROTOCOLS:
-        raise ValueError(f"unknown table_protocol {protocol!r}; allowed: {', '.join(PROTOCOLS)}")
+    check_choice("table_protocol", protocol, tuple(PROTOCOLS))
     seeds = [int(s) for s in config["train_seeds"]]
     if protocol == "paper" or len(seeds) == 1:
         return seeds[:1], list(range(int(config["table_repeats"]))), "paper"

@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from darom.utils import atomic_write, atomic_write_text
+from darom.validation import check_choice
 
 HEADERS = {
     "success_rate": "Success Rate (%)", "collision_rate": "Collision Rate (%)",
@@ -85,8 +86,7 @@ def _cell(mean: float, ci: float) -> str:
 
 def format_table(df: pd.DataFrame, kind: str = "main") -> pd.DataFrame:
     """Strings in the paper's layout for a table kind (``main``, ``ablation``, ``delay_profiles``)."""
-    if kind not in KINDS:
-        raise ValueError(f"unknown table kind {kind!r}; allowed: {', '.join(KINDS)}")
+    check_choice("table kind", kind, tuple(KINDS))
     spec = KINDS[kind]
     out = pd.DataFrame({header: df[col].astype(str).str.title() if col == "difficulty" or col == "delay_profile"
                         else df[col] for col, header in spec["keys"]})

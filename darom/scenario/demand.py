@@ -28,6 +28,7 @@ import darom
 from darom.scenario.network import EGO_ROUTE, MAINLINE_ROUTE
 from darom.spec import N_MAINLINE_LANES, VEHICLE_LENGTH
 from darom.utils import atomic_write_text
+from darom.validation import check_choice
 
 DIFFICULTIES: tuple[str, ...] = ("easy", "medium", "hard")
 DATA_DIR: Path = Path(darom.__file__).resolve().parent / "data"  # the package's data (symlink to data/ in a checkout)
@@ -53,14 +54,18 @@ def load_demand_data(path: str | os.PathLike | None = None) -> dict[str, Any]:
         return json.load(fh)
 
 
+def check_difficulty(difficulty: str) -> str:
+    """Return ``difficulty`` (one of :data:`DIFFICULTIES`) or raise ``ValueError`` naming the allowed ones."""
+    return check_choice("difficulty", difficulty, DIFFICULTIES)
+
+
 def lane_demand(difficulty: str, data: Mapping[str, Any] | None = None) -> list[float]:
     """Per-lane mainline demand (vph) of a difficulty, index 0 = rightmost lane (paper lane 1).
 
     :param difficulty: "easy", "medium" or "hard"
     :param data: the demand data (default: :func:`load_demand_data`)
     """
-    if difficulty not in DIFFICULTIES:
-        raise ValueError(f"unknown difficulty {difficulty!r}; allowed: {', '.join(DIFFICULTIES)}")
+    check_difficulty(difficulty)
     data = load_demand_data() if data is None else data
     return [float(v) for v in data["demand_vph"][difficulty]]
 
@@ -108,8 +113,7 @@ def flow_profiles(profile_lanes: Mapping[str, Sequence[int]],
     """
     out: dict[str, DriverProfile] = {}
     for name, lanes in profile_lanes.items():
-        if name not in profiles:
-            raise ValueError(f"unknown driver profile {name!r}; allowed: {', '.join(profiles)}")
+        check_choice("driver profile", name, tuple(profiles))
         for lane in lanes:
             if not (isinstance(lane, (int, np.integer)) and 0 <= lane < N_MAINLINE_LANES):
                 raise ValueError(f"profile lane {lane!r} for {name!r} is not a mainline lane index 0..{N_MAINLINE_LANES - 1}")

@@ -105,8 +105,7 @@ class OnRampMergeEnv(SumoSession, ws.WarmStates, gym.Env):
 
     def __init__(self, difficulty: str = "hard", config: dict[str, Any] | None = None,
                  render_mode: str | None = None) -> None:
-        if difficulty not in dm.DIFFICULTIES:
-            raise ValueError(f"unknown difficulty {difficulty!r}; allowed: {', '.join(dm.DIFFICULTIES)}")
+        dm.check_difficulty(difficulty)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; allowed: None, 'rgb_array'")
         self.config = cfg = merge_config(config)
