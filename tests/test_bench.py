@@ -150,7 +150,7 @@ def test_env_bench_reports_env_and_sumo_speed():
 @pytest.mark.slow
 def test_evaluate_bench_compares_one_and_two_workers():
     out = _bench("evaluate", "--difficulty", "easy", "--episodes", "2", "--steps", "100")
-    assert out["episodes"] == 4 and out["episode_limit_s"] == pytest.approx(20.0)
+    assert out["episodes"] == 4 and out["ego_time_limit_s"] == pytest.approx(10.0)
     assert out["speedup_2w"] == pytest.approx(out["episodes_per_s_2w"] / out["episodes_per_s_1w"])
     # each worker's share of the cores (darom.workers), whatever the caller's OMP_NUM_THREADS
     cores = len(os.sched_getaffinity(0))

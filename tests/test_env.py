@@ -53,7 +53,7 @@ def run_episode(env, policy, seed: int, max_steps: int = 5000):
 def test_config_and_bad_arguments(make_env) -> None:
     cfg = OnRampMergeEnv.default_config()
     assert cfg["road"] == "paper" and cfg["warmup_s"] == 10.0 and cfg["settle_max_s"] == 0.0
-    assert cfg["warm_start"] == "replay" and cfg["episode_limit_s"] == 200.0 and cfg["ego_max_speed"] == 32.0
+    assert cfg["warm_start"] == "replay" and cfg["ego_time_limit_s"] == 190.0 and cfg["ego_max_speed"] == 32.0
     assert cfg["speed_limit"] == 60.0 and cfg["emergency_stop_terminates"] is True
     assert cfg["reward"]["events"]["collision"] == -1000.0 and cfg["reward_weights"]["event"] == 0.1
     with pytest.raises(ValueError, match="allowed: easy, medium, hard"):
@@ -62,8 +62,14 @@ def test_config_and_bad_arguments(make_env) -> None:
         make_env("easy", config={"warmup": 5})
     with pytest.raises(ValueError, match=r"unknown config key reward\.'gain'"):
         make_env("easy", config={"reward": {"gain": 1.0}})
-    with pytest.raises(ValueError, match="must exceed the release's warm-up"):
+    with pytest.raises(ValueError, match="must exceed the release's warm-up"):  # the old key: the release's limit
         make_env("easy", config={"episode_limit_s": 10.0})
+    with pytest.raises(ValueError, match="ego_time_limit_s' must be a number > 0"):
+        make_env("easy", config={"ego_time_limit_s": 0.0})
+    with pytest.raises(ValueError, match="given together"):
+        make_env("easy", config={"episode_limit_s": 30.0, "ego_time_limit_s": 20.0})
+    from darom.scenario.config import merge_config  # the old key is the same limit, its 10 s warm-up included
+    assert merge_config({"episode_limit_s": 50.0}) == merge_config({"ego_time_limit_s": 40.0})
     with pytest.raises(ValueError, match="warm_state_buckets"):
         make_env("easy", config={"warm_state_buckets": 0})
     with pytest.raises(ValueError, match="unknown road 'release'; allowed: paper, steady"):
@@ -85,7 +91,7 @@ def test_checkers_pass() -> None:
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
     # constructed directly, with render_mode; gym.make(...).unwrapped is checked below
-    env = OnRampMergeEnv(difficulty="easy", config={"episode_limit_s": 20.0, "warmup_s": 30.0, "warm_state_buckets": 2},
+    env = OnRampMergeEnv(difficulty="easy", config={"ego_time_limit_s": 10.0, "warmup_s": 30.0, "warm_state_buckets": 2},
                          render_mode="rgb_array")
     try:
         with warnings.catch_warnings():
@@ -112,7 +118,7 @@ def test_gymnasium_checker_passes_on_gym_make_unwrapped() -> None:
     """The checker's documented use: it builds a second env from the spec while the first is live."""
     from gymnasium.utils.env_checker import check_env as gym_check_env
 
-    env = gym.make(darom.ENV_ID, config={"episode_limit_s": 20.0}).unwrapped
+    env = gym.make(darom.ENV_ID, config={"ego_time_limit_s": 10.0}).unwrapped
     try:
         assert env.backend == "libsumo"
         with warnings.catch_warnings():
@@ -146,7 +152,7 @@ def test_a_killed_traci_sumo_ends_the_episode_and_reset_starts_a_fresh_one(make_
     import os
     import signal
 
-    env = make_env("easy", config={"backend": "traci", "episode_limit_s": 30.0})
+    env = make_env("easy", config={"backend": "traci", "ego_time_limit_s": 20.0})
     env.reset(seed=0)
     env.step(np.zeros(2))
     dead = env.unwrapped.sumo_process
@@ -169,7 +175,7 @@ def test_a_killed_traci_sumo_ends_the_episode_and_reset_starts_a_fresh_one(make_
 
 
 def test_a_libsumo_error_inside_a_step_ends_the_episode(make_env) -> None:
-    env = make_env("easy", config={"backend": "libsumo", "episode_limit_s": 30.0})
+    env = make_env("easy", config={"backend": "libsumo", "ego_time_limit_s": 20.0})
     env.reset(seed=0)
     ls.vehicle.remove(darom_ego())  # behind the env's back: its next command fails in SUMO
     obs, reward, terminated, truncated, info = env.step(np.zeros(2))
@@ -318,7 +324,7 @@ def test_bad_actions_raise(make_env) -> None:
 
 
 def test_lane_change_mapping(make_env) -> None:
-    env = make_env("easy", config={"episode_limit_s": 40.0, "demand_vph": [0, 0, 0, 0, 0]})  # empty road
+    env = make_env("easy", config={"ego_time_limit_s": 30.0, "demand_vph": [0, 0, 0, 0, 0]})  # empty road
     env.reset(seed=4)
     _, _, _, _, info = env.step(np.array([0.0, 5.0]))  # LEFT on the ramp: ignored, still penalised
     assert info["lane"] == -1 and info["event"] == "lane_change" and info["rewards"]["event"] == -5.0
@@ -342,18 +348,18 @@ def test_lane_change_mapping(make_env) -> None:
 
 
 def test_keep_lane_hits_dead_end_and_the_emergency_stop_ends_it(make_env) -> None:
-    env = make_env("easy", config={"episode_limit_s": 40.0})
+    env = make_env("easy", config={"ego_time_limit_s": 30.0})
     infos, rewards, terminated, truncated = run_episode(env, KeepLanePolicy(target_speed=20.0), seed=2)
     assert terminated and not truncated and infos[-1]["outcome"] == "no_merge"  # the release's rule
     assert infos[-1]["event"] == "emergency_stop" and infos[-1]["x"] == pytest.approx(spec.MERGE_END_X)
 
 
 def test_keep_lane_hits_dead_end_and_times_out(make_env) -> None:
-    env = make_env("easy", config={"episode_limit_s": 40.0, "emergency_stop_terminates": False})
+    env = make_env("easy", config={"ego_time_limit_s": 30.0, "emergency_stop_terminates": False})
     entry = env.reset(seed=2)[1]["entry_time"]
     infos, rewards, terminated, truncated = run_episode(env, KeepLanePolicy(target_speed=20.0), seed=2)
     assert truncated and not terminated and infos[-1]["outcome"] == "no_merge"
-    # the ego gets episode_limit_s minus the release's 10 s warm-up, counted from its entry
+    # the ego gets ego_time_limit_s, counted from its entry
     assert infos[-1]["time"] == pytest.approx(entry + 30.0) and infos[-1]["event"] == "timeout"
     events = [i["event"] for i in infos]
     stop = events.index("emergency_stop")  # 20 m/s -> 0 at the dead end, without terminating
@@ -363,7 +369,7 @@ def test_keep_lane_hits_dead_end_and_times_out(make_env) -> None:
 
 
 def test_timeout_not_masked_by_last_step_lane_change(make_env) -> None:
-    env = make_env("easy", config={"episode_limit_s": 12.0})
+    env = make_env("easy", config={"ego_time_limit_s": 2.0})
     env.reset(seed=0)
     while True:
         _, r, te, tr, info = env.step(np.array([0.0, -5.0]))  # a lane-change command every step
@@ -373,7 +379,7 @@ def test_timeout_not_masked_by_last_step_lane_change(make_env) -> None:
 
 
 def test_timeout_terminates_option_ends_the_limit_for_good(make_env) -> None:
-    env = make_env("easy", config={"episode_limit_s": 12.0, "timeout_terminates": True})
+    env = make_env("easy", config={"ego_time_limit_s": 2.0, "timeout_terminates": True})
     entry = env.reset(seed=0)[1]["entry_time"]
     while True:
         _, r, te, tr, info = env.step(np.array([0.0, 0.0]))
@@ -398,7 +404,7 @@ def test_idle_limit_ends_an_episode_standing_still(make_env) -> None:
     assert te and not tr and info["idle_end"] and info["outcome"] == "no_merge" and info["event"] == "timeout"
     assert len(infos) - stopped == 20  # 2 s standing still, counted from the first step below 0.1 m/s
     assert info["rewards"]["event"] == -1000.0
-    paper = make_env("easy", config={"episode_limit_s": 16.0, "backend": "traci"})  # idle_limit_s = 0: never
+    paper = make_env("easy", config={"ego_time_limit_s": 6.0, "backend": "traci"})  # idle_limit_s = 0: never
     paper.reset(seed=0)
     for _ in range(len(infos) + 5):
         _, _, te, tr, info = paper.step(np.array([-5.0, 0.0]))
@@ -422,7 +428,7 @@ def test_gap_merge_succeeds_in_easy(make_env) -> None:
 
 
 def test_cut_in_collides_in_hard(make_env) -> None:
-    env = make_env("hard", config={"episode_limit_s": 30.0})
+    env = make_env("hard", config={"ego_time_limit_s": 20.0})
     outcomes = []
     for seed in range(6):
         infos, rewards, terminated, _ = run_episode(env, CutInPolicy(), seed=200 + seed)
@@ -463,7 +469,7 @@ def test_rgb_frame(make_env) -> None:
 def test_subproc_vec_env_two_workers() -> None:
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    make = functools.partial(gym.make, f"darom:{darom.ENV_ID}", difficulty="easy", config={"episode_limit_s": 15.0})
+    make = functools.partial(gym.make, f"darom:{darom.ENV_ID}", difficulty="easy", config={"ego_time_limit_s": 5.0})
     vec = SubprocVecEnv([make, make], start_method="spawn")
     try:
         vec.seed(3)

@@ -23,7 +23,7 @@ from darom.workers import THREAD_ENV_VARS
 pytestmark = [pytest.mark.sumo, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[1]
 # two runs (DAROM-GRU, Hard, seeds 0 and 1) and the delay-profile table's 5 rows x 2 seeds x 2 episodes
-CUT = {"timesteps": 150, "checkpoint_freq": 50, "env.episode_limit_s": 20.0}
+CUT = {"timesteps": 150, "checkpoint_freq": 50, "env.ego_time_limit_s": 10.0}
 GRID = dict(tables="profiles", preset="smoke", seeds=[0, 1], overrides=CUT)
 CLI_GRID = ["grid", "--preset", "smoke", "--tables", "profiles", "--seeds", "0", "1",
             *[a for k, v in CUT.items() for a in ("--set", f"{k}={v}")]]
@@ -103,7 +103,7 @@ def test_merged_chunks_equal_a_single_process_evaluation(local_grid, tmp_path):
     merged = json.loads((row.out / "summary.json").read_text())
     assert len(list((row.out / "chunks" / config_hash(row.key)).glob("*.json"))) == 4
     single = evaluate("darom-gru", "hard", "bursty", 3, [0, 1], row.key["runs"], workers=2,
-                      env_config={"episode_limit_s": 20.0}, out=tmp_path)
+                      env_config={"ego_time_limit_s": 10.0}, out=tmp_path)
     assert json.dumps(single, sort_keys=True) == json.dumps(merged, sort_keys=True)
     pd.testing.assert_frame_equal(pd.read_csv(row.out / "episodes.csv"), pd.read_csv(tmp_path / "episodes.csv"))
 

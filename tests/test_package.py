@@ -98,7 +98,7 @@ import darom, gymnasium as gym, numpy as np
 from darom.results.tables import PAPER_RESULTS
 assert darom.__file__.startswith(%r), darom.__file__
 assert PAPER_RESULTS.is_file()
-env = gym.make(darom.ENV_ID, difficulty="easy", config={"episode_limit_s": 20.0})
+env = gym.make(darom.ENV_ID, difficulty="easy", config={"ego_time_limit_s": 10.0})
 obs, info = env.reset(seed=0)
 done, steps = False, 0
 while not done:

@@ -30,8 +30,8 @@ from darom.utils import DiskFull, atomic_write
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
 TRAIN = ["train", "--method", "no-encoder", "--difficulty", "easy", "--preset", "smoke", "--timesteps", "100",
-         "--set", "checkpoint_freq=50", "--set", "env.episode_limit_s=15", "--no-progress"]
-EVAL_ENV = ["--env", "episode_limit_s=15"]
+         "--set", "checkpoint_freq=50", "--set", "env.ego_time_limit_s=5", "--no-progress"]
+EVAL_ENV = ["--env", "ego_time_limit_s=5"]
 
 
 def _cli(argv: list[str]) -> tuple[int, str, str]:
@@ -390,7 +390,7 @@ def test_two_evaluate_processes_into_one_folder_play_it_once(trained, tmp_path):
 
 
 # ----------------------------------------------------------------------------- two grid drivers, one Ray
-CUT = {"timesteps": 100, "checkpoint_freq": 50, "env.episode_limit_s": 15.0, "table_episodes": 1}
+CUT = {"timesteps": 100, "checkpoint_freq": 50, "env.ego_time_limit_s": 5.0, "table_episodes": 1}
 GRID = ["grid", "--preset", "smoke", "--tables", "profiles", "--seeds", "0", "--backend", "ray",
         "--progress-interval", "1", "--json", *[a for k, v in CUT.items() for a in ("--set", f"{k}={v}")]]
 
@@ -446,7 +446,7 @@ def test_two_grid_drivers_on_one_run_folder_train_each_run_once_and_agree(ray_ad
     # what one driver gives: each row evaluated in one process (the grid's merge equals it, tests/test_grid.py)
     rows = plan("profiles", "smoke", [0], out, CUT).rows
     single = [evaluate("darom-gru", "hard", r.key["delay_profile"], 1, r.key["seeds"], r.key["runs"],
-                       env_config={"episode_limit_s": 15.0},
+                       env_config={"ego_time_limit_s": 5.0},
                        **({"interval": r.key["interval"]} if "interval" in r.key else {})) for r in rows]
     pd.testing.assert_frame_equal(table_a, summaries_frame(single))
 

@@ -90,8 +90,8 @@ def cli_cases(tmp: Path) -> list[tuple[list[str], str]]:
         ([*evaluate, "--out", "/dev/null/x"], "'/dev/null' is not a folder"),
         ([*evaluate, "--out", under_file], "is not a folder"),
         ([*evaluate, "--env", "bogus=1"], "unknown config key 'bogus'"),
-        ([*evaluate, "--env", "episode_limit_s=NaN"], "must be a finite number > 0"),
-        ([*evaluate, "--env", "episode_limit_s=-4"], "must be a number > 0"),
+        ([*evaluate, "--env", "ego_time_limit_s=NaN"], "must be a finite number > 0"),
+        ([*evaluate, "--env", "ego_time_limit_s=-4"], "must be a number > 0"),
         ([*evaluate, "--env", "reward.events.goal=abc"], "'reward.events.goal' must be a number"),
         ([*evaluate, "--json", "--bogus"], "unrecognized arguments: --bogus"),
         # bench
@@ -286,7 +286,7 @@ def test_an_evaluation_killed_mid_way_keeps_its_finished_episodes(tmp_path):
 
     out = tmp_path / "eval"
     argv = [sys.executable, "-m", "darom", "evaluate", "--method", "mpc", "--difficulty", "easy", "--episodes", "4",
-            "--seeds", "0", "--env", "episode_limit_s=20", "--out", str(out)]
+            "--seeds", "0", "--env", "ego_time_limit_s=10", "--out", str(out)]
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONPATH": str(ROOT)})
     partial = out / "episodes.partial.json"
@@ -295,7 +295,7 @@ def test_an_evaluation_killed_mid_way_keeps_its_finished_episodes(tmp_path):
     proc.wait(timeout=30)
     kept = json.loads(partial.read_text())["rows"]
     assert 1 <= len(kept) < 4 and not (out / "summary.json").exists()
-    kwargs = dict(method="mpc", difficulty="easy", episodes=4, seeds=[0], env_config={"episode_limit_s": 20})
+    kwargs = dict(method="mpc", difficulty="easy", episodes=4, seeds=[0], env_config={"ego_time_limit_s": 10})
     resumed = evaluate(**kwargs, out=out)
     assert resumed["resumed_episodes"] == len(kept) and not partial.exists()
     episodes = pd.read_csv(out / "episodes.csv")

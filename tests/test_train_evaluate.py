@@ -18,7 +18,7 @@ from darom.experiments.training import train
 from darom.experiments.runs import resolve_config, run_dir_for
 
 pytestmark = [pytest.mark.sumo, pytest.mark.slow]
-SMOKE_ENV = {"episode_limit_s": 40.0}
+SMOKE_ENV = {"ego_time_limit_s": 30.0}
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +59,7 @@ def test_parallel_collection_keeps_updates_per_env_step(runs, monkeypatch):
     original = _sac.save_checkpoint
     monkeypatch.setattr(_sac, "save_checkpoint", lambda m, d, c: (saves.append(m.num_timesteps), original(m, d, c)))
     run_dir = train("darom-mlp", "easy", seed=1, preset="smoke", out=runs, progress_bar=False,
-                    overrides={"n_envs": 2, "env": {"episode_limit_s": 20.0}})
+                    overrides={"n_envs": 2, "env": {"ego_time_limit_s": 10.0}})
     model = SAC.load(run_dir / "model.zip")
     assert model.n_envs == 2 and model.gradient_steps == 2
     learning_starts = json.loads((run_dir / "config.json").read_text())["sac"]["learning_starts"]
@@ -119,7 +119,7 @@ def test_a_run_equal_but_for_the_preset_name_is_reused_not_retrained(runs, monke
 
 
 def test_extend_grows_a_finished_run_from_its_final_checkpoint(runs):
-    SHORT = {"env.episode_limit_s": 18.0}  # the ego drives at most 8 s (80 steps): each part ends episodes
+    SHORT = {"env.ego_time_limit_s": 8.0}  # the ego drives at most 8 s (80 steps): each part ends episodes
     short = train("no-encoder", "easy", seed=8, timesteps=200, preset="smoke", out=runs, progress_bar=False,
                   overrides=SHORT)
     fresh = train("no-encoder", "easy", seed=8, timesteps=300, preset="smoke", out=runs, progress_bar=False,
@@ -220,15 +220,15 @@ def test_a_failed_run_is_marked_and_a_rerun_retries_it_cleanly(runs, monkeypatch
 
 def test_evaluate_reads_the_runs_env_config_max_delay_and_delay_profile(runs, tmp_path):
     run_dir = train("darom-mlp", "easy", seed=6, preset="smoke", out=runs, progress_bar=False, max_delay=8,
-                    delay_profile=[0, 2, 8, 1], overrides={"env.episode_limit_s": 30.0})
+                    delay_profile=[0, 2, 8, 1], overrides={"env.ego_time_limit_s": 20.0})
     summary = evaluate("darom-mlp", "easy", episodes=1, seeds=[0], run=run_dir)
     assert summary["max_delay"] == 8 and summary["delay_profile"] == [0, 2, 8, 1]
     smoke_env = get_preset("smoke")["env"]
     held = {"warm_state_split": "heldout"}  # evaluation episodes are held out (darom.scenario.config.heldout_config)
-    assert summary["key"]["env_config"] == {**held, **smoke_env, "episode_limit_s": 30.0}
+    assert summary["key"]["env_config"] == {**held, **smoke_env, "ego_time_limit_s": 20.0}
     told = evaluate("darom-mlp", "easy", "bursty", episodes=1, seeds=[0], run=run_dir, env_config={"warmup_s": 5.0})
     assert told["delay_profile"] == "bursty"
-    assert told["key"]["env_config"] == {**held, **smoke_env, "episode_limit_s": 30.0, "warmup_s": 5.0}
+    assert told["key"]["env_config"] == {**held, **smoke_env, "ego_time_limit_s": 20.0, "warmup_s": 5.0}
     with pytest.raises(ValueError, match="trained with Ω_max = 8 steps"):
         evaluate("darom-mlp", "easy", episodes=1, seeds=[0], run=run_dir, max_delay=20)
     csv = tmp_path / "latency.csv"
@@ -266,7 +266,7 @@ def _kill_sumo_at(monkeypatch, steps: set[int]) -> None:
 def test_evaluation_counts_sim_errors_separately(monkeypatch, tmp_path):
     _kill_sumo_at(monkeypatch, {30})
     summary = evaluate("mpc", "easy", episodes=3, seeds=[0], env_config={**SMOKE_ENV, "backend": "traci",
-                                                                          "episode_limit_s": 20.0},
+                                                                          "ego_time_limit_s": 10.0},
                        out=tmp_path)
     episodes = pd.read_csv(tmp_path / "episodes.csv")
     assert len(episodes) == 3 and episodes["outcome"].tolist()[0] == "sim_error"
@@ -348,7 +348,7 @@ def test_cli_bad_input_exits_non_zero_without_a_traceback(args, message):
 
 def test_cli_evaluate_prints_json_last(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "darom", "evaluate", "--method", "mpc", "--difficulty", "easy",
-                           "--episodes", "1", "--seeds", "0", "--env", "episode_limit_s=40", "--json",
+                           "--episodes", "1", "--seeds", "0", "--env", "ego_time_limit_s=30", "--json",
                            "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
@@ -404,7 +404,7 @@ def test_train_env_reaches_the_training_env_only(tmp_path):
     try:
         merged = env.unwrapped.config
         assert merged["idle_limit_s"] == 5.0 and merged["timeout_terminates"] is True
-        assert merged["episode_limit_s"] == config["env"]["episode_limit_s"]  # env keys still apply
+        assert merged["ego_time_limit_s"] == config["env"]["ego_time_limit_s"]  # env keys still apply
     finally:
         env.close()
     (job,) = [j for j in evaluation_jobs("main", "smoke", tmp_path, overrides=over)

@@ -45,9 +45,9 @@ def _bench(args: argparse.Namespace, episode_seed: Any, run_episodes: Any, train
         run = None if method == "mpc" else str(
             train(method, args.difficulty, seed=args.seed, preset="smoke", out=tmp, progress_bar=False))
         seeds = [episode_seed(args.seed, i) for i in range(episodes)]
-        env_config = {"episode_limit_s": min(200.0, 10.0 + 0.1 * int(args.steps))}
+        env_config = {"ego_time_limit_s": min(190.0, 0.1 * int(args.steps))}
         out: dict[str, Any] = {"method": method, "difficulty": args.difficulty, "episodes": episodes,
-                               "episode_limit_s": env_config["episode_limit_s"]}
+                               "ego_time_limit_s": env_config["ego_time_limit_s"]}
         for workers in (1, 2):
             start = time.perf_counter()
             rows = run_episodes(None, method, args.difficulty, "uniform", seeds, env_config=env_config,

@@ -49,7 +49,7 @@ def _evaluate(s: argparse.ArgumentParser) -> None:
     s.add_argument("--max-delay", type=int, default=None, help="Ω_max in steps (default: the run's; 20 for the MPC)")
     s.add_argument("--out", default=None, help="folder for episodes.csv and summary.json")
     s.add_argument("--env", action="append", metavar="KEY=VALUE",
-                   help="merge-env config override on top of the run's, e.g. episode_limit_s=60 (repeatable)")
+                   help="merge-env config override on top of the run's, e.g. ego_time_limit_s=50 (repeatable)")
     s.add_argument("--interval", default="t", help="the ± across seeds: t (Student-t, default) or normal "
                                                    "(1.96·sd/√n, the paper's)")
     _json(s, "the summary")

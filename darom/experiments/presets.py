@@ -80,7 +80,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "table_protocol": "training_seeds",  # or "paper": re-runs of the first seed's model
         "env": {"road": "paper",      # the release's road (darom.scenario.config.ROADS); named in every
                                       # preset, so a run's config hash says which road it drove
-                "episode_limit_s": 40.0,  # s, shorter episodes keep smoke runs fast
+                "ego_time_limit_s": 30.0,  # s, shorter episodes keep smoke runs fast
                 "warm_state_buckets": 4},  # few warm states to build on road "steady" (each one warm-up)
         "train_env": {},              # env keys for the training env only (evaluations use "env")
     },

@@ -53,7 +53,7 @@ def default_config() -> dict[str, Any]:
         "warm_state_buckets": 64,      # distinct warm states per scenario; the episode seed picks one
         "warm_state_cache": True,      # restore warm states from disk (False: replay the warm-up every reset)
         "warm_state_dir": None,        # None: $DAROM_WARM_STATE_DIR or ~/.cache/darom/warm-states
-        "episode_limit_s": 200.0,      # s, the release's limit incl. its 10 s warm-up: the ego gets 190 s
+        "ego_time_limit_s": 190.0,     # s the ego may drive from its entry (the release's 200 s counted its 10 s warm-up)
         "speed_limit": 60.0,           # m/s on every lane (the release's network); None: the network file's 30
         "emergency_stop_terminates": True,  # an emergency stop ends the episode ("no_merge"), as the release
         "timeout_terminates": False,   # the time limit as a terminal transition (False: truncated, bootstrapped,
@@ -94,6 +94,22 @@ def _merge(base: dict[str, Any], override: Mapping[str, Any], where: str) -> dic
     return base
 
 
+def _renamed(override: Mapping[str, Any]) -> Mapping[str, Any]:
+    """The old key ``episode_limit_s`` (the release's limit, its 10 s warm-up included) as
+    ``ego_time_limit_s`` = ``episode_limit_s`` − 10 s: configs and cached runs that name it keep working."""
+    if "episode_limit_s" not in override:
+        return override
+    if "ego_time_limit_s" in override:
+        raise ValueError("config keys 'episode_limit_s' (old) and 'ego_time_limit_s' given together: give one")
+    old = check_number("config 'episode_limit_s' (the release's limit, its 10 s warm-up included)",
+                       override["episode_limit_s"], low=0, low_open=True)
+    if not old > RELEASE_WARMUP_S:
+        raise ValueError(f"episode_limit_s ({old}) must exceed the release's warm-up ({RELEASE_WARMUP_S} s): "
+                         f"the ego gets episode_limit_s - {RELEASE_WARMUP_S} s (ego_time_limit_s)")
+    rest = {k: v for k, v in override.items() if k != "episode_limit_s"}
+    return {**rest, "ego_time_limit_s": old - RELEASE_WARMUP_S}
+
+
 def merge_config(override: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """:func:`default_config` with ``override`` merged in and checked.
 
@@ -104,6 +120,7 @@ def merge_config(override: Mapping[str, Any] | None = None) -> dict[str, Any]:
     if override:
         if not isinstance(override, Mapping):
             raise ValueError(f"config must be a dict, got {type(override).__name__}")
+        override = _renamed(override)
         road = override.get("road", cfg["road"])
         check_choice("road", road, tuple(ROADS))
         cfg.update(ROADS[road])  # the road's set first, then every key the user gave beside it
@@ -115,7 +132,7 @@ def merge_config(override: Mapping[str, Any] | None = None) -> dict[str, Any]:
 # Range of every numeric key: keyword arguments of darom.validation.check_number.
 NUMBER_KEYS: dict[str, dict[str, Any]] = {
     "warmup_s": dict(low=0, low_open=True),
-    "episode_limit_s": dict(low=0, low_open=True),
+    "ego_time_limit_s": dict(low=0, low_open=True),
     "obs_radius": dict(low=0, low_open=True),
     "ego_depart_speed": dict(low=0),
     "ego_max_speed": dict(low=0, low_open=True),
@@ -147,9 +164,6 @@ def _check(cfg: dict[str, Any]) -> None:
     check_choice("road", cfg["road"], tuple(ROADS))
     check_choice("warm_start", cfg["warm_start"], WARM_STARTS)
     check_choice("warm_state_split", cfg["warm_state_split"], WARM_STATE_SPLITS)
-    if not cfg["episode_limit_s"] > RELEASE_WARMUP_S:
-        raise ValueError(f"episode_limit_s ({cfg['episode_limit_s']}) must exceed the release's warm-up "
-                         f"({RELEASE_WARMUP_S} s): the ego gets episode_limit_s - {RELEASE_WARMUP_S} s")
     if cfg["speed_limit"] is not None:
         check_number("config 'speed_limit' (m/s, or None)", cfg["speed_limit"], low=0, low_open=True)
     if cfg["warm_state_dir"] is not None and not isinstance(cfg["warm_state_dir"], (str, os.PathLike)):

@@ -23,7 +23,7 @@ mainline and reach the end of the downstream edge (x = 629 m).
   ``emergency_stop_terminates``, the release's rule), first merge
   ("merged" = on the merge section in a lane other than 0, or beyond).
 * terminated on success, collision (or emergency stop, above); truncated when the ego
-  has driven ``episode_limit_s`` − 10 s since its entry (the release's 200 s limit
+  has driven ``ego_time_limit_s`` (190 s) since its entry (the release's 200 s limit
   counted its 10 s warm-up) -> outcome "no_merge". Options beyond the paper (off by
   default; the learnability study of ``docs/steady_road_study.md`` uses them in training):
   ``timeout_terminates`` makes that limit terminal instead of truncated, and
@@ -64,7 +64,7 @@ import numpy as np
 
 from darom._sumo import require_libsumo, require_traci, sumo_home
 from darom.scenario import demand as dm, warmstate as ws
-from darom.scenario.config import RELEASE_WARMUP_S, default_config as _default_config, merge_config
+from darom.scenario.config import default_config as _default_config, merge_config
 from darom.scenario.network import DOWNSTREAM_EDGE, MERGE_EDGE, MERGE_END_JUNCTION, RAMP_EDGE, net_file
 from darom.scenario.observation import linear_predictor as _linear_predictor, observe_states, same_lane_gaps
 from darom.scenario.reward import COMPONENTS, reward_components, select_event, total_reward
@@ -158,7 +158,7 @@ class OnRampMergeEnv(SumoSession, ws.WarmStates, gym.Env):
         for _ in range(steps):
             self._traffic_step(rng)
         self._t_entry = ls.simulation.getTime()
-        self._deadline = self._t_entry + cfg["episode_limit_s"] - RELEASE_WARMUP_S
+        self._deadline = self._t_entry + cfg["ego_time_limit_s"]
         ls.vehicle.add(EGO, dm.EGO_ROUTE_ID, typeID=dm.EGO_TYPE, depart="now", departLane="0",
                        departSpeed=str(cfg["ego_depart_speed"]))
         deadline = self._t_entry + _INSERT_GRACE_S
