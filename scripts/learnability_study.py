@@ -7,7 +7,7 @@ in-training evaluations on fixed held-out episodes under the paper's rules (the 
 sees ``train_env``). With the default ``--steps`` (laptop's Hard budget, 20,000) and ``--eval-freq``,
 the study's paper-variant runs are the very runs ``./run_all.sh --preset laptop`` trains for Hard,
 and runs made earlier under the ``quick`` name with the same settings count as theirs
-(:func:`darom.experiments.training.equivalent_run`).
+(:func:`darom.experiments.runs.equivalent_run`).
 Runs are ordinary cached training runs (under ``--out``, default ``runs/``): a rerun skips the
 finished ones and resumes an interrupted one from its checkpoint, so the study can grow
 across sittings (more seeds, more steps). It writes, small enough to commit:

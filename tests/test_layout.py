@@ -162,3 +162,18 @@ def test_the_old_toy_command_still_runs():
     got = subprocess.run([sys.executable, "-m", "darom.toy", "--preset", "nope"], capture_output=True, text=True,
                          cwd=ROOT)
     assert got.returncode == 2 and got.stderr.strip() == "error: unknown --preset 'nope'; allowed: laptop, paper, quick, smoke"
+
+
+@pytest.mark.parametrize("preset", ["quick", "laptop"])
+def test_the_committed_runs_keep_their_config_hashes(preset):
+    """Every training run of a committed preset is named as its archived record is (the layout and
+    the renamed ``ego_time_limit_s`` changed no config hash), so cached runs and archives stay valid."""
+    from darom.experiments.jobs import training_jobs
+    from darom.experiments.runs import resolve_config, run_dir_for
+
+    archived = {p.relative_to(ROOT / "figures" / f"{preset}-episodes" / "runs").as_posix()
+                for p in (ROOT / "figures" / f"{preset}-episodes" / "runs").glob("*/*/s*-*")}
+    jobs = training_jobs(["main", "ablation", "delay_profiles"], preset)
+    names = {run_dir_for(resolve_config(j["method"], j["difficulty"], j["seed"], preset), "runs")
+             .relative_to("runs").as_posix() for j in jobs}
+    assert len(names) == len(jobs) > 20 and names == archived

@@ -12,7 +12,7 @@ or trained here is then complete, even when no machine ever held all its runs.
 A chunk is named by what decides its episodes, never by a path (:func:`identity`): method,
 difficulty, delay profile, env config, evaluation seed, ``a``, ``b`` and the training run
 by its folder under the run folder (``<method>/<difficulty>/s<seed>-<config hash>``,
-:func:`darom.experiments.training.run_dir_for`), so a run with the same config has the same name on any
+:func:`darom.experiments.runs.run_dir_for`), so a run with the same config has the same name on any
 machine. An archived chunk is that run's evaluation as it was played; a run retrained
 elsewhere is not played again for it (as with any cached result). An entry also keeps what
 playing it took (``compute``: wall and CPU seconds, host; :mod:`darom.experiments.compute`).

@@ -3,7 +3,7 @@
 Every sitting of a run's training (the first, each resume after an interruption, the sitting that
 extends a shorter run) appends one entry: wall seconds, CPU seconds (this process and the children
 it reaped: SUMO under the TraCI backend, env workers with ``n_envs`` > 1), the env steps it started
-and ended at, and the host. A run reused from an equivalent one (:func:`darom.experiments.training.equivalent_run`)
+and ended at, and the host. A run reused from an equivalent one (:func:`darom.experiments.runs.equivalent_run`)
 or extended from a shorter one carries that run's entries, so a run's entries cover its steps from 0.
 A sitting killed with SIGKILL writes nothing; its steps then stay uncovered and the run's record says
 ``complete: False`` (the steps redone after the resume are counted once, in the resumed sitting).

@@ -65,7 +65,7 @@ def evaluation_jobs(kind: str, preset: str, out: str | os.PathLike = "runs", pro
     ``table_repeats`` evaluation seeds re-running the first seed's model.
     ``seeds`` replaces the preset's ``train_seeds``; ``overrides`` apply to the
     protocol too (``env.*``, ``table_episodes``). The interval (``interval``,
-    :data:`darom.experiments.evaluation.INTERVALS`) is the paper's 1.96·sd/√n under its protocol,
+    :data:`darom.experiments.metrics.INTERVALS`) is the paper's 1.96·sd/√n under its protocol,
     else Student-t.
     """
     from darom.experiments.presets import apply_overrides

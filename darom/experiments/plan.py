@@ -99,7 +99,7 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
     :param chunk_episodes: evaluation episodes per task
     :param profiles: evaluation delay profiles per grid kind (default: all five for ``profiles``, else uniform)
     :param trained_only: train nothing: a training run that is neither finished nor reusable (an
-        equivalent finished run, :func:`darom.experiments.training.equivalent_run`, which its task only links) is
+        equivalent finished run, :func:`darom.experiments.runs.equivalent_run`, which its task only links) is
         skipped, and so is every row that needs it (``Plan.skipped``): such a row is ``partial``, the
         chunks of its other seeds run (and are kept), it is not merged; the rest is evaluated
     :param archive: a folder of evaluation chunks (:mod:`darom.experiments.archive`): every chunk file of the

@@ -46,7 +46,7 @@ columns, no claim) get 5,000.
   20,000 steps 14.5 min on average, an Easy / Medium run of 5,000 steps 3.0 / 3.8 min, so the 30 Hard
   and 36 Easy/Medium runs take about 4.6 h on 2 cores and the table evaluations 0.76 h of one core
   (``figures/compute_evaluation.csv``); 30,000 Hard steps would add about 3.6 h. A finished run is
-  reused by a config that differs only in the preset's name (:func:`darom.experiments.training.equivalent_run`),
+  reused by a config that differs only in the preset's name (:func:`darom.experiments.runs.equivalent_run`),
   so the study's 20,000-step runs are laptop's Hard runs and quick's seed-0 Easy/Medium runs are
   laptop's.
 

@@ -10,7 +10,7 @@ tables ``table_iqm_hard.csv`` and ``table_probability_of_improvement.csv`` of
 Intervals. A row's interval is ``[mean - ci95, mean + ci95]`` as its table
 prints it: under the ``training_seeds`` protocol (the only one that can decide a
 claim, below) Student-t, t_{0.975, n-1}·sd/√n over its n training seeds
-(:func:`darom.experiments.evaluation.half_width`); claim 2 (b) uses rliable's stratified
+(:func:`darom.experiments.metrics.half_width`); claim 2 (b) uses rliable's stratified
 bootstrap. "A above B" means A's lower end exceeds B's upper end; "A below B"
 the reverse; anything else is an overlap.
 

@@ -6,7 +6,7 @@ delay does cost a compensating MPC. Its learned rows are not retrained here: the
 that was played on that road before the paper's road became the default (3 training seeds,
 50,000 Hard steps, 5,000 on Easy and Medium; per-run scores in ``figures/steady/laptop/``) is
 carried. This module relabels those rows as the steady road's, recomputes their intervals from
-the per-run scores (Student-t, :func:`darom.experiments.evaluation.half_width`) and says which model each
+the per-run scores (Student-t, :func:`darom.experiments.metrics.half_width`) and says which model each
 row played: those runs kept the *first* of equally good in-training evaluations, so a Hard run
 that never merged in a held-out evaluation played its 5,000-step model (``first_checkpoint``),
 which the selection rule of today (:func:`darom.experiments.sac_run.selection_key`) no longer does. Their

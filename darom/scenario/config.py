@@ -48,7 +48,7 @@ def default_config() -> dict[str, Any]:
         "warm_start": "replay",        # "replay": every reset replays the warm-up, SUMO seed from the episode
                                        # seed; "restore": load one of warm_state_buckets saved warm states
         "warm_state_split": "train",   # "restore" only: buckets 0..B-1 ("train") or B..2B-1 ("heldout",
-                                       # what darom.experiments.evaluation.run_episodes plays)
+                                       # what darom.experiments.episodes.run_episodes plays)
         "settle_state_every_s": 2.0,   # s, a saved state every this much settling: a reset replays < this
         "warm_state_buckets": 64,      # distinct warm states per scenario; the episode seed picks one
         "warm_state_cache": True,      # restore warm states from disk (False: replay the warm-up every reset)
