@@ -56,6 +56,8 @@ def test_published_notebook_keeps_figures_and_drops_the_rest(executed):
     assert all("papermill" not in c.metadata and "execution" not in c.metadata for c in nb.cells)
     assert path.stat().st_size < 500_000 < (executed / "out" / "07_tiny.ipynb").stat().st_size
     assert notebook_title(path) == "07 · A tiny tutorial"
+    injected = [c for c in nb.cells if "injected-parameters" in c.metadata.get("tags", [])]
+    assert [c.id for c in injected] == ["injected-parameters"]  # not papermill's random one: reruns are equal
 
 
 def test_publishing_is_stable_and_missing_input_is_an_error(executed, tmp_path):

@@ -83,6 +83,8 @@ def clean_notebook(nb: Any, max_output_bytes: int = MAX_OUTPUT_BYTES,
     for cell in nb.cells:
         cell.metadata.pop("papermill", None)
         cell.metadata.pop("execution", None)
+        if "injected-parameters" in cell.metadata.get("tags", []):
+            cell.id = "injected-parameters"  # papermill draws a random id: a rerun would change the file
         if cell.cell_type == "code":
             cell.outputs = [o for o in (clean_output(o, max_output_bytes) for o in cell.outputs) if o is not None]
     while len(nbformat.writes(nb)) > max_notebook_bytes:
