@@ -153,10 +153,11 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
                                  "env_config": e["env_config"], "run": r, "eval_seed": s, "a": a, "b": b,
                                  "path": str(folder / f"s{s}_{a:05d}-{b:05d}.json")})
                 here = [read_chunk(j["path"]) is not None for j in jobs]  # a damaged one is set aside
+                kept = [archive is not None and not h and archived_chunk(j, out, archive) for j, h in zip(jobs, here)]
                 if archive is not None:  # a chunk played here goes there, an archived one comes here
                     to_store += [j for j, h in zip(jobs, here) if h]
-                    to_restore += [j for j, h in zip(jobs, here) if not h and archived_chunk(j, out, archive)]
-                have = all(h or j in to_restore for j, h in zip(jobs, here))
+                    to_restore += [j for j, k in zip(jobs, kept) if k]
+                have = all(h or k for h, k in zip(here, kept))
                 if row.cached:
                     continue
                 dep = by_dir.get(str(r))
