@@ -9,7 +9,8 @@ update, target y from s' under no gradient, critic step, actor step on the
 updated critic, Polyak update of the targets every ``target_update_interval``
 gradient steps) with the same random draws, so from equal weights and an
 equal batch it gives the same losses and parameters up to float32 rounding
-(``tests/test_fast_sac.py``). What it does differently, each measured by
+(``tests/test_fast_sac.py``; the gradients of every tensor before each optimizer step:
+``tests/test_fast_sac_gradients.py``). What it does differently, each measured by
 ``python -m darom bench train``:
 
 - **twin critics as one ensemble** (on a GPU; on the CPU it measured no faster):

@@ -316,11 +316,12 @@ def equivalence(encoder: str, variant: str) -> str:
     """The equivalence test of tests/test_fast_sac.py with the variant's train()."""
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "..", "tests"))
     import test_fast_sac as t
+    from sac_equivalence import pair
 
     out = []
     _kernel(variant)
     for steps in (1, 3):
-        stock, fast = t._pair(encoder)
+        stock, fast = pair(encoder)
         if variant == "dynamic":
             for pol in (fast.actor, fast.critic, fast.critic_target):
                 pol.features_extractor.compile(dynamic=True)
