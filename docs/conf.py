@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 project = "DAROM"
-author = "the DAROM reproducibility package's authors"
+author = "The DAROM contributors"
 copyright = "2026, " + author
 release = "0.1.0"
 
@@ -32,6 +32,9 @@ exclude_patterns = ["_build", "measurements/**", "**/.ipynb_checkpoints", "READM
 
 # the notebooks are published executed by ./run_all.sh: render them, never run them
 nb_execution_mode = "off"
+# the notebooks' Markdown outputs (tables written by pandas' to_markdown) are GitHub-flavoured: rendered as
+# tables, not as raw "| ... |" text (tests/test_docs.py fails on a raw one)
+nb_render_markdown_format = "gfm"
 nb_render_image_options = {}
 nb_mime_priority_overrides = [("html", "image/gif", 5)]
 
@@ -50,10 +53,15 @@ html_theme = "sphinx_book_theme"
 html_title = "DAROM"
 html_static_path = ["_static"]
 html_css_files = ["darom.css"]
+html_js_files = ["darom.js"]
 html_theme_options = {
     "show_toc_level": 2,
-    "home_page_in_toc": True,
+    "home_page_in_toc": False,  # the title links home; "Install and quickstart" is the first entry
     "use_download_button": True,
+    "icon_links": [{"name": "The authors' release", "url": "https://github.com/amin-tabrizian/DAROM",
+                    "icon": "fa-brands fa-github"},
+                   {"name": "The paper (arXiv:2403.11852)", "url": "https://arxiv.org/abs/2403.11852",
+                    "icon": "fa-solid fa-file-lines"}],
 }
 
 
@@ -104,8 +112,9 @@ def _api_pages(app):
 
     import darom
 
-    modules = ["darom"] + sorted(m.name for m in pkgutil.walk_packages(darom.__path__, "darom.")
-                                 if not m.name.endswith("__main__"))
+    found = [m.name for m in pkgutil.walk_packages(darom.__path__, "darom.") if not m.name.endswith("__main__")]
+    # the public modules first, each package's private ones (a leading underscore) after them
+    modules = ["darom"] + sorted(found, key=lambda n: (n.rpartition(".")[0], n.rpartition(".")[2].startswith("_"), n))
     groups: dict[str, list[str]] = {}
     for name in modules:
         parts = name.split(".")
@@ -117,8 +126,10 @@ def _api_pages(app):
         title = "darom: the top-level modules" if package == "darom" else package
         body = [f"# {title}", ""]
         for name in names:  # the package's own docstring right under the title, then a section per module
-            body += ([] if name == package else [f"## {name}", ""]) + ["```{eval-rst}", f".. automodule:: {name}",
-                                                                       "```", ""]
+            private = name.rpartition(".")[2].startswith("_")
+            heading = f"## {name}" + (" (internal)" if private else "")
+            body += ([] if name == package else [heading, ""]) + ["```{eval-rst}", f".. automodule:: {name}",
+                                                                  "```", ""]
         text = "\n".join(body)
         path = out / f"{package}.md"
         if not path.exists() or path.read_text() != text:

@@ -1,5 +1,6 @@
 """Publishing executed notebooks as tutorials: a real notebook executed by real
-papermill, then cleaned: PNG figures stay, widgets and huge outputs go, size capped."""
+papermill, then cleaned: PNG figures stay (a too-large one shrunk, not dropped), widgets and huge outputs go,
+size capped, and the repository's absolute path is written relative to it."""
 import json
 
 import nbformat
@@ -10,7 +11,7 @@ from darom.results.tutorials import notebook_title, publish_notebooks
 
 CELLS = [
     "# 07 · A tiny tutorial\n\nReads without running.",
-    "N = 3",  # parameters
+    "N = 3\nOUT = 'runs'",  # parameters
     "import io\nimport matplotlib\nmatplotlib.use('Agg')\nimport matplotlib.pyplot as plt\n"
     "from IPython.display import Image, display\nfig, ax = plt.subplots()\nax.plot(range(N))\n"
     "ax.set_xlabel('x (m)')\nbuf = io.BytesIO()\nfig.savefig(buf, format='png')\ndisplay(Image(buf.getvalue()))",
@@ -19,6 +20,13 @@ CELLS = [
     "import sys\nfor i in range(2000):\n    sys.stderr.write(f'\\rprogress {i}')\nprint('line\\n' * 5000)",
     "display({'text/plain': 'x' * 600_000}, raw=True)",
     "display({'application/pdf': 'JVBERi0=', 'text/plain': '<Figure>'}, raw=True)",
+    "print('run directory:', OUT)",
+    # a large multi-panel figure (about 200 kB of PNG): published shrunk, never as a removal note
+    "import numpy as np\nfig, axes = plt.subplots(2, 3, figsize=(18, 9))\nrng = np.random.default_rng(0)\n"
+    "for k, a in enumerate(axes.flat):\n    for j in range(6):\n"
+    "        a.plot(np.cumsum(rng.normal(size=400)), lw=0.8)\n"
+    "    a.set_title(f'panel {k}'); a.grid(True)\nbuf = io.BytesIO()\nfig.savefig(buf, format='png', dpi=110)\n"
+    "display(Image(buf.getvalue()))",
 ]
 
 
@@ -32,8 +40,10 @@ def executed(tmp_path_factory):
     nb.metadata["widgets"] = {"application/vnd.jupyter.widget-state+json": {"state": {}}}
     nbformat.write(nb, base / "src.ipynb")
     (base / "out").mkdir()
-    pm.execute_notebook(str(base / "src.ipynb"), str(base / "out" / "07_tiny.ipynb"), parameters={"N": 5},
-                        progress_bar=False, kernel_name="python3")
+    (base / "pyproject.toml").write_text("")  # the folder is a repository: its absolute path is written relative
+    pm.execute_notebook(str(base / "src.ipynb"), str(base / "out" / "07_tiny.ipynb"),
+                        parameters={"N": 5, "OUT": str(base / "runs" / "x")}, progress_bar=False,
+                        kernel_name="python3")
     return base
 
 
@@ -52,12 +62,27 @@ def test_published_notebook_keeps_figures_and_drops_the_rest(executed):
     assert "\r" not in stream
     assert "removed when publishing" in code[4].outputs[0]["text"]  # the 600 kB output
     assert all("application/pdf" not in o.get("data", {}) for o in code[5].outputs)
-    assert "widgets" not in nb.metadata and nb.metadata["papermill"] == {"parameters": {"N": 5}}
+    assert "widgets" not in nb.metadata and nb.metadata["papermill"] == {"parameters": {"N": 5, "OUT": "runs/x"}}
     assert all("papermill" not in c.metadata and "execution" not in c.metadata for c in nb.cells)
     assert path.stat().st_size < 500_000 < (executed / "out" / "07_tiny.ipynb").stat().st_size
     assert notebook_title(path) == "07 · A tiny tutorial"
     injected = [c for c in nb.cells if "injected-parameters" in c.metadata.get("tags", [])]
     assert [c.id for c in injected] == ["injected-parameters"]  # not papermill's random one: reruns are equal
+    assert str(executed) in nbformat.writes(raw) and str(executed) not in path.read_text()
+    assert 'OUT = "runs/x"' in injected[0].source and code[6].outputs[0]["text"] == "run directory: runs/x\n"
+
+
+def test_a_too_large_figure_is_shrunk_not_removed(executed, tmp_path):
+    import base64
+
+    raw = nbformat.read(executed / "out" / "07_tiny.ipynb", as_version=4)
+    png = "".join(o["data"]["image/png"] for o in raw.cells[-1].outputs if "image/png" in o.get("data", {}))
+    assert len(png) > 120_000  # the figure as executed: over the limit below
+    [path] = publish_notebooks(executed / "out", tmp_path, max_output_bytes=100_000)
+    [out] = nbformat.read(path, as_version=4).cells[-1].outputs
+    small = base64.b64decode(out["data"]["image/png"])
+    assert small[:8] == b"\x89PNG\r\n\x1a\n" and len(out["data"]["image/png"]) <= 100_000
+    assert "removed when publishing" not in json.dumps(out)
 
 
 def test_publishing_is_stable_and_missing_input_is_an_error(executed, tmp_path):
