@@ -64,8 +64,9 @@ py="${DAROM_VENV:-$root/.venv}/bin/python"
 nbdir="${DAROM_NOTEBOOK_DIR:-$root/notebooks}"  # tests point this at stub notebooks
 out="${DAROM_OUTPUTS:-$root/outputs}/$preset"
 runs="${DAROM_RUNS:-$root/runs}"
-# The committed figures/ hold the quick (or paper) preset's results; smoke
-# runs write theirs under outputs/smoke/figures so they never overwrite them.
+# Every preset but smoke writes its figures and tables to figures/ (the committed ones are the laptop
+# preset's, the headline run; a copy of quick's is kept in figures/quick/); smoke runs write theirs
+# under outputs/smoke/figures so they never overwrite them.
 if [ "$preset" = smoke ]; then figures="$out/figures"; else figures="$root/figures"; fi
 mkdir -p "$out" "$figures"
 log="$out/run_all.log"

@@ -22,10 +22,6 @@ ENV_ID = "darom/OnRampMerge-v0"
 if ENV_ID not in _gym.registry:
     _gym.register(id=ENV_ID, entry_point="darom.scenario.env:OnRampMergeEnv")
 
-from darom import _moved  # noqa: E402
-
-_moved.install()  # the old flat module names (models saved before the move pickle them)
-
 _LAZY = {"train": ("darom.experiments.training", "train"), "evaluate": ("darom.experiments.evaluation", "evaluate"),
          "make_env": ("darom.agents.stack", "make_env")}
 

@@ -1,10 +1,10 @@
 """The package's layout (issue 27): stages as subpackages, imports that only point down the stages,
-no import cycle, modules a reader takes in at one sitting, and the old flat names still importable."""
+no import cycle (``if __name__ == "__main__"`` blocks included), modules a reader takes in at one sitting, and no
+compatibility shim for the old flat names (removed in 0.1.0: docs/changelog.md)."""
 from __future__ import annotations
 
 import ast
 import importlib
-import pickle
 import subprocess
 import sys
 from pathlib import Path
@@ -29,19 +29,12 @@ def _modules() -> dict[str, Path]:
     return out
 
 
-def _is_main_block(node: ast.AST) -> bool:
-    """``if __name__ == "__main__":`` (a script's entry point, not part of the library's imports)."""
-    return (isinstance(node, ast.If) and isinstance(node.test, ast.Compare)
-            and isinstance(node.test.left, ast.Name) and node.test.left.id == "__name__")
-
-
 def _imports(tree: ast.AST, package: str) -> list[str]:
-    """Every module name ``tree`` imports, at any depth (functions included), but in a main block."""
+    """Every module name ``tree`` imports, at any depth (functions and ``if __name__ == "__main__"`` blocks
+    included: ``python -m`` a module runs its main block, so an import there is an edge like any other)."""
     found, todo = [], [tree]
     while todo:
         node = todo.pop()
-        if _is_main_block(node):
-            continue
         if isinstance(node, ast.Import):
             found += [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom):
@@ -124,8 +117,7 @@ def test_every_stage_is_a_subpackage_and_the_top_level_holds_only_shared_leaves(
     for s in STAGES[1:]:
         assert (ROOT / s.replace(".", "/") / "__init__.py").exists(), s
     top = sorted(p.stem for p in PACKAGE.glob("*.py"))
-    assert top == ["__init__", "__main__", "_moved", "_sumo", "artifacts", "locks", "spec", "utils", "validation",
-                   "workers"]
+    assert top == ["__init__", "__main__", "_sumo", "artifacts", "locks", "spec", "utils", "validation", "workers"]
     leaves = {f"darom.{m}" for m in top if not m.startswith("__")}
     graph = import_graph()
     assert all(stage(t) == 0 for m in leaves for t in graph[m]), "a shared leaf imports a stage"
@@ -137,31 +129,25 @@ def test_no_module_is_longer_than_a_sitting():
     assert long == {}
 
 
-@pytest.mark.parametrize("old, new", [("darom.encoders", "darom.agents.encoders"), ("darom.env", "darom.scenario.env"),
-                                      ("darom.grid", "darom.experiments.grid"), ("darom._sac", "darom.experiments.sac_run"),
-                                      ("darom.tables", "darom.results.tables")])
-def test_an_old_module_name_is_the_same_module(old, new):
-    assert importlib.import_module(old) is importlib.import_module(new)
-
-
-def test_a_model_pickled_under_the_old_names_loads():
-    """An SB3 zip saved before the move names its features extractor ``darom.encoders.GRUEncoder``."""
-    from darom.agents.encoders import GRUEncoder
-
-    assert pickle.loads(b"cdarom.encoders\nGRUEncoder\n.") is GRUEncoder
-    from darom.agents import make_env
-    from darom.agents.stack import make_env as stack_make_env
-
-    assert make_env is stack_make_env
-    import darom
-
-    assert darom.make_env is stack_make_env
-
-
-def test_the_old_toy_command_still_runs():
-    got = subprocess.run([sys.executable, "-m", "darom.toy", "--preset", "nope"], capture_output=True, text=True,
-                         cwd=ROOT)
-    assert got.returncode == 2 and got.stderr.strip() == "error: unknown --preset 'nope'; allowed: laptop, paper, quick, smoke"
+def test_the_old_flat_names_are_gone_and_the_new_ones_import():
+    """0.1.0 keeps no compatibility shim (docs/changelog.md): an old name fails as any unknown module does."""
+    code = """
+import importlib, darom
+for old in ("darom.encoders", "darom.env", "darom.grid", "darom._sac", "darom.tables", "darom.toy"):
+    try:
+        importlib.import_module(old)
+    except ModuleNotFoundError:
+        continue
+    raise SystemExit(f"{old} still imports")
+for name in ("make_env", "merge_layout"):
+    assert not hasattr(importlib.import_module("darom.agents"), name), name
+assert not hasattr(importlib.import_module("darom.experiments"), "training_jobs")
+from darom.agents.stack import make_env
+assert darom.make_env is make_env
+print("ok")
+"""
+    got = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert got.returncode == 0 and got.stdout.strip() == "ok", got.stderr[-2000:] or got.stdout
 
 
 @pytest.mark.parametrize("preset", ["quick", "laptop"])

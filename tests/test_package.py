@@ -50,11 +50,16 @@ def test_the_env_without_sumo_fails_fast_with_the_install_hint(code):
 
 
 def test_bootstrap_reuses_an_up_to_date_venv():
+    import hashlib
+
     venv = Path(sys.prefix)
     if not (venv / ".darom-stamp").exists():
-        import pytest
-
         pytest.skip("not running inside the bootstrapped .venv")
+    want = hashlib.sha256((ROOT / "environment.txt").read_bytes() + (ROOT / "pyproject.toml").read_bytes()).hexdigest()
+    if (venv / ".darom-stamp").read_text().strip() != want:
+        # a venv bootstrapped from another checkout (a shared one): running bootstrap.sh here would reinstall
+        # it and point its editable install at this checkout, under everyone else using it
+        pytest.skip("the venv was bootstrapped from another checkout's environment.txt/pyproject.toml")
     proc = subprocess.run(["bash", str(ROOT / "scripts" / "bootstrap.sh")], capture_output=True, text=True,
                           timeout=120, env={**os.environ, "DAROM_VENV": str(venv)})
     assert proc.returncode == 0 and "reusing" in proc.stdout

@@ -30,6 +30,17 @@ def test_main_table_layout_and_files(tmp_path):
     assert r"\toprule" in tex and r"\bottomrule" in tex and r"$\pm$" in tex
 
 
+def test_the_note_says_what_its_seeds_are():
+    """Independent training seeds are not called evaluation seeds (the committed tables did, issue 36)."""
+    from darom.results.tables import protocol_note
+
+    trained = [{**_summary("darom-gru", "DAROM-GRU", "hard", 90.0), "protocol": "independent training seeds"}]
+    mpc = [{**_summary("mpc", "MPC", "hard", 80.0), "protocol": "deterministic controller, different episodes"}]
+    assert "over n = 3 training seeds of 10 episodes" in protocol_note(summaries_frame(trained))
+    assert "over n = 3 evaluation seeds of 10 episodes" in protocol_note(summaries_frame(mpc))
+    assert "over n = 3 seeds of 10 episodes" in protocol_note(summaries_frame(trained + mpc))
+
+
 def test_single_seed_interval_is_shown_as_missing_not_zero():
     df = summaries_frame([_summary("mpc", "MPC", "easy", 80.0, float("nan"))])
     assert format_table(df, "ablation").iloc[0]["Success Rate (%)"] == "80.00"

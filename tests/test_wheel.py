@@ -78,8 +78,8 @@ def test_the_wheel_installs_into_a_fresh_venv_and_runs_an_evaluation(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV", "PYTHONHOME", "SUMO_HOME")}
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=120, env=env)
     python = str(venv / "bin" / "python")
-    install = subprocess.run([python, "-m", "pip", *pip, "install", "--no-compile", str(wheel)], capture_output=True, text=True,
-                             timeout=1200, env=env)
+    install = subprocess.run([python, "-m", "pip", *pip, "install", "--no-compile", str(wheel)],
+                             capture_output=True, text=True, timeout=1200, env=env)
     assert install.returncode == 0, install.stderr[-3000:]
     cwd.mkdir()
     proc = subprocess.run([python, "-c", SCRIPT], cwd=cwd, capture_output=True, text=True, timeout=300,

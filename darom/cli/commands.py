@@ -176,7 +176,7 @@ def compute(args: argparse.Namespace) -> dict[str, Any]:
 
 def toy(args: argparse.Namespace) -> dict[str, Any]:
     """``toy``: run (or resume) the toy Pendulum experiment, write its figure and curves
-    (:mod:`darom.experiments.toy`; also ``python -m darom.toy``)."""
+    (:mod:`darom.experiments.toy`)."""
     from darom.experiments.toy import TOY_BUDGETS, TOY_SEEDS, curve_bands, run_toy_experiment
     from darom.results.plots import fig_toy_curves
     from darom.utils import atomic_write_text

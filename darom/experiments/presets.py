@@ -40,15 +40,15 @@ columns, no claim) get 5,000.
   table shows trained agents for the main rows and untrained ones for the ablations: claim 4 cannot be
   read from it.
 - ``laptop``: 20,000 on Hard, 3 training seeds. DAROM-GRU's seed 0 is at 100 % from 15,000 on (15k and
-  20k), the free-road speed the paper's best agent drives (27.5 m/s), and Delayed State Only starts to
-  merge there (50 / 30 % at 15k / 20k). Measured on the 2-core machine
-  (``figures/compute_training.csv``, 44 of its 66 runs timed from step 0, two at a time): a Hard run of
-  20,000 steps 14.5 min on average, an Easy / Medium run of 5,000 steps 3.0 / 3.8 min, so the 30 Hard
-  and 36 Easy/Medium runs take about 4.6 h on 2 cores and the table evaluations 0.76 h of one core
-  (``figures/compute_evaluation.csv``); 30,000 Hard steps would add about 3.6 h. A finished run is
-  reused by a config that differs only in the preset's name (:func:`darom.experiments.runs.equivalent_run`),
-  so the study's 20,000-step runs are laptop's Hard runs and quick's seed-0 Easy/Medium runs are
-  laptop's.
+  20k), near the free-road speed the paper's best agent drives (29.53–29.57 m/s; 29.1 ± 0.5 m/s here, on
+  the table's episodes), and Delayed State Only starts to merge there (50 / 30 % at 15k / 20k).
+  Measured on the 2-core machine (``figures/compute_training.csv``, 44 of its 66 runs timed from step 0,
+  two at a time): a Hard run of 20,000 steps 14.5 min on average (23.0 env steps/s), an Easy / Medium
+  run of 5,000 steps 3.0 / 3.8 min, so the 30 Hard and 36 Easy/Medium runs take about 4.6 h on 2 cores
+  and the table evaluations 0.76 h of one core (``figures/compute_evaluation.csv``); 30,000 Hard steps
+  would add about 3.6 h. A finished run is reused by a config that differs only in the preset's name
+  (:func:`darom.experiments.runs.equivalent_run`), so the study's 20,000-step runs are laptop's Hard
+  runs and quick's seed-0 Easy/Medium runs are laptop's.
 
 Two keys concern speed, not results: ``sac.trainer`` ("fast", the default:
 :class:`darom.agents.fast_sac.FastSAC`, SB3's math in a faster ``train()``; "sb3":

@@ -18,7 +18,7 @@ with half the action buffer (docs/delay.md, "The toy task", has the result).
 
 Every run is a pure function of its config and cached as a small CSV under
 ``out`` (atomic writes), so :func:`run_toy_experiment` resumes where it stopped.
-``python -m darom toy`` (or ``python -m darom.toy``) runs it and writes its figure.
+``python -m darom toy`` runs it and writes its figure.
 """
 from __future__ import annotations
 
@@ -194,11 +194,3 @@ def curve_bands(runs: pd.DataFrame, n_points: int = 40, window: int = 5) -> pd.D
                   "n_seeds": len(per_seed)}
                  for s, m, a, b in zip(grid, ys.mean(0), ys.min(0), ys.max(0))]
     return pd.DataFrame(rows, columns=["view", "env_steps", "mean", "low", "high", "n_seeds"])
-
-
-if __name__ == "__main__":  # python -m darom.toy (its old name) is python -m darom toy: a program, not the library
-    import sys
-
-    from darom.cli import main
-
-    sys.exit(main(["toy", *sys.argv[1:]]))

@@ -99,11 +99,15 @@ def protocol_note(df: pd.DataFrame) -> str:
     """One line under a Markdown table: what the ± intervals are over (from the summaries' ``protocol``)."""
     if "protocol" not in df or df.empty:
         return ""
-    protocols = "; ".join(sorted(set(df["protocol"].dropna().astype(str))))
+    parts = set(df["protocol"].dropna().astype(str))
+    protocols = "; ".join(sorted(parts))
+    training = {p for p in parts if p.startswith("independent training seeds")}
+    # what n counts: independent training seeds, re-runs (evaluation seeds) of one model, or both in one table
+    kind = "training seeds" if parts and parts == training else "seeds" if training else "evaluation seeds"
     seeds = sorted(set(df["n_seeds"].dropna().astype(int))) if "n_seeds" in df else []
     episodes = sorted(set(df["n_episodes"].dropna().astype(int))) if "n_episodes" in df else []
     intervals = "; ".join(sorted(set(df["interval"].dropna().astype(str)))) if "interval" in df else ""
-    return (f"\nMean ± {intervals or '1.96·sd/√n'} over n = {'/'.join(map(str, seeds))} evaluation seeds of "
+    return (f"\nMean ± {intervals or '1.96·sd/√n'} over n = {'/'.join(map(str, seeds))} {kind} of "
             f"{'/'.join(map(str, episodes))} episodes each; seeds are: {protocols}. Road: {road_of(df)}.\n")
 
 
