@@ -3,7 +3,7 @@
 # figure and table of the paper's experiments.
 #
 #   ./run_all.sh [--preset smoke|quick|laptop|paper] [--jobs N] [--ray auto|local|HOST:PORT] [--fresh]
-#                [--no-archive]
+#                [--no-archive] [--accept-archived]
 #
 # quick (default) is meant to finish within 2 hours on 2 cores; smoke in minutes;
 # laptop (3 training seeds, every table) in one night; paper is the paper's
@@ -21,7 +21,9 @@
 # (curves, evaluations; no models) from, and adds them to, the committed archive figures/<preset>-episodes/
 # (darom.experiments.archive: named by the episodes and the training run's config hash), and the notebooks read
 # it (ARCHIVE_DIR), so a fresh machine trains nothing to arrive at the committed tables and figures;
-# --no-archive plays and trains everything here. Environment: DAROM_RUNS, DAROM_OUTPUTS
+# --no-archive plays and trains everything here. The archive stands in only where its key (config, data,
+# code, versions: darom.experiments.keys) is today's; a mismatch prints one line and is retrained or
+# replayed, unless --accept-archived (then every table it feeds says so in its note). Environment: DAROM_RUNS, DAROM_OUTPUTS
 # (instead of runs/ and outputs/), DAROM_NOTEBOOKS (run only these, space-separated).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
@@ -30,6 +32,7 @@ jobs=2
 fresh=0
 ray=""
 use_archive=1
+accept=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --preset) preset="${2:?--preset needs a value}"; shift 2 ;;
@@ -38,10 +41,11 @@ while [ $# -gt 0 ]; do
     --jobs=*) jobs="${1#*=}"; shift ;;
     --fresh) fresh=1; shift ;;
     --no-archive) use_archive=0; shift ;;
+    --accept-archived) accept=(--accept-archived); export DAROM_ACCEPT_ARCHIVED=1; shift ;;
     --ray) ray="${2:?--ray needs a value: auto, local or HOST:PORT}"; shift 2 ;;
     --ray=*) ray="${1#*=}"; shift ;;
-    -h|--help) sed -n '2,25p' "$0"; exit 0 ;;
-    *) echo "run_all.sh: unknown option '$1' (allowed: --preset smoke|quick|laptop|paper, --jobs N, --ray auto|local|HOST:PORT, --fresh, --no-archive)" >&2; exit 2 ;;
+    -h|--help) sed -n '2,28p' "$0"; exit 0 ;;
+    *) echo "run_all.sh: unknown option '$1' (allowed: --preset smoke|quick|laptop|paper, --jobs N, --ray auto|local|HOST:PORT, --fresh, --no-archive, --accept-archived)" >&2; exit 2 ;;
   esac
 done
 case "$preset" in smoke|quick|laptop|paper) ;; *)
@@ -103,7 +107,7 @@ run_nb 01_environment
 if [ -z "${DAROM_NOTEBOOKS:-}" ] || [[ " $DAROM_NOTEBOOKS " == *" grid "* ]]; then
   echo "[run_all] $(date +%H:%M:%S) grid (${grid_backend[*]}${archive[*]:+ ${archive[*]}})"
   "$py" -m darom grid --preset "$preset" --tables main,ablation,profiles --jobs "$jobs" --out "$runs" \
-    "${grid_backend[@]}" ${archive[@]+"${archive[@]}"} --json 2> >(tee -a "$log" >&2) | tee "$out/grid.json"
+    "${grid_backend[@]}" ${archive[@]+"${archive[@]}"} ${accept[@]+"${accept[@]}"} --json 2> >(tee -a "$log" >&2) | tee "$out/grid.json"
   "$py" -c 'import json, sys; r = json.loads(open(sys.argv[1]).read().strip().splitlines()[-1])
 sys.exit("[run_all] %d grid runs failed: %s" % (r["failed"], r["failed_runs"]) if r["failed"] else 0)' "$out/grid.json"
 fi

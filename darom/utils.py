@@ -102,3 +102,11 @@ def config_hash(config: dict[str, Any], length: int = 10) -> str:
     """Stable short hash of a JSON-serialisable config (key order does not matter)."""
     blob = json.dumps(config, sort_keys=True, default=_json_default).encode()
     return hashlib.sha256(blob).hexdigest()[:length]
+
+
+def overlay(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with ``override`` merged in, nested dicts key by key (neither is changed)."""
+    out = dict(base)
+    for k, v in override.items():
+        out[k] = overlay(out[k], v) if isinstance(out.get(k), dict) and isinstance(v, dict) else v
+    return out

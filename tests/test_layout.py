@@ -165,15 +165,18 @@ def test_the_old_toy_command_still_runs():
 
 
 @pytest.mark.parametrize("preset", ["quick", "laptop"])
-def test_the_committed_runs_keep_their_config_hashes(preset):
-    """Every training run of a committed preset is named as its archived record is (the layout and
-    the renamed ``ego_time_limit_s`` changed no config hash), so cached runs and archives stay valid."""
+def test_the_committed_archive_is_found_by_its_legacy_names(preset):
+    """The committed archives predate complete keys (darom.experiments.keys): today's run names differ
+    from theirs, as they must once the whole env config is keyed. What stays pinned is that each run's
+    *legacy* name (darom.experiments.archive.legacy_run_name) finds its archived record, so that
+    ``--accept-archived`` can use it (noted) and the default can name why it refuses it."""
+    from darom.experiments.archive import legacy_run_name
     from darom.experiments.jobs import training_jobs
-    from darom.experiments.runs import resolve_config, run_dir_for
+    from darom.experiments.presets import resolve_preset
 
     archived = {p.relative_to(ROOT / "figures" / f"{preset}-episodes" / "runs").as_posix()
                 for p in (ROOT / "figures" / f"{preset}-episodes" / "runs").glob("*/*/s*-*")}
-    jobs = training_jobs(["main", "ablation", "delay_profiles"], preset)
-    names = {run_dir_for(resolve_config(j["method"], j["difficulty"], j["seed"], preset), "runs")
-             .relative_to("runs").as_posix() for j in jobs}
+    resolved = resolve_preset(preset)
+    jobs = training_jobs(["main", "ablation", "delay_profiles"], resolved)
+    names = {legacy_run_name(j["config"], resolved) for j in jobs}
     assert len(names) == len(jobs) > 20 and names == archived

@@ -87,7 +87,8 @@ def grid(args: argparse.Namespace) -> dict[str, Any]:
 
     return run_grid(args.tables, args.preset, args.seeds, args.backend, args.address, args.jobs, args.out,
                     parse_set(args.set), args.chunk_episodes, args.cpus_per_task, args.gpus_per_run, args.retries,
-                    args.progress_interval, trained_only=args.trained_only, archive=args.archive, methods=args.methods)
+                    args.progress_interval, trained_only=args.trained_only, archive=args.archive, methods=args.methods,
+                    accept_archived=args.accept_archived or None)
 
 
 def report(args: argparse.Namespace) -> dict[str, Any]:

@@ -75,6 +75,9 @@ def _grid(s: argparse.ArgumentParser) -> None:
     s.add_argument("--archive", default=None, metavar="DIR",
                    help="folder of evaluation chunks and run records kept across machines (e.g. committed): "
                         "taken from, added to")
+    s.add_argument("--accept-archived", action="store_true",
+                   help="use archived chunks and records whose key (config, data, code, versions) is not "
+                        "today's, or that predate complete keys; every table they feed says so in its note")
     _json(s, "the counts")
 
 

@@ -49,15 +49,80 @@ def read_chunk(path: str | os.PathLike) -> list[dict[str, Any]] | None:
 
 
 def identity(job: dict[str, Any], out: str | os.PathLike) -> dict[str, Any]:
-    """What decides the episodes of an evaluation chunk (a grid chunk task's ``job``).
+    """What decides the episodes of an evaluation chunk (a grid chunk task's ``job``), as its config: the
+    rest of its key (data, code, versions) is :func:`chunk_key`'s.
 
-    :param job: ``method``, ``difficulty``, ``profile``, ``env_config``, ``run``, ``eval_seed``, ``a``, ``b``
+    :param job: ``method``, ``difficulty``, ``profile``, ``env_config`` (resolved), ``run``, ``eval_seed``, ``a``, ``b``
     :param out: the grid's run folder (a learned method's ``run`` lies under it)
     """
+    from darom.experiments.evaluation import controller_settings
+    from darom.experiments.keys import keyed_config
+
     run = _run_name(job["run"], out) if job.get("run") else None
+    ident = {"method": job["method"], "difficulty": job["difficulty"], "profile": job["profile"],
+             "env_config": job["env_config"] or {}, "run": run or None, "eval_seed": int(job["eval_seed"]),
+             "a": int(job["a"]), "b": int(job["b"]), "settings": controller_settings(job["method"]),
+             "format": EVALUATION_FORMAT}
+    return keyed_config(ident)
+
+
+def legacy_identity(job: dict[str, Any]) -> dict[str, Any] | None:
+    """A chunk's identity as an archive made before complete keys (format 2) named it: the preset's env
+    keys only (``job["env_override"]``) and the run by its old folder (``job["legacy_run"]``); ``None``
+    when the job does not say them."""
+    if "env_override" not in job or (job.get("run") and not job.get("legacy_run")):
+        return None
     return {"method": job["method"], "difficulty": job["difficulty"], "profile": job["profile"],
-            "env_config": job["env_config"] or {}, "run": run or None, "eval_seed": int(job["eval_seed"]),
-            "a": int(job["a"]), "b": int(job["b"]), "format": EVALUATION_FORMAT}
+            "env_config": job["env_override"] or {}, "run": job.get("legacy_run"), "eval_seed": int(job["eval_seed"]),
+            "a": int(job["a"]), "b": int(job["b"]), "format": 2}
+
+
+def legacy_run_name(config: dict[str, Any], preset: dict[str, Any]) -> str:
+    """A run's folder (``<method>/<difficulty>/s<seed>-<hash>``) as it was named before complete keys: its
+    config held the preset's ``env`` / ``train_env`` keys only and no ``safety``.
+
+    :param config: the run's resolved config (:func:`darom.experiments.runs.resolve_config`)
+    :param preset: the preset it was resolved from (:func:`darom.experiments.presets.resolve_preset`)
+    """
+    old = {k: v for k, v in config.items() if k != "safety"}
+    old.update(env=preset.get("env") or {}, train_env=preset.get("train_env") or {})
+    return f"{config['method']['name']}/{config['difficulty']}/s{config['seed']}-{config_hash(old)}"
+
+
+def chunk_key(ident: dict[str, Any]) -> dict[str, Any]:
+    """A chunk's whole key (:func:`darom.experiments.keys.make_key` of its :func:`identity`)."""
+    from darom.agents.methods import get_method
+    from darom.experiments.keys import make_key
+
+    return make_key(ident, "eval", get_method(ident["method"]).learned, env=ident["env_config"])
+
+
+def lookup(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathLike
+           ) -> tuple[dict[str, Any] | None, str | None]:
+    """(the archive's entry for a chunk, what differs between its key and today's); ``(None, None)``
+    when the archive holds none. An entry under today's identity with another key, one made before
+    complete keys (:func:`legacy_identity`), or failing both the newest entry of the same episodes and
+    run under another config is returned with its difference (it stands in only with ``--accept-archived``)."""
+    from darom.experiments.keys import differs
+
+    ident = identity(job, out)
+    key = chunk_key(ident)
+    saved = _read_entry(entry_path(archive, ident))
+    if saved is not None:
+        return saved, differs(saved.get("key"), key, saved["identity"].get("format"))
+    old = legacy_identity(job)
+    saved = _read_entry(entry_path(archive, old)) if old is not None else None
+    if saved is not None:
+        return saved, differs(None, key, 2)
+    profile = ident["profile"] if isinstance(ident["profile"], str) else "custom"
+    prefix = f"{ident['method']}_{ident['difficulty']}_{profile}_s{ident['eval_seed']}_{ident['a']:05d}-{ident['b']:05d}_"
+    same_run = (ident["run"] or "").rpartition("-")[0]
+    for path in sorted(Path(archive).glob(prefix + "*.json"), key=lambda p: p.stat().st_mtime, reverse=True):
+        other = _read_entry(path)
+        if other is None or "key" not in other or (other["identity"].get("run") or "").rpartition("-")[0] != same_run:
+            continue
+        return other, differs(other["key"], key, other["identity"].get("format"), other["identity"], ident)
+    return None, None
 
 
 def _run_name(run: str | os.PathLike, out: str | os.PathLike) -> str:
@@ -74,19 +139,25 @@ def entry_path(archive: str | os.PathLike, ident: dict[str, Any]) -> Path:
 
 
 def store(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathLike) -> Path | None:
-    """Copy a played chunk (``job["path"]``) into the archive; returns the entry, or ``None``
-    when the chunk has not been played. An entry already there is left as it is."""
+    """Copy a played chunk (``job["path"]``) into the archive with its key and commit; returns the entry,
+    or ``None`` when the chunk has not been played (or was restored from an entry of another key: it is
+    never archived again). An entry with today's key is left as it is; one of another key is replaced."""
+    from darom.experiments.keys import git_commit
+
     episodes = read_chunk(job["path"])  # a damaged chunk is set aside (and played again), never archived
-    if episodes is None:
+    if episodes is None or job.get("accepted"):
         return None
     ident = identity(job, out)
+    key = chunk_key(ident)
     dst = entry_path(archive, ident)
-    if _read_entry(dst) is None:  # missing, or damaged and set aside
+    saved = _read_entry(dst)  # missing, or damaged and set aside
+    if saved is None or saved.get("key") != key:
         from darom.artifacts import has_keys, read_json
         from darom.experiments.compute import chunk_compute_path
 
         spent = read_json(chunk_compute_path(job["path"]), fix=None, check=has_keys("wall_s", "cpu_s"))
-        atomic_write_json(dst, {"identity": ident, "episodes": episodes, **({"compute": spent} if spent else {})})
+        atomic_write_json(dst, {"identity": ident, "key": key, "commit": git_commit(), "episodes": episodes,
+                                **({"compute": spent} if spent else {})})
     return dst
 
 
@@ -100,13 +171,17 @@ def _read_entry(path: Path) -> dict[str, Any] | None:
     return read_json(path, fix=None, check=check)
 
 
-def archived_chunk(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathLike) -> bool:
-    """Whether the archive holds a chunk (it only reads; a torn entry is set aside, as on restore)."""
-    return _read_entry(entry_path(archive, identity(job, out))) is not None
+def archived_chunk(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathLike,
+                   accept: bool = False) -> bool:
+    """Whether the archive holds a chunk under today's key (or, with ``accept``, under any key); it only
+    reads (a torn entry is set aside, as on restore)."""
+    saved, difference = lookup(job, out, archive)
+    return saved is not None and (difference is None or accept)
 
 
-def restore(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathLike) -> bool:
-    """Write a chunk's file (``job["path"]``) from the archive when the archive holds it.
+def restore(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathLike, accept: bool = False) -> bool:
+    """Write a chunk's file (``job["path"]``) from the archive when the archive holds it under today's key
+    (with ``accept``: under any key, :func:`lookup`).
 
     A torn archive file is moved aside with a warning (the chunk is then played where its run is).
 
@@ -118,12 +193,12 @@ def restore(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathL
     dst = Path(job["path"])
     if read_chunk(dst) is not None:
         return True
-    ident = identity(job, out)
-    src = entry_path(archive, ident)
-    saved = _read_entry(src)
-    if saved is None:
+    saved, difference = lookup(job, out, archive)
+    if saved is None or (difference is not None and not accept):
         return False
-    if saved["identity"] != ident:
+    ident = identity(job, out)
+    if difference is None and saved["identity"] != ident:
+        src = entry_path(archive, ident)
         raise DamagedArtifact(src, "it does not hold the chunk it is named after", f"rm {quote(src)}")
     atomic_write_text(dst, json.dumps(saved["episodes"]))
     return True
@@ -140,16 +215,17 @@ def run_entry(archive: str | os.PathLike, run_dir: str | os.PathLike, out: str |
 
 
 def store_run(run_dir: str | os.PathLike, out: str | os.PathLike, archive: str | os.PathLike) -> Path | None:
-    """Copy a finished run's record (:data:`RUN_RECORD`) into the archive; returns the entry, or
-    ``None`` when the run has not finished. An entry already there is left as it is."""
-    from darom.experiments.runs import is_done
+    """Copy a finished run's record (:data:`RUN_RECORD`, its ``done.json`` with the run's key and commit)
+    into the archive; returns the entry, or ``None`` when the run has not finished. An entry already
+    there under the same key is left as it is; one of another key is replaced."""
+    from darom.experiments.runs import is_done, read_done
 
     run_dir = Path(run_dir)
     if not is_done(run_dir):
         return None
     dst = run_entry(archive, run_dir, out)
-    if archived_run(dst) is None:  # missing or torn (no done.json): written again, done.json last
-        for name in RUN_RECORD:
+    if archived_run(dst) is None or (read_done(dst) or {}).get("key") != (read_done(run_dir) or {}).get("key"):
+        for name in RUN_RECORD:  # missing, torn (no done.json) or of another key: written again, done.json last
             if (run_dir / name).exists():
                 text = (run_dir / name).read_text()
                 if name.endswith(".json"):  # another run it names (extended_from, reused_from): by its folder
@@ -159,6 +235,30 @@ def store_run(run_dir: str | os.PathLike, out: str | os.PathLike, archive: str |
                                           indent=2)
                 atomic_write_text(dst / name, text)
     return dst
+
+
+def archived_record(archive: str | os.PathLike, config: dict[str, Any], out: str | os.PathLike,
+                    preset: dict[str, Any] | None = None) -> tuple[Path | None, str | None]:
+    """(the archive's record of a run, what differs between its key and today's): the record under the
+    run's own folder; else one made before complete keys (:func:`legacy_run_name`, with ``preset``); else
+    the newest of the same method, difficulty and seed under another config. ``(None, None)``: none.
+
+    :param config: the run's resolved config
+    :param out: the grid's run folder
+    :param preset: the resolved preset the config came from (to find a record made before complete keys)
+    """
+    from darom.experiments.keys import differs
+    from darom.experiments.runs import read_done, run_dir_for, run_key, sibling_difference, stale
+
+    entry = archived_run(run_entry(archive, run_dir_for(config, out), out))
+    if entry is not None:
+        return entry, stale(entry, config)
+    if preset is not None:
+        old = archived_run(Path(archive) / "runs" / legacy_run_name(config, preset))
+        if old is not None:
+            return old, differs((read_done(old) or {}).get("key"), run_key(config), 1)
+    difference = sibling_difference(config, Path(archive) / "runs")
+    return (None, difference) if difference else (None, None)
 
 
 def _under(value: Any, out: str | os.PathLike) -> bool:
@@ -195,10 +295,11 @@ def record_or_train(method: str, difficulty: str, seed: int, timesteps: int | No
     from darom.experiments.training import train
     from darom.experiments.runs import is_done, resolve_config, run_dir_for
 
-    run_dir = run_dir_for(resolve_config(method, difficulty, seed, preset, timesteps, overrides=overrides), out)
+    config = resolve_config(method, difficulty, seed, preset, timesteps, overrides=overrides)
+    run_dir = run_dir_for(config, out)
     if not is_done(run_dir) and archive is not None:
-        entry = archived_run(run_entry(archive, run_dir, out))
-        if entry is not None:
+        entry, difference = archived_record(archive, config, out)
+        if entry is not None and difference is None:
             print(f"{run_dir} is not on this machine: its record from the archive ({entry}; curves and "
                   f"evaluations, no model). Without an archive it is trained here.")
             return entry

@@ -41,8 +41,36 @@ from darom.utils import atomic_write, atomic_write_json, config_hash
 from darom.validation import check_choice
 
 # part of every evaluation key: 2 = held-out warm-state buckets and the ``road`` key (older results
-# were played on the steady road with the training buckets, and are not reused)
-EVALUATION_FORMAT = 2
+# were played on the steady road with the training buckets, and are not reused); 3 = complete keys
+# (the whole env config, the controllers' settings, data, code and versions: darom.experiments.keys)
+EVALUATION_FORMAT = 3
+
+
+def controller_settings(method: str) -> dict[str, Any]:
+    """The settings of the controllers a method's episodes run: the safety controller's (``safety``,
+    :class:`darom.agents.safety.SafetyConfig`) and the MPC's (``mpc``, :class:`darom.agents.mpc_config.MPCConfig`)."""
+    from dataclasses import asdict
+
+    m = get_method(method)
+    out: dict[str, Any] = {}
+    if m.safety:
+        from darom.agents.safety import SafetyConfig
+
+        out["safety"] = asdict(SafetyConfig())
+    if not m.learned and method == "mpc":
+        from darom.agents.mpc_config import MPCConfig
+
+        out["mpc"] = asdict(MPCConfig())
+    return out
+
+
+def provenance(method: str, env_config: dict[str, Any] | None = None) -> dict[str, Any]:
+    """What else decides an evaluation's episodes (:func:`darom.experiments.keys.make_key` without the
+    config): the data files, the code (a learned method's training code too) and the library versions."""
+    from darom.experiments.keys import make_key
+
+    key = make_key({}, "eval", get_method(method).learned, env=env_config or {})
+    return {k: key[k] for k in ("data", "code", "versions")}
 
 
 
@@ -112,6 +140,9 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
     delay_profile = profile_spec(delay_profile, max_delay, saved=out is not None)
     env_config = _overlay(trained["env"] if trained else {}, env_config or {})
     merge_config(env_config)  # checks every key and value
+    from darom.experiments.runs import resolved_env
+
+    env_config = resolved_env(env_config)[0]  # every default, as the grid's chunks key it
     key = evaluation_key(method, difficulty, delay_profile, episodes, seeds, runs, max_delay, env_config, interval)
     with writer(out) if out is not None else contextlib.nullcontext():  # one writer per evaluation folder
         cached = cached_summary(out, key)
@@ -148,10 +179,13 @@ def evaluation_key(method: str, difficulty: str, delay_profile: Any, episodes: i
                    runs: Sequence[Any], max_delay: int = 20, env_config: dict[str, Any] | None = None,
                    interval: str = "t") -> dict[str, Any]:
     """What names an evaluation's result (an ``out`` folder holding it is reused). Its runs are absolute
-    paths (:func:`_run_name`), so ``--out runs`` and ``--out /abs/path/runs`` name the same evaluation."""
+    paths (:func:`_run_name`), so ``--out runs`` and ``--out /abs/path/runs`` name the same evaluation.
+    It holds the whole key: the env config (pass the resolved one, :func:`darom.experiments.runs.resolved_env`),
+    the controllers' settings (:func:`controller_settings`) and data, code and versions (:func:`provenance`)."""
     return {"method": method, "difficulty": difficulty, "delay_profile": delay_profile, "episodes": int(episodes),
             "seeds": [int(s) for s in seeds], "runs": [_run_name(r) for r in runs],
             "max_delay": max_delay, "env_config": heldout_config(env_config), "interval": interval,
+            "settings": controller_settings(method), "provenance": provenance(method, env_config),
             "format": EVALUATION_FORMAT}
 
 
@@ -205,7 +239,7 @@ def episode_frame(rows: Sequence[dict[str, Any]], eval_seed: int, run: Any) -> p
 
 
 def write_summary(key: dict[str, Any], table: pd.DataFrame, out: str | os.PathLike | None = None,
-                  resumed: int = 0) -> dict[str, Any]:
+                  resumed: int = 0, note: str | None = None) -> dict[str, Any]:
     """The summary of an evaluation from its episodes (one place: :func:`evaluate`
     and the grid's merge of episode chunks both end here); writes ``episodes.csv``
     and ``summary.json`` to ``out`` when given.
@@ -213,6 +247,8 @@ def write_summary(key: dict[str, Any], table: pd.DataFrame, out: str | os.PathLi
     :param key: :func:`evaluation_key`
     :param table: all episodes, in seed then episode order (:func:`episode_frame`)
     :param resumed: episodes taken over from an interrupted run of the same evaluation
+    :param note: how archived episodes of another key stand in (``--accept-archived``): the summary's
+        ``archived_note``, which every table made from it prints
     """
     m = get_method(key["method"])
     independent = m.learned and len(set(map(str, key["runs"]))) > 1
@@ -224,6 +260,8 @@ def write_summary(key: dict[str, Any], table: pd.DataFrame, out: str | os.PathLi
                "protocol": "independent training seeds" if independent else
                ("re-runs of one model" if m.learned else "deterministic controller, different episodes"),
                "interval": INTERVALS[key.get("interval", "t")], **summarize(table, key.get("interval", "t"))}
+    if note:
+        summary["archived_note"] = note
     if "model_env_steps" in table:  # the env step of the model each seed played, in seed order
         steps = per_seed_metrics(table)["model_env_steps"]
         summary["model_env_steps"] = "/".join(str(int(v)) if pd.notna(v) else "?" for v in steps)
@@ -235,9 +273,8 @@ def write_summary(key: dict[str, Any], table: pd.DataFrame, out: str | os.PathLi
 
 def _overlay(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
     """``base`` with ``override`` merged in, nested dicts key by key (the run's env config + overrides)."""
+    from darom.utils import overlay
+
     if not isinstance(override, dict):
         raise ValueError(f"env_config must be a dict of env config keys, got {override!r}")
-    out = dict(base)
-    for k, v in override.items():
-        out[k] = _overlay(out[k], v) if isinstance(out.get(k), dict) and isinstance(v, dict) else v
-    return out
+    return overlay(base, override)

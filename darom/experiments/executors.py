@@ -22,12 +22,11 @@ def run_task(kind: str, job: dict[str, Any], threads: int) -> str | dict[str, st
     limit_threads(threads)
     if kind == "train":
         from darom.locks import Busy, describe
-        from darom.experiments.training import train
+        from darom.experiments.training import train_config
 
-        try:
-            return str(train(job["method"], job["difficulty"], job["seed"], preset=job["preset"], out=job["out"],
-                             overrides=job["overrides"], progress_bar=False,
-                             progress_file=Path(job["run_dir"]) / "progress.json", wait=False))
+        try:  # the config the plan resolved (once), as it is
+            return str(train_config(job["config"], out=job["out"], progress_bar=False, announce=False,
+                                    progress_file=Path(job["run_dir"]) / "progress.json", wait=False))
         except Busy as busy:
             return {"elsewhere": describe(busy.holder)}
     from darom.experiments.archive import read_chunk

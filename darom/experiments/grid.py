@@ -58,7 +58,7 @@ def merge_chunks(row: Row) -> dict[str, Any]:
                                        f"run the same grid command again to play it again")
                 rows += episodes
             frames.append(episode_frame(rows, s, r))
-        return write_summary(row.key, pd.concat(frames, ignore_index=True), row.out)
+        return write_summary(row.key, pd.concat(frames, ignore_index=True), row.out, note=row.note)
 
 
 def _check(tables: Any, preset: str, seeds: Any, backend: str, address: str | None, jobs: int,
@@ -93,7 +93,7 @@ def sync_archive(p: Plan, out: str | os.PathLike, archive: str | os.PathLike) ->
     for job in p.to_store:
         store(job, out, archive)
     for job in p.to_restore:
-        restore(job, out, archive)
+        restore(job, out, archive, accept=bool(job.get("accepted")))
     for run_dir in p.records:
         store_run(run_dir, out, archive)
 
@@ -104,7 +104,7 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
              gpus_per_run: float = 0, retries: int = 2, progress_interval: float = 30.0,
              profiles: dict[str, Sequence[str]] | None = None, log: TextIO | None = None,
              trained_only: bool = False, archive: str | os.PathLike | None = None,
-             methods: Sequence[str] | None = None) -> dict[str, Any]:
+             methods: Sequence[str] | None = None, accept_archived: bool | None = None) -> dict[str, Any]:
     """Run (the missing part of) a grid; returns counts of done / cached / failed work.
 
     :param tables: ``main``, ``ablation``, ``profiles``, comma-separated or a list
@@ -126,6 +126,8 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
     :param archive: a folder of evaluation chunks shared with other machines (:mod:`darom.experiments.archive`,
         e.g. committed): chunks are taken from it, and every chunk played goes into it
     :param methods: only these methods' runs and rows (e.g. ``["linear-predictor"]``)
+    :param accept_archived: archived chunks and records of another key (or made before complete keys)
+        stand in; every row they feed says so (:func:`darom.experiments.plan.plan`)
     """
     _check(tables, preset, seeds, backend, address, jobs, out, chunk_episodes, cpus_per_task, gpus_per_run, retries)
     parse_methods(methods)
@@ -134,7 +136,11 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
 
         check_output_dir(archive, "--archive (the folder of evaluation chunks)")
     log = log or sys.stderr
-    p = plan(tables, preset, seeds, out, overrides, chunk_episodes, profiles, trained_only, archive, methods)
+    from darom.experiments.presets import resolve_preset
+
+    resolved = resolve_preset(preset, overrides, seeds)  # once: every run and evaluation receives this one
+    p = plan(tables, resolved, None, out, None, chunk_episodes, profiles, trained_only, archive, methods,
+             accept_archived)
     if archive is not None:
         sync_archive(p, out, archive)
     rows = {r.id: r for r in p.rows}
@@ -152,6 +158,8 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
         f"({len(p.cached_trainings)} cached, {len(p.archived)} archived: no chunk needs them), "
         f"{len(p.rows)} evaluations ({sum(r.cached for r in p.rows)} cached, "
         f"{sum(len(r.chunks) for r in p.rows)} chunks to run); backend {backend}; run folder {Path(out).absolute()}")
+    for line in p.notes:  # one line per run or row whose stored key is not today's
+        say(line)
     if p.skipped:
         rows_out = [s for s in p.skipped if s.startswith("eval ")]
         say(f"trained only: {len(p.skipped) - len(rows_out)} training runs not finished, so {len(rows_out)} "
@@ -286,12 +294,19 @@ def _result(preset: str, tables: Any, backend: str, out: Any, p: Plan, state: di
 
 
 def grid_summaries(kind: str, preset: str, out: str | os.PathLike = "runs", profiles: Sequence[str] | None = None,
-                   overrides: dict[str, Any] | None = None, seeds: Sequence[int] | None = None) -> list[dict[str, Any]]:
-    """The finished summaries of a table's rows, in grid order (``FileNotFoundError`` if one is missing)."""
+                   overrides: dict[str, Any] | None = None, seeds: Sequence[int] | None = None,
+                   archive: str | os.PathLike | None = None, accept_archived: bool | None = None
+                   ) -> list[dict[str, Any]]:
+    """The finished summaries of a table's rows, in grid order (``FileNotFoundError`` if one is missing).
+
+    :param archive: the grid's archive (a row made from archived episodes of another key is named by it)
+    :param accept_archived: as :func:`run_grid`'s (``None``: ``$DAROM_ACCEPT_ARCHIVED``)
+    """
     from darom.experiments.evaluation import cached_summary
 
     rows = plan([k for k, v in TABLES.items() if v == kind][0], preset, seeds, out, overrides,
-                profiles={kind: profiles} if profiles else None).rows
+                profiles={kind: profiles} if profiles else None, archive=archive,
+                accept_archived=accept_archived).rows
     missing = [r.id for r in rows if not r.cached]
     if missing:
         raise FileNotFoundError(f"evaluations not run yet: {', '.join(missing)} (python -m darom grid ...)")
@@ -310,28 +325,38 @@ def evaluate_grid(kind: str, preset: str, out: str | os.PathLike = "runs", jobs:
                       **grid_options)
     if result["failed"]:
         raise RuntimeError(f"{result['failed']} runs of the {kind} grid failed: {result['failed_runs']}")
-    return grid_summaries(kind, preset, out, tuple(profiles), overrides, grid_options.get("seeds"))
+    return grid_summaries(kind, preset, out, tuple(profiles), overrides, grid_options.get("seeds"),
+                          grid_options.get("archive"), grid_options.get("accept_archived"))
 
 
 def load_grid_curves(kind: str, preset: str, out: str | os.PathLike = "runs",
-                     overrides: dict[str, Any] | None = None,
-                     archive: str | os.PathLike | None = None) -> dict[tuple[str, str], Any]:
+                     overrides: dict[str, Any] | None = None, archive: str | os.PathLike | None = None,
+                     accept_archived: bool | None = None) -> dict[tuple[str, str], Any]:
     """Learning curves (``curves.csv``) of a table's runs, first training seed.
 
-    :param archive: where a run that is not under ``out`` has its record (:func:`darom.experiments.archive.run_record`)
+    :param archive: where a run that is not under ``out`` has its record
+        (:func:`darom.experiments.archive.archived_record`: only under today's key, unless ``accept_archived``)
+    :param accept_archived: as :func:`run_grid`'s (``None``: ``$DAROM_ACCEPT_ARCHIVED``)
     """
     from darom.agents.methods import get_method
-    from darom.experiments.archive import run_record
+    from darom.experiments.archive import archived_record
     from darom.experiments.jobs import table_cells
-    from darom.experiments.presets import get_preset
-    from darom.experiments.runs import load_curves, resolve_config, run_dir_for
+    from darom.experiments.keys import accepting
+    from darom.experiments.presets import resolve_preset
+    from darom.experiments.runs import is_done, load_curves, resolve_config, run_dir_for, stale
 
-    seed = get_preset(preset)["train_seeds"][0]
+    resolved = resolve_preset(preset, overrides)
+    seed = resolved["train_seeds"][0]
     curves = {}
     for method, difficulty in table_cells(kind):
         if get_method(method).learned:
-            d = run_record(run_dir_for(resolve_config(method, difficulty, seed, preset, overrides=overrides), out),
-                           out, archive)
+            config = resolve_config(method, difficulty, seed, resolved)
+            d = run_dir_for(config, out)
+            if not ((d / "curves.csv").exists() and (not is_done(d) or stale(d, config) is None)):
+                d = None
+                if archive is not None:
+                    entry, difference = archived_record(archive, config, out, resolved)
+                    d = entry if entry is not None and (difference is None or accepting(accept_archived)) else None
             if d is not None:
                 curves[(method, difficulty)] = load_curves(d)
     return curves

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 from darom.agents.methods import ABLATION_METHODS, ABLATION_SC_METHODS, DIFFICULTIES, MAIN_METHODS, get_method
-from darom.experiments.presets import get_preset, table_seeds
+from darom.experiments.presets import resolve_preset, table_seeds
 
 DELAY_PROFILE_METHOD = "darom-gru"
 
@@ -38,26 +38,32 @@ def table_cells(kind: str) -> list[tuple[str, str]]:
     raise ValueError(f"unknown table {kind!r}; allowed: main, ablation, ablation_sc, delay_profiles")
 
 
-def training_jobs(kinds: Iterable[str], preset: str, seeds: Sequence[int] | None = None) -> list[dict[str, Any]]:
+def training_jobs(kinds: Iterable[str], preset: str | dict[str, Any], seeds: Sequence[int] | None = None,
+                  overrides: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     """Distinct training runs the given tables need (learned methods x the protocol's train seeds;
-    ``seeds`` replaces the preset's ``train_seeds``)."""
-    cfg = get_preset(preset)
-    if seeds is not None:
-        cfg["train_seeds"] = list(seeds)
-    seeds = table_seeds(cfg)[0]
+    ``seeds`` replaces the preset's ``train_seeds``), each with its resolved config (``config``,
+    :func:`darom.experiments.runs.resolve_config`).
+
+    :param preset: a preset's name, or a preset resolved once (:func:`darom.experiments.presets.resolve_preset`;
+        then ``seeds`` and ``overrides`` are already in it)
+    """
+    from darom.experiments.runs import resolve_config
+
+    cfg = resolve_preset(preset, overrides, seeds)
     seen, jobs = set(), []
     for kind in kinds:
         for method, difficulty in table_cells(kind):
-            for seed in seeds:
+            for seed in table_seeds(cfg)[0]:
                 if get_method(method).learned and (method, difficulty, seed) not in seen:
                     seen.add((method, difficulty, seed))
-                    jobs.append({"method": method, "difficulty": difficulty, "seed": seed, "preset": preset})
+                    jobs.append({"method": method, "difficulty": difficulty, "seed": seed, "preset": cfg["preset"],
+                                 "config": resolve_config(method, difficulty, seed, cfg)})
     return jobs
 
 
-def evaluation_jobs(kind: str, preset: str, out: str | os.PathLike = "runs", profiles: Sequence[str] = ("uniform",),
-                    overrides: dict[str, Any] | None = None, seeds: Sequence[int] | None = None
-                    ) -> list[dict[str, Any]]:
+def evaluation_jobs(kind: str, preset: str | dict[str, Any], out: str | os.PathLike = "runs",
+                    profiles: Sequence[str] = ("uniform",), overrides: dict[str, Any] | None = None,
+                    seeds: Sequence[int] | None = None) -> list[dict[str, Any]]:
     """The evaluations of a table's grid with its preset's protocol, in grid order.
 
     The preset's ``table_protocol`` (:func:`darom.experiments.presets.table_seeds`): every
@@ -66,23 +72,24 @@ def evaluation_jobs(kind: str, preset: str, out: str | os.PathLike = "runs", pro
     ``seeds`` replaces the preset's ``train_seeds``; ``overrides`` apply to the
     protocol too (``env.*``, ``table_episodes``). The interval (``interval``,
     :data:`darom.experiments.metrics.INTERVALS`) is the paper's 1.96·sd/√n under its protocol,
-    else Student-t.
-    """
-    from darom.experiments.presets import apply_overrides
-    from darom.experiments.runs import resolve_config, run_dir_for
+    else Student-t. ``env_config`` is the whole resolved env config (every default,
+    :func:`darom.experiments.runs.resolved_env`) and ``env_override`` the preset's keys it came from.
 
-    cfg = apply_overrides(get_preset(preset), overrides)
-    if seeds is not None:
-        cfg["train_seeds"] = list(seeds)
+    :param preset: a preset's name, or a preset resolved once (:func:`darom.experiments.presets.resolve_preset`)
+    """
+    from darom.experiments.runs import resolve_config, resolved_env, run_dir_for
+
+    cfg = resolve_preset(preset, overrides, seeds)
     seeds, eval_seeds, protocol = table_seeds(cfg)
+    env = resolved_env(cfg["env"])[0]
     todo = []
     for method, difficulty in table_cells(kind):
-        runs = [str(run_dir_for(resolve_config(method, difficulty, s, preset, overrides=overrides), out))
+        runs = [str(run_dir_for(resolve_config(method, difficulty, s, cfg), out))
                 for s in seeds] if get_method(method).learned else [None]
         for profile in profiles:
             todo.append({"method": method, "difficulty": difficulty, "profile": profile,
                          "episodes": cfg["table_episodes"], "seeds": eval_seeds,
-                         "run": runs if len(runs) > 1 else runs[0], "env_config": cfg["env"],
-                         "interval": "normal" if protocol == "paper" else "t",
-                         "out": str(Path(out) / "eval" / preset / method / difficulty / profile)})
+                         "run": runs if len(runs) > 1 else runs[0], "env_config": env,
+                         "env_override": cfg["env"], "interval": "normal" if protocol == "paper" else "t",
+                         "out": str(Path(out) / "eval" / cfg["preset"] / method / difficulty / profile)})
     return todo

@@ -37,6 +37,7 @@ class Row:
     cached: bool
     chunks: list[Task] = field(default_factory=list)
     partial: bool = False  # a seed is neither trained nor archived (``trained_only``): chunks run, no merge
+    note: str | None = None  # archived episodes of another key stand in (``accept_archived``): says so
 
 
 @dataclass
@@ -51,6 +52,7 @@ class Plan:
     records: list[str] = field(default_factory=list)  # finished run folders whose records go to the archive
     to_store: list[dict[str, Any]] = field(default_factory=list)  # chunk jobs played here, for the archive
     to_restore: list[dict[str, Any]] = field(default_factory=list)  # chunk jobs the archive holds
+    notes: list[str] = field(default_factory=list)  # one line per run or row whose stored key is not today's
 
 
 def parse_tables(tables: str | Sequence[str]) -> list[str]:
@@ -86,15 +88,22 @@ def _default_profiles(kind: str) -> tuple[str, ...]:
     return tuple(PROFILES) if kind == "delay_profiles" else ("uniform",)
 
 
-def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None = None,
+def plan(tables: str | Sequence[str], preset: str | dict[str, Any], seeds: Sequence[int] | None = None,
          out: str | os.PathLike = "runs", overrides: dict[str, Any] | None = None, chunk_episodes: int = 50,
          profiles: dict[str, Sequence[str]] | None = None, trained_only: bool = False,
-         archive: str | os.PathLike | None = None, methods: Sequence[str] | None = None) -> Plan:
+         archive: str | os.PathLike | None = None, methods: Sequence[str] | None = None,
+         accept_archived: bool | None = None) -> Plan:
     """List the work of a grid and what of it is cached. It only reads (the run folder, the archive):
     what is to be copied to and from the archive is listed in the plan (:func:`darom.experiments.grid.sync_archive`
-    copies it).
+    copies it). The preset is resolved once (:func:`darom.experiments.presets.resolve_preset`) and every run
+    and evaluation receives that resolution.
+
+    A finished run, a played chunk or an archived one is reused only when its whole key
+    (:mod:`darom.experiments.keys`) is today's; each one that is not adds one line to ``Plan.notes``
+    naming what differs, and is trained or played again.
 
     :param tables: e.g. ``"main,ablation,profiles"``
+    :param preset: a preset's name, or a preset resolved once (then ``seeds`` and ``overrides`` are in it)
     :param seeds: training seeds (default: the preset's ``train_seeds``)
     :param chunk_episodes: evaluation episodes per task
     :param profiles: evaluation delay profiles per grid kind (default: all five for ``profiles``, else uniform)
@@ -108,54 +117,96 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
         records (curves, evaluations) are to go there too (``Plan.records``), and a training run that no
         chunk needs and whose record is there is left out (``Plan.archived``): its figures read the record
     :param methods: only these methods' training runs and rows (default: every method of the tables)
+    :param accept_archived: an archived chunk or record whose key is not today's (or that predates complete
+        keys) stands in anyway; the rows it feeds carry a note saying so (``Row.note``, ``archived_note`` of
+        their summaries, printed under every table); ``None``: ``$DAROM_ACCEPT_ARCHIVED`` = 1
     """
-    from darom.experiments.archive import archived_chunk, archived_run, read_chunk, run_entry
+    from darom.experiments.archive import archived_record, legacy_run_name, lookup, read_chunk
     from darom.experiments.evaluation import cached_summary, evaluation_key
     from darom.experiments.jobs import evaluation_jobs, training_jobs
-    from darom.experiments.runs import equivalent_run, is_done, resolve_config, run_dir_for
+    from darom.experiments.keys import archived_note
+    from darom.experiments.presets import resolve_preset
+    from darom.experiments.runs import (equivalent_run, is_done, read_done, run_dir_for, sibling_difference, stale,
+                                        stale_line)
     from darom.utils import config_hash
 
+    from darom.experiments.keys import accepting
+
+    accept_archived = accepting(accept_archived)
+    resolved = resolve_preset(preset, overrides, seeds)
     kinds = parse_tables(tables)
     keep = parse_methods(methods)
     trainings, cached, skipped, by_dir, records, to_store, to_restore = [], [], [], {}, [], [], []
-    for j in training_jobs(kinds, preset, seeds):
+    notes: list[str] = []
+    run_notes: dict[str, str] = {}
+    legacy: dict[str, str] = {}  # run folder -> its name in an archive made before complete keys
+    configs: dict[str, dict[str, Any]] = {}
+    for j in training_jobs(kinds, resolved):
         if keep is not None and j["method"] not in keep:
             continue
-        config = resolve_config(j["method"], j["difficulty"], j["seed"], preset, overrides=overrides)
+        config = j["config"]
         run_dir = run_dir_for(config, out)
         tid = f"train {j['method']}/{j['difficulty']}/s{j['seed']}"
-        by_dir[str(run_dir)] = tid
-        if is_done(run_dir):
+        by_dir[str(run_dir)], configs[str(run_dir)] = tid, config
+        legacy[str(run_dir)] = legacy_run_name(config, resolved)
+        difference = stale(run_dir, config) if is_done(run_dir) else None
+        if is_done(run_dir) and difference is None:
             cached.append(tid)
             records.append(str(run_dir))
-        elif trained_only and equivalent_run(config, out) is None:
+            continue
+        if difference is None and read_done(run_dir) is None and equivalent_run(config, out) is None:
+            difference = sibling_difference(config, out)  # a run of another config made before: what changed
+            if archive is not None:
+                entry, refused = archived_record(archive, config, out, resolved)
+                if refused is not None and not (entry is not None and accept_archived):
+                    difference = f"archived record refused, {refused}"
+        if difference is not None and not trained_only:
+            run_notes[tid] = stale_line(run_dir, config, difference, "retraining")
+        if trained_only and equivalent_run(config, out) is None:
             skipped.append(tid)
         else:
-            trainings.append(Task(tid, "train", {**j, "out": str(out), "overrides": overrides,
-                                                  "run_dir": str(run_dir)}))
+            trainings.append(Task(tid, "train", {**j, "out": str(out), "run_dir": str(run_dir)}))
     rows: dict[str, Row] = {}
     for kind in kinds:
-        for e in evaluation_jobs(kind, preset, out, (profiles or {}).get(kind) or _default_profiles(kind),
-                                 overrides, seeds):
+        for e in evaluation_jobs(kind, resolved, out, (profiles or {}).get(kind) or _default_profiles(kind)):
             if e["out"] in rows or (keep is not None and e["method"] not in keep):
                 continue
             runs = e["run"] if isinstance(e["run"], list) else [e["run"]] * len(e["seeds"])
             key = evaluation_key(e["method"], e["difficulty"], e["profile"], e["episodes"], e["seeds"], runs,
                                  env_config=e["env_config"], interval=e["interval"])
             rid = row_id(e["method"], e["difficulty"], e["profile"])
+
+            def chunk_jobs(key: dict[str, Any]) -> list[list[dict[str, Any]]]:
+                folder = Path(e["out"]) / "chunks" / config_hash(key)
+                return [[{"method": e["method"], "difficulty": e["difficulty"], "profile": e["profile"],
+                          "env_config": e["env_config"], "env_override": e["env_override"], "run": r,
+                          "legacy_run": legacy.get(str(r)) if r else None, "eval_seed": s, "a": a,
+                          "b": min(a + chunk_episodes, e["episodes"]),
+                          "path": str(folder / f"s{s}_{a:05d}-{min(a + chunk_episodes, e['episodes']):05d}.json")}
+                         for a in range(0, e["episodes"], chunk_episodes)] for s, r in zip(e["seeds"], runs)]
+            by_seed = chunk_jobs(key)
+            found: list[list[tuple[Any, str | None]]] = [[(None, None)] * len(jobs) for jobs in by_seed]
+            if archive is not None and cached_summary(e["out"], key) is None:
+                found = [[lookup(j, out, archive) if read_chunk(j["path"]) is None else (None, None) for j in jobs]
+                         for jobs in by_seed]
+            differing = [(saved, d) for seed in found for saved, d in seed if saved is not None and d is not None]
+            note = None
+            if differing and accept_archived:  # another key stands in: the row is another evaluation, noted
+                note = archived_note(differing[0][0].get("commit"), differing[0][1])
+                key = {**key, "archived": note}
+                by_seed = [[{**j, "accepted": d is not None} for j, (_, d) in zip(jobs, seed)]
+                           for jobs, seed in zip(chunk_jobs(key), found)]
+            elif differing:
+                notes.append(f"{rid[5:]}: archived episodes refused, {differing[0][1]}; playing them again "
+                             f"(--accept-archived uses them, noted under the table)")
             row = rows[e["out"]] = Row(rid, key, Path(e["out"]), cached_summary(e["out"], key) is not None)
-            folder = Path(e["out"]) / "chunks" / config_hash(key)
-            for s, r in zip(e["seeds"], runs):
-                jobs = []
-                for a in range(0, e["episodes"], chunk_episodes):
-                    b = min(a + chunk_episodes, e["episodes"])
-                    jobs.append({"method": e["method"], "difficulty": e["difficulty"], "profile": e["profile"],
-                                 "env_config": e["env_config"], "run": r, "eval_seed": s, "a": a, "b": b,
-                                 "path": str(folder / f"s{s}_{a:05d}-{b:05d}.json")})
+            row.note = note
+            for s, r, jobs, seed in zip(e["seeds"], runs, by_seed, found):
                 here = [read_chunk(j["path"]) is not None for j in jobs]  # a damaged one is set aside
-                kept = [archive is not None and not h and archived_chunk(j, out, archive) for j, h in zip(jobs, here)]
+                kept = [not h and saved is not None and (d is None or accept_archived)
+                        for h, (saved, d) in zip(here, seed)]
                 if archive is not None:  # a chunk played here goes there, an archived one comes here
-                    to_store += [j for j, h in zip(jobs, here) if h]
+                    to_store += [j for j, h in zip(jobs, here) if h and not j.get("accepted")]
                     to_restore += [j for j, k in zip(jobs, kept) if k]
                 have = all(h or k for h, k in zip(here, kept))
                 if row.cached:
@@ -171,8 +222,13 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
     archived = []
     if archive is not None:  # a run whose episodes and record are all archived is not trained again
         needed = {d for row in rows.values() for c in row.chunks for d in c.deps}
-        archived = [t.id for t in trainings
-                    if t.id not in needed and archived_run(run_entry(archive, t.job["run_dir"], out)) is not None]
+        for t in trainings:
+            if t.id in needed:
+                continue
+            entry, difference = archived_record(archive, configs[t.job["run_dir"]], out, resolved)
+            if entry is not None and (difference is None or accept_archived):
+                archived.append(t.id)
         trainings = [t for t in trainings if t.id not in archived]
+    notes = [run_notes[t.id] for t in trainings if t.id in run_notes] + notes
     return Plan(trainings, cached, list(rows.values()), skipped, archived,
-                records if archive is not None else [], to_store, to_restore)
+                records if archive is not None else [], to_store, to_restore, notes)

@@ -254,6 +254,30 @@ def get_preset(name: str) -> dict[str, Any]:
     return copy.deepcopy(PRESETS[name])
 
 
+def resolve_preset(preset: str | dict[str, Any], overrides: dict[str, Any] | None = None,
+                   seeds: Any = None) -> dict[str, Any]:
+    """A preset with its overrides applied and checked, ONCE: what every run and evaluation of one
+    grid receives (``plan`` -> ``jobs`` -> ``runs`` -> training / evaluation take it as it is).
+
+    :param preset: a name of :data:`PRESETS`, or a dict this function returned (returned as it is)
+    :param overrides: preset keys to change (:func:`apply_overrides`)
+    :param seeds: training seeds instead of the preset's ``train_seeds``
+    :return: the preset's keys plus ``"preset"`` (its name)
+    :raises ValueError: an unknown preset or key, or a bad value
+    """
+    if isinstance(preset, dict):
+        if "preset" not in preset or overrides or seeds is not None:
+            raise ValueError("a resolved preset (resolve_preset's dict) takes no more overrides or seeds")
+        return preset
+    if not isinstance(preset, str):
+        raise ValueError(f"preset must be a preset name, got {preset!r}")
+    cfg = apply_overrides(get_preset(preset), overrides)
+    if seeds is not None:
+        cfg["train_seeds"] = list(seeds)
+    check_run_config(cfg)
+    return {**cfg, "preset": preset}
+
+
 def _steps(value: Any, difficulty: str, where: str) -> int | None:
     if isinstance(value, dict):
         unknown = set(value) - {"easy", "medium", "hard"}

@@ -33,22 +33,27 @@ import pandas as pd
 
 from darom.agents.methods import check_difficulty, get_method
 from darom.artifacts import DamagedArtifact, has_keys, read_csv, read_json, rerun_fix
-from darom.experiments.presets import apply_overrides, check_run_config, get_preset, steps_for
-from darom.utils import atomic_write, config_hash
+from darom.experiments.presets import steps_for
+from darom.utils import atomic_write
 from darom.validation import check_number
 
 DEFAULT_OUT = Path(os.environ.get("DAROM_RUNS", "runs"))
 
 
-def resolve_config(method: str, difficulty: str = "hard", seed: int = 0, preset: str = "quick",
+def resolve_config(method: str, difficulty: str = "hard", seed: int = 0, preset: str | dict[str, Any] = "quick",
                    timesteps: int | None = None, delay_profile: str = "uniform", max_delay: int = 20,
                    overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The whole config of a training run (what its hash names).
+    """The whole config of a training run (what its hash names), every default included: the env's
+    resolved config (:func:`darom.scenario.config.merge_config` of the preset's ``env``), the keys where
+    the training env differs (``train_env``), and the safety controller's settings (``safety``,
+    ``None`` for a method without it). Its key (:func:`run_key`) adds data, code and versions.
 
     :param method: a name of :data:`darom.agents.methods.METHODS` that is learned
     :param difficulty: ``"easy"``, ``"medium"`` or ``"hard"``
     :param seed: training seed (SAC, the environment's traffic and delays)
-    :param preset: a name of :data:`darom.experiments.presets.PRESETS`
+    :param preset: a name of :data:`darom.experiments.presets.PRESETS`, or a preset resolved once
+        (:func:`darom.experiments.presets.resolve_preset`, overrides applied and checked: then ``overrides``
+        must be ``None``)
     :param timesteps: env steps; ``None`` takes the preset's for this method and
         difficulty (:func:`darom.experiments.presets.steps_for`)
     :param delay_profile: training delay profile (the paper: uniform)
@@ -56,8 +61,12 @@ def resolve_config(method: str, difficulty: str = "hard", seed: int = 0, preset:
     :param overrides: preset keys to change, e.g. ``{"sac.batch_size": 256}``
     :raises ValueError: any bad value (types and ranges of every key are checked)
     """
+    from dataclasses import asdict
+
+    from darom.agents.safety import SafetyConfig
     from darom.delay.profiles import check_max_delay
     from darom.delay.specs import profile_spec
+    from darom.experiments.presets import resolve_preset
 
     if not isinstance(method, str):
         raise ValueError(f"method must be a method name, got {method!r}")
@@ -66,25 +75,61 @@ def resolve_config(method: str, difficulty: str = "hard", seed: int = 0, preset:
         raise ValueError(f"method {method!r} is a controller, not a learned agent: nothing to train")
     check_difficulty(difficulty)
     seed = check_number("seed", seed, integer=True, low=0)
-    if not isinstance(preset, str):
-        raise ValueError(f"preset must be a preset name, got {preset!r}")
-    cfg = apply_overrides(get_preset(preset), overrides)
+    cfg = dict(resolve_preset(preset, overrides))
+    name = cfg.pop("preset")
     if timesteps is not None:
         cfg["timesteps"] = check_number("timesteps", timesteps, integer=True, low=1)
-    check_run_config(cfg)
-    cfg["timesteps"] = cfg["timesteps"] if timesteps is not None else steps_for(cfg, method, difficulty)
+    else:
+        cfg["timesteps"] = steps_for(cfg, method, difficulty)
     max_delay = check_max_delay(max_delay)
     profile = profile_spec(delay_profile, max_delay)
     for key in ("train_seeds", "table_episodes", "table_repeats", "table_protocol", "timesteps_by_method"):
         cfg.pop(key, None)
-    return {"method": m.to_dict(), "difficulty": difficulty, "seed": seed, "preset": preset,
-            "delay_profile": profile, "max_delay": max_delay, **cfg}
+    cfg["env"], cfg["train_env"] = resolved_env(cfg.get("env") or {}, cfg.get("train_env") or {})
+    return {"method": m.to_dict(), "difficulty": difficulty, "seed": seed, "preset": name,
+            "delay_profile": profile, "max_delay": max_delay, **cfg,
+            "safety": asdict(SafetyConfig()) if m.safety else None}
+
+
+def resolved_env(env: dict[str, Any], train_env: dict[str, Any] | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(the whole env config of the evaluations, the top-level keys where the training env's whole config
+    differs from it): ``{**env, **train_env}`` is then the training env's whole config.
+
+    Every key of :func:`darom.scenario.config.default_config` is there but ``warm_state_split`` when the
+    preset does not give it: which warm states an episode restores is then the code's to say (training:
+    "train", every evaluation: "heldout", :func:`darom.scenario.config.heldout_config`).
+
+    :param env: env config overrides (a preset's ``env``)
+    :param train_env: env config overrides for the training env only (a preset's ``train_env``)
+    """
+    from darom.scenario.config import merge_config
+    from darom.utils import overlay
+
+    def whole(override: dict[str, Any]) -> dict[str, Any]:
+        cfg = merge_config(override)
+        return cfg if "warm_state_split" in override else {k: v for k, v in cfg.items() if k != "warm_state_split"}
+
+    full = whole(env)
+    if not train_env:
+        return full, {}
+    trained = whole(overlay(env, train_env))
+    return full, {k: v for k, v in trained.items() if full.get(k) != v}
+
+
+def run_key(config: dict[str, Any]) -> dict[str, Any]:
+    """A training run's whole key (:func:`darom.experiments.keys.make_key`): its config without the preset's
+    name, the data it reads, the training code and the library versions."""
+    from darom.experiments.keys import make_key
+
+    return make_key(config, "train", env={**config["env"], **(config.get("train_env") or {})})
 
 
 def run_dir_for(config: dict[str, Any], out: str | os.PathLike | None = None) -> Path:
     """Where a config's run lives."""
     base = Path(out) if out is not None else DEFAULT_OUT
-    return base / config["method"]["name"] / config["difficulty"] / f"s{config['seed']}-{config_hash(config)}"
+    from darom.experiments.keys import config_id
+
+    return base / config["method"]["name"] / config["difficulty"] / f"s{config['seed']}-{config_id(config)}"
 
 
 def related_runs(config: dict[str, Any], out: str | os.PathLike | None = None,
@@ -96,7 +141,9 @@ def related_runs(config: dict[str, Any], out: str | os.PathLike | None = None,
     :param out: root folder of runs
     :param ignore: keys that may differ, e.g. ``("preset", "timesteps")``
     """
-    want = {k: v for k, v in config.items() if k not in ignore}
+    from darom.experiments.keys import keyed_config
+
+    want = keyed_config(config, ignore)
     folder = run_dir_for(config, out).parent
     found = []
     for other in sorted(folder.glob(f"s{config['seed']}-*")) if folder.is_dir() else []:
@@ -106,7 +153,7 @@ def related_runs(config: dict[str, Any], out: str | os.PathLike | None = None,
             continue
         if theirs is None:
             continue
-        if {k: v for k, v in theirs.items() if k not in ignore} == want:
+        if keyed_config(theirs, ignore) == want:
             found.append((other, theirs))
     return found
 
@@ -120,7 +167,59 @@ def equivalent_run(config: dict[str, Any], out: str | os.PathLike | None = None,
     :param finished: only a finished one (else a finished one first, then any, e.g. one still training)
     """
     found = sorted((d for d, _ in related_runs(config, out)), key=lambda d: not is_done(d))
-    return next((d for d in found if is_done(d) or not finished), None)
+    return next((d for d in found if (is_done(d) and stale(d, config) is None) or not finished), None)
+
+
+def stale(run_dir: str | os.PathLike, config: dict[str, Any], done: dict[str, Any] | None = None) -> str | None:
+    """What differs between a finished run's key (its ``done.json``) and the key ``config``'s run has
+    today (:func:`run_key`), in a few words; ``None`` when the run may be reused.
+
+    :param run_dir: a finished run (or its archived record)
+    :param config: the resolved config it is to stand for
+    :param done: its ``done.json`` when already read
+    """
+    from darom.experiments.keys import differs
+
+    done = done if done is not None else (read_done(run_dir) or {})
+    return differs(done.get("key"), run_key(config), done.get("format", 1))
+
+
+def stale_line(run_dir: str | os.PathLike, config: dict[str, Any], difference: str, action: str) -> str:
+    """The one line a mismatched run prints: ``run darom-gru/hard/s0-ab12: code differs in ...; retraining``."""
+    d = Path(run_dir)
+    return f"run {config['method']['name']}/{config['difficulty']}/{d.name}: {difference}; {action}"
+
+
+def sibling_difference(config: dict[str, Any], out: str | os.PathLike | None = None) -> str | None:
+    """For a run not made yet: what differs from the newest finished run of the same method, difficulty and
+    seed (another config), e.g. ``config differs in env.reward.step_cost (0.3 -> 0.35); code differs in
+    darom/scenario/reward.py``; ``None`` when there is none."""
+    from darom.experiments.keys import differs
+
+    own = run_dir_for(config, out)
+    folder = own.parent
+    best = None
+    for other in folder.glob(f"s{config['seed']}-*") if folder.is_dir() else []:
+        if other == own:
+            continue
+        try:
+            theirs, done = read_run_config(other), read_done(other)
+        except (OSError, DamagedArtifact):
+            continue
+        if theirs is None or done is None or not _same_kind(theirs, config):
+            continue
+        when = (other / "done.json").stat().st_mtime
+        if best is None or when > best[0]:
+            best = (when, theirs, done)
+    if best is None:
+        return None
+    return differs(best[2].get("key"), run_key(config), best[2].get("format", 1), best[1], config)
+
+
+def _same_kind(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Whether two runs are of the same kind: method, difficulty, seed, delay profile and Ω_max (the rest
+    may differ: what :func:`sibling_difference` names)."""
+    return all(a.get(k) == b.get(k) for k in ("method", "difficulty", "seed", "delay_profile", "max_delay"))
 
 
 def is_done(run_dir: str | os.PathLike) -> bool:
@@ -142,12 +241,14 @@ def read_run_config(run_dir: str | os.PathLike) -> dict[str, Any] | None:
 
     :raises DamagedArtifact: a torn or edited ``config.json``
     """
+    from darom.experiments.keys import config_id
+
     run_dir = Path(run_dir)
 
     def check(value: Any) -> str | None:
         problem = has_keys("method", "difficulty", "seed")(value)
-        if problem is None and not run_dir.name.endswith(f"-{config_hash(value)}"):
-            return f"holds a config whose hash {config_hash(value)} is not the one in the folder's name"
+        if problem is None and not run_dir.name.endswith(f"-{config_id(value)}"):
+            return f"holds a config whose hash {config_id(value)} is not the one in the folder's name"
         return problem
     return read_json(run_dir / "config.json", fix=rerun_fix(run_dir), check=check)
 

@@ -31,10 +31,14 @@ from darom.artifacts import DamagedArtifact, has_keys, read_json, rerun_fix
 from darom.experiments.compute import COMPUTE_FILE, cpu_seconds, record_session
 from darom.experiments.runs import (DEFAULT_OUT, equivalent_run, is_done, is_failed, load_curves,  # noqa: F401
                                     load_evals, read_done, read_run_config, related_runs, resolve_config,
-                                    run_dir_for, write_csv)  # the run folder's API, also reachable from here
+                                    run_dir_for, run_key, stale, stale_line, write_csv)  # the run folder's API, also reachable from here
 from darom.locks import LOCK_FILES, writer
 from darom.utils import DiskFull, atomic_write_json, is_disk_full
 from darom.validation import check_output_dir
+
+
+KEY_FILE = "key.json"
+"""A run's key as it started (:func:`_key_record`), so that an interrupted run resumes only under its own key."""
 
 
 def _reuse(source: Path, run_dir: Path, config: dict[str, Any]) -> None:
@@ -149,24 +153,58 @@ def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int |
     :raises DamagedArtifact: a damaged file of the run (it names the file and the fix)
     :raises DiskFull: no space left to write a file of the run (no part of it is left)
     """
+    config = resolve_config(method, difficulty, seed, preset, timesteps, delay_profile, max_delay, overrides)
+    return train_config(config, out, progress_bar, device, progress_file, extend, wait)
+
+
+def train_config(config: dict[str, Any], out: str | os.PathLike | None = None, progress_bar: bool = True,
+                 device: str = "auto", progress_file: str | os.PathLike | None = None, extend: bool = False,
+                 wait: bool = True, announce: bool = True) -> Path:
+    """:func:`train` for a config resolved once (:func:`resolve_config`), as the grid's tasks receive it.
+
+    A finished (or interrupted) run whose key (:func:`darom.experiments.runs.run_key`: data, code,
+    versions) is not today's is trained again from scratch, and says so in one line
+    (:func:`darom.experiments.runs.stale_line`) when ``announce``.
+
+    :param config: a resolved config; parameters as :func:`train`
+    :param announce: print the line of a stale run (the grid prints its plan's instead)
+    """
     from darom.agents.fast_sac import check_device
 
-    config = resolve_config(method, difficulty, seed, preset, timesteps, delay_profile, max_delay, overrides)
     check_output_dir(out if out is not None else DEFAULT_OUT, "out (the root folder of runs)")
     check_device(device)
     run_dir = run_dir_for(config, out)
     with writer(run_dir, wait=wait):  # one writer per run, for the whole write
-        return _train_here(config, run_dir, out, progress_bar, device, progress_file, extend)
+        return _train_here(config, run_dir, out, progress_bar, device, progress_file, extend, announce)
+
+
+RUN_FORMAT = 2
+"""The format of ``done.json`` / ``key.json``: 2 = complete keys (``key``, ``commit``); 1 (no number) before."""
+
+
+def _key_record(config: dict[str, Any]) -> dict[str, Any]:
+    from darom.experiments.keys import git_commit
+
+    return {"key": run_key(config), "commit": git_commit(), "format": RUN_FORMAT}
 
 
 def _train_here(config: dict[str, Any], run_dir: Path, out: str | os.PathLike | None, progress_bar: bool,
-                device: str, progress_file: str | os.PathLike | None, extend: bool) -> Path:
+                device: str, progress_file: str | os.PathLike | None, extend: bool, announce: bool = True) -> Path:
     """The body of :func:`train`, run by the run's only writer."""
+    import sys
+
     from darom.experiments.sac_run import checkpoint_steps, latest_checkpoint
 
     read_run_config(run_dir)  # a damaged config.json is named (its hash is the folder's: the config)
-    if is_done(run_dir):
-        return run_dir
+    if is_done(run_dir) or latest_checkpoint(run_dir) is not None:  # made under today's key, or again from scratch
+        made = read_done(run_dir) or read_json(run_dir / KEY_FILE, fix=rerun_fix(run_dir), check=has_keys()) or {}
+        difference = stale(run_dir, config, made)
+        if difference is None and is_done(run_dir):
+            return run_dir
+        if difference is not None:
+            if announce:
+                print(stale_line(run_dir, config, difference, "retraining"), file=sys.stderr, flush=True)
+            _clear_failed(run_dir)
     if is_failed(run_dir):
         _clear_failed(run_dir)
     started = latest_checkpoint(run_dir) is not None  # an interrupted run of its own resumes below
@@ -179,6 +217,7 @@ def _train_here(config: dict[str, Any], run_dir: Path, out: str | os.PathLike | 
         _extend(*shorter, run_dir, config)
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(run_dir / "config.json", config)
+    atomic_write_json(run_dir / KEY_FILE, _key_record(config))  # what an interrupted run resumes under
     from darom.experiments.sac_run import run_training
 
     callbacks = []
@@ -208,5 +247,6 @@ def _train_here(config: dict[str, Any], run_dir: Path, out: str | os.PathLike | 
     extended = read_json(run_dir / "extended_from.json", fix=rerun_fix(run_dir), check=has_keys("run"))
     if extended is not None:
         info["extended_from"] = extended["run"]
-    atomic_write_json(run_dir / "done.json", {"finished": time.strftime("%Y-%m-%dT%H:%M:%S"), **info})
+    atomic_write_json(run_dir / "done.json", {"finished": time.strftime("%Y-%m-%dT%H:%M:%S"), **info,
+                                              **_key_record(config)})
     return run_dir

@@ -103,8 +103,10 @@ def protocol_note(df: pd.DataFrame) -> str:
     seeds = sorted(set(df["n_seeds"].dropna().astype(int))) if "n_seeds" in df else []
     episodes = sorted(set(df["n_episodes"].dropna().astype(int))) if "n_episodes" in df else []
     intervals = "; ".join(sorted(set(df["interval"].dropna().astype(str)))) if "interval" in df else ""
+    archived = sorted(set(df["archived_note"].dropna().astype(str))) if "archived_note" in df else []
     return (f"\nMean ± {intervals or '1.96·sd/√n'} over n = {'/'.join(map(str, seeds))} evaluation seeds of "
-            f"{'/'.join(map(str, episodes))} episodes each; seeds are: {protocols}. Road: {road_of(df)}.\n")
+            f"{'/'.join(map(str, episodes))} episodes each; seeds are: {protocols}. Road: {road_of(df)}.\n"
+            + "".join(f"Some rows are {n} (used with --accept-archived).\n" for n in archived))
 
 
 def write_table(df: pd.DataFrame, name: str, kind: str = "main", folder: str | os.PathLike = "figures",
