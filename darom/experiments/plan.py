@@ -156,7 +156,7 @@ def plan(tables: str | Sequence[str], preset: str | dict[str, Any], seeds: Seque
             continue
         if difference is None and read_done(run_dir) is None and equivalent_run(config, out) is None:
             difference = sibling_difference(config, out)  # a run of another config made before: what changed
-            if archive is not None:
+            if archive is not None and difference is None:
                 entry, refused = archived_record(archive, config, out, resolved)
                 if refused is not None and not (entry is not None and accept_archived):
                     difference = f"archived record refused, {refused}"

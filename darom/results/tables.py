@@ -48,6 +48,8 @@ def summaries_frame(summaries: Iterable[dict[str, Any]], preset: str | None = No
                                       "n_seeds", "protocol", "interval")}
         row["model_env_steps"] = s.get("model_env_steps")  # per seed, "/"-joined: which model each played
         row["road"] = summary_road(s)
+        if s.get("archived_note"):  # archived episodes of another key stood in (--accept-archived)
+            row["archived_note"] = s["archived_note"]
         if cfg is not None:
             row["preset"] = preset
             row["timesteps"] = steps_for(cfg, s["method"], s["difficulty"]) if get_method(s["method"]).learned \
