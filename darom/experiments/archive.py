@@ -10,12 +10,19 @@ takes a chunk from ``DIR`` instead of playing it. A row whose seeds are each eit
 or trained here is then complete, even when no machine ever held all its runs.
 
 A chunk is named by what decides its episodes, never by a path (:func:`identity`): method,
-difficulty, delay profile, env config, evaluation seed, ``a``, ``b`` and the training run
-by its folder under the run folder (``<method>/<difficulty>/s<seed>-<config hash>``,
-:func:`darom.experiments.runs.run_dir_for`), so a run with the same config has the same name on any
-machine. An archived chunk is that run's evaluation as it was played; a run retrained
-elsewhere is not played again for it (as with any cached result). An entry also keeps what
-playing it took (``compute``: wall and CPU seconds, host; :mod:`darom.experiments.compute`).
+difficulty, delay profile, the whole resolved env config, the controllers' settings, evaluation seed,
+``a``, ``b`` and the training run by its folder under the run folder
+(``<method>/<difficulty>/s<seed>-<config hash>``, :func:`darom.experiments.runs.run_dir_for`), so a run
+with the same config has the same name on any machine. An entry also holds its whole ``key``
+(:func:`chunk_key`: that identity's hash, the data files' hashes, the code fingerprint, the library
+versions, :mod:`darom.experiments.keys`) and the ``commit`` it was played at; it stands in for a chunk
+only while that key is today's (:func:`lookup` names what differs otherwise; ``--accept-archived`` uses it
+anyway, and the tables say so). An entry also keeps what playing it took (``compute``: wall and CPU
+seconds, host; :mod:`darom.experiments.compute`).
+
+Entries made before complete keys (format 2: no ``key``, an env config of the preset's keys only, runs
+by their old names, :func:`legacy_identity`, :func:`legacy_run_name`) are never re-stamped: they are
+refused by default ("archived before complete keys") and found only for ``--accept-archived``.
 
 A finished training run's *record* goes there too, under ``runs/`` by the same folder name
 (:func:`store_run`): its config, ``done.json``, learning curves, held-out evaluations and what

@@ -2,8 +2,11 @@
 are already done (:func:`plan`). It decides and reads; it never writes: running the plan is
 :mod:`darom.experiments.grid`'s, and copying to and from the archive is listed in the plan for it.
 
-A training run with ``done.json`` is *cached*, and so is an evaluation whose ``summary.json`` holds
-the same key. An evaluation is cut into *chunks* (episodes ``[a, b)`` of one evaluation seed, one
+The preset is resolved once (:func:`darom.experiments.presets.resolve_preset`) into the config every
+run and chunk receives. A training run with ``done.json`` under today's key
+(:mod:`darom.experiments.keys`) is *cached*, and so is an evaluation whose ``summary.json`` holds the
+same key (its ``provenance``: data, code, versions, part of the chunk folder's hash too); a stored key
+that is not today's adds one line to ``Plan.notes`` and the work is done again. An evaluation is cut into *chunks* (episodes ``[a, b)`` of one evaluation seed, one
 task each, under ``<row>/chunks/<key hash>/``), each after the training run it needs.
 """
 from __future__ import annotations

@@ -1,7 +1,9 @@
 """A training run's folder: its config, its name, and the files others read.
 
-A run is a pure function of its resolved config (:func:`resolve_config`). Its directory
-``<out>/<method>/<difficulty>/s<seed>-<hash>`` (:func:`run_dir_for`) holds:
+A run is a pure function of its resolved config (:func:`resolve_config`: every default included, the
+env's whole config and the safety controller's settings), the data it reads, the code of the stages it
+runs and the library versions: its key (:mod:`darom.experiments.keys`). Its directory
+``<out>/<method>/<difficulty>/s<seed>-<config hash>`` (:func:`run_dir_for`) holds:
 
 - ``config.json``: the whole resolved config (written first);
 - ``model.zip``: the final SB3 model (``SAC.load`` reloads it);
@@ -15,7 +17,11 @@ A run is a pure function of its resolved config (:func:`resolve_config`). Its di
   (``checkpoint.json`` written last marks it complete); a rerun of an
   interrupted run resumes from the newest complete one (the replay buffer,
   1.09 GB for the paper preset, is written once per checkpoint, never more often);
-- ``done.json``: written last; a run with it is reused, never retrained (:func:`is_done`);
+- ``key.json``: the run's key as it started (:func:`run_key`: config hash, data hashes, code fingerprint,
+  versions; with ``commit``), so that an interrupted run resumes only under its own key;
+- ``done.json``: written last, with the ``key`` and ``commit`` it was trained under (``format`` 2); a run
+  with it is reused only while that key is today's (:func:`stale`), else it is trained again from
+  scratch and says so in one line (:func:`stale_line`);
 - ``failed.json``: the error of a run that raised; a rerun of a failed run
   discards its partial files and trains it again from scratch.
 
