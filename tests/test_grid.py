@@ -139,6 +139,9 @@ def test_a_failed_run_is_counted_and_named_and_the_grid_goes_on(local_grid):
     bad = Path(task.job["run_dir"])
     ckpt = bad / "checkpoint" / f"step-{100:012d}"  # the layout of darom.experiments.sac_run.save_checkpoint
     ckpt.mkdir(parents=True)
+    from darom.experiments.training import KEY_FILE, _key_record
+
+    (bad / KEY_FILE).write_text(json.dumps(_key_record(task.job["config"])))  # started under today's key
     (ckpt / "checkpoint.json").write_text('{"num_timesteps": 100}')
     (ckpt / "model.zip").write_text("not a model")  # resuming from it fails
     result = run_grid("profiles", "smoke", [0, 2], out=out, overrides=CUT, jobs=2,

@@ -383,7 +383,8 @@ exec "{real}" "$@"
 
 
 @pytest.mark.parametrize("preset,extra,archived", [("quick", [], True), ("laptop", [], True),
-                                                   ("laptop", ["--no-archive"], False), ("smoke", [], False)])
+                                                   ("laptop", ["--no-archive"], False), ("smoke", [], False),
+                                                   ("laptop", ["--accept-archived"], True)])
 def test_run_all_grid_uses_the_committed_archive(tmp_path, preset, extra, archived):
     """run_all.sh hands the grid and the notebooks figures/<preset>-episodes (a fresh machine gets the
     committed rows, curves and toy runs), except for smoke and with --no-archive."""
@@ -402,6 +403,7 @@ def test_run_all_grid_uses_the_committed_archive(tmp_path, preset, extra, archiv
     calls = [line.split() for line in (fake / "papermill_args.txt").read_text().splitlines()]
     assert [Path(c[2]).stem for c in calls] == ["00_formulation", "03_main_results", "02_training", "04_ablations",
                                                "05_delay_profiles"]
+    assert ("--accept-archived" in args) == ("--accept-archived" in extra)  # only when asked: tables then say so
     if archived:
         assert args[args.index("--archive") + 1] == str(ROOT / "figures" / f"{preset}-episodes")
         assert all(c[c.index("ARCHIVE_DIR") + 1] == str(ROOT / "figures" / f"{preset}-episodes") for c in calls)

@@ -225,10 +225,14 @@ def test_evaluate_reads_the_runs_env_config_max_delay_and_delay_profile(runs, tm
     assert summary["max_delay"] == 8 and summary["delay_profile"] == [0, 2, 8, 1]
     smoke_env = get_preset("smoke")["env"]
     held = {"warm_state_split": "heldout"}  # evaluation episodes are held out (darom.scenario.config.heldout_config)
-    assert summary["key"]["env_config"] == {**held, **smoke_env, "ego_time_limit_s": 20.0}
+    from darom.experiments.runs import resolved_env  # the key holds every env default (complete keys)
+
+    assert summary["key"]["env_config"] == {**held, **resolved_env({**smoke_env, "ego_time_limit_s": 20.0})[0]}
+    assert summary["key"]["env_config"]["reward"]["step_cost"] == 0.3
     told = evaluate("darom-mlp", "easy", "bursty", episodes=1, seeds=[0], run=run_dir, env_config={"warmup_s": 5.0})
     assert told["delay_profile"] == "bursty"
-    assert told["key"]["env_config"] == {**held, **smoke_env, "ego_time_limit_s": 20.0, "warmup_s": 5.0}
+    assert told["key"]["env_config"] == {**held, **resolved_env({**smoke_env, "ego_time_limit_s": 20.0,
+                                                                 "warmup_s": 5.0})[0]}
     with pytest.raises(ValueError, match="trained with Ω_max = 8 steps"):
         evaluate("darom-mlp", "easy", episodes=1, seeds=[0], run=run_dir, max_delay=20)
     csv = tmp_path / "latency.csv"
@@ -409,7 +413,7 @@ def test_train_env_reaches_the_training_env_only(tmp_path):
         env.close()
     (job,) = [j for j in evaluation_jobs("main", "smoke", tmp_path, overrides=over)
               if j["method"] == "no-encoder" and j["difficulty"] == "easy"]
-    assert "idle_limit_s" not in job["env_config"] and "timeout_terminates" not in job["env_config"]
+    assert job["env_config"]["idle_limit_s"] == 0.0 and job["env_config"]["timeout_terminates"] is False  # defaults
     with pytest.raises(ValueError, match="idle_limit_s"):
         resolve_config("no-encoder", "easy", 0, "smoke", overrides={"train_env.idle_limit_s": -1})
 

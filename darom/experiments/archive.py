@@ -302,12 +302,20 @@ def record_or_train(method: str, difficulty: str, seed: int, timesteps: int | No
     from darom.experiments.training import train
     from darom.experiments.runs import is_done, resolve_config, run_dir_for
 
-    config = resolve_config(method, difficulty, seed, preset, timesteps, overrides=overrides)
+    from darom.experiments.keys import accepting
+    from darom.experiments.presets import resolve_preset
+    from darom.experiments.runs import stale_line
+
+    resolved = resolve_preset(preset, overrides)
+    config = resolve_config(method, difficulty, seed, resolved, timesteps)
     run_dir = run_dir_for(config, out)
     if not is_done(run_dir) and archive is not None:
-        entry, difference = archived_record(archive, config, out)
-        if entry is not None and difference is None:
+        entry, difference = archived_record(archive, config, out, resolved)
+        if entry is not None and (difference is None or accepting(None)):
             print(f"{run_dir} is not on this machine: its record from the archive ({entry}; curves and "
-                  f"evaluations, no model). Without an archive it is trained here.")
+                  f"evaluations, no model{'; ' + difference + ', used with --accept-archived' if difference else ''}"
+                  f"). Without an archive it is trained here.")
             return entry
-    return train(method, difficulty, seed, timesteps, preset, out, overrides=overrides)
+        if difference is not None:
+            print(stale_line(run_dir, config, f"archived record refused, {difference}", "training"))
+    return train(method, difficulty, seed, timesteps, resolved, out)

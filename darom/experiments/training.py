@@ -126,7 +126,7 @@ def _clear_failed(run_dir: Path) -> None:
 
 
 def train(method: str, difficulty: str = "hard", seed: int = 0, timesteps: int | None = None,
-          preset: str = "quick", out: str | os.PathLike | None = None, delay_profile: str = "uniform",
+          preset: str | dict[str, Any] = "quick", out: str | os.PathLike | None = None, delay_profile: str = "uniform",
           max_delay: int = 20, overrides: dict[str, Any] | None = None, progress_bar: bool = True,
           device: str = "auto", progress_file: str | os.PathLike | None = None, extend: bool = False,
           wait: bool = True) -> Path:
