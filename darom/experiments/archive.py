@@ -122,7 +122,8 @@ def lookup(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathLi
     if saved is not None:
         return saved, differs(None, key, 2)
     profile = ident["profile"] if isinstance(ident["profile"], str) else "custom"
-    prefix = f"{ident['method']}_{ident['difficulty']}_{profile}_s{ident['eval_seed']}_{ident['a']:05d}-{ident['b']:05d}_"
+    prefix = (f"{ident['method']}_{ident['difficulty']}_{profile}_s{ident['eval_seed']}_"
+              f"{ident['a']:05d}-{ident['b']:05d}_")
     same_run = (ident["run"] or "").rpartition("-")[0]
     for path in sorted(Path(archive).glob(prefix + "*.json"), key=lambda p: p.stat().st_mtime, reverse=True):
         other = _read_entry(path)

@@ -6,8 +6,9 @@ The preset is resolved once (:func:`darom.experiments.presets.resolve_preset`) i
 run and chunk receives. A training run with ``done.json`` under today's key
 (:mod:`darom.experiments.keys`) is *cached*, and so is an evaluation whose ``summary.json`` holds the
 same key (its ``provenance``: data, code, versions, part of the chunk folder's hash too); a stored key
-that is not today's adds one line to ``Plan.notes`` and the work is done again. An evaluation is cut into *chunks* (episodes ``[a, b)`` of one evaluation seed, one
-task each, under ``<row>/chunks/<key hash>/``), each after the training run it needs.
+that is not today's adds one line to ``Plan.notes`` and the work is done again. An evaluation is cut
+into *chunks* (episodes ``[a, b)`` of one evaluation seed, one task each, under
+``<row>/chunks/<key hash>/``), each after the training run it needs.
 """
 from __future__ import annotations
 

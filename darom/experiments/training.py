@@ -31,7 +31,8 @@ from darom.artifacts import DamagedArtifact, has_keys, read_json, rerun_fix
 from darom.experiments.compute import COMPUTE_FILE, cpu_seconds, record_session
 from darom.experiments.runs import (DEFAULT_OUT, equivalent_run, is_done, is_failed, load_curves,  # noqa: F401
                                     load_evals, read_done, read_run_config, related_runs, resolve_config,
-                                    run_dir_for, run_key, stale, stale_line, write_csv)  # the run folder's API, also reachable from here
+                                    run_dir_for, run_key, stale, stale_line,  # the run folder's API, also
+                                    write_csv)  # reachable from here
 from darom.locks import LOCK_FILES, writer
 from darom.utils import DiskFull, atomic_write_json, is_disk_full
 from darom.validation import check_output_dir
