@@ -54,7 +54,12 @@ Two keys concern speed, not results: ``sac.trainer`` ("fast", the default:
 :class:`darom.agents.fast_sac.FastSAC`, SB3's math in a faster ``train()``; "sb3":
 SB3's own ``SAC.train``) and ``n_envs`` (env worker processes collecting
 experience, default 1; ``gradient_steps`` is multiplied by it so the updates
-per env step stay the same). Both are part of a run's config and hash.
+per env step stay the same). Both are part of a run's config, hash and key: "fast" and "sb3" agree
+within float tolerance, not bit for bit, and more env workers collect other experience.
+
+A grid resolves its preset once (:func:`resolve_preset`: overrides applied, every key checked) and
+every run and evaluation receives that resolution; a run's resolved config then holds every default
+(:func:`darom.experiments.runs.resolve_config`) and is keyed (:mod:`darom.experiments.keys`).
 """
 from __future__ import annotations
 
