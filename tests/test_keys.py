@@ -88,8 +88,11 @@ def test_a_default_the_preset_never_names_changes_the_key(monkeypatch):
 
 def test_the_mpc_settings_key_an_mpc_chunk(monkeypatch):
     from darom.agents import mpc_config
+    from darom.experiments.evaluation import evaluation_key
 
     before = _chunk()
+    key = evaluation_key("mpc", "hard", "uniform", 2, [0], [None], env_config={})
+    assert json.loads(json.dumps(key)) == key  # a stored key (JSON: no tuples) equals today's, so it is reused
 
     @dataclass(frozen=True)
     class Longer(mpc_config.MPCConfig):

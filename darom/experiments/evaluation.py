@@ -48,7 +48,9 @@ EVALUATION_FORMAT = 3
 
 def controller_settings(method: str) -> dict[str, Any]:
     """The settings of the controllers a method's episodes run: the safety controller's (``safety``,
-    :class:`darom.agents.safety.SafetyConfig`) and the MPC's (``mpc``, :class:`darom.agents.mpc_config.MPCConfig`)."""
+    :class:`darom.agents.safety.SafetyConfig`) and the MPC's (``mpc``, :class:`darom.agents.mpc_config.MPCConfig`),
+    as JSON holds them (tuples as lists), so that a stored key compares equal to today's."""
+    import json
     from dataclasses import asdict
 
     m = get_method(method)
@@ -61,7 +63,7 @@ def controller_settings(method: str) -> dict[str, Any]:
         from darom.agents.mpc_config import MPCConfig
 
         out["mpc"] = asdict(MPCConfig())
-    return out
+    return json.loads(json.dumps(out))
 
 
 def provenance(method: str, env_config: dict[str, Any] | None = None) -> dict[str, Any]:

@@ -67,6 +67,7 @@ def resolve_config(method: str, difficulty: str = "hard", seed: int = 0, preset:
     :param overrides: preset keys to change, e.g. ``{"sac.batch_size": 256}``
     :raises ValueError: any bad value (types and ranges of every key are checked)
     """
+    import json
     from dataclasses import asdict
 
     from darom.agents.safety import SafetyConfig
@@ -94,7 +95,7 @@ def resolve_config(method: str, difficulty: str = "hard", seed: int = 0, preset:
     cfg["env"], cfg["train_env"] = resolved_env(cfg.get("env") or {}, cfg.get("train_env") or {})
     return {"method": m.to_dict(), "difficulty": difficulty, "seed": seed, "preset": name,
             "delay_profile": profile, "max_delay": max_delay, **cfg,
-            "safety": asdict(SafetyConfig()) if m.safety else None}
+            "safety": json.loads(json.dumps(asdict(SafetyConfig()))) if m.safety else None}  # as JSON holds it
 
 
 def resolved_env(env: dict[str, Any], train_env: dict[str, Any] | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
