@@ -54,7 +54,12 @@ Two keys concern speed, not results: ``sac.trainer`` ("fast", the default:
 :class:`darom.agents.fast_sac.FastSAC`, SB3's math in a faster ``train()``; "sb3":
 SB3's own ``SAC.train``) and ``n_envs`` (env worker processes collecting
 experience, default 1; ``gradient_steps`` is multiplied by it so the updates
-per env step stay the same). Both are part of a run's config and hash.
+per env step stay the same). Both are part of a run's config, hash and key: "fast" and "sb3" agree
+within float tolerance, not bit for bit, and more env workers collect other experience.
+
+A grid resolves its preset once (:func:`resolve_preset`: overrides applied, every key checked) and
+every run and evaluation receives that resolution; a run's resolved config then holds every default
+(:func:`darom.experiments.runs.resolve_config`) and is keyed (:mod:`darom.experiments.keys`).
 """
 from __future__ import annotations
 
@@ -252,6 +257,30 @@ def get_preset(name: str) -> dict[str, Any]:
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; allowed presets: {', '.join(PRESETS)}")
     return copy.deepcopy(PRESETS[name])
+
+
+def resolve_preset(preset: str | dict[str, Any], overrides: dict[str, Any] | None = None,
+                   seeds: Any = None) -> dict[str, Any]:
+    """A preset with its overrides applied and checked, ONCE: what every run and evaluation of one
+    grid receives (``plan`` -> ``jobs`` -> ``runs`` -> training / evaluation take it as it is).
+
+    :param preset: a name of :data:`PRESETS`, or a dict this function returned (returned as it is)
+    :param overrides: preset keys to change (:func:`apply_overrides`)
+    :param seeds: training seeds instead of the preset's ``train_seeds``
+    :return: the preset's keys plus ``"preset"`` (its name)
+    :raises ValueError: an unknown preset or key, or a bad value
+    """
+    if isinstance(preset, dict):
+        if "preset" not in preset or overrides or seeds is not None:
+            raise ValueError("a resolved preset (resolve_preset's dict) takes no more overrides or seeds")
+        return preset
+    if not isinstance(preset, str):
+        raise ValueError(f"preset must be a preset name, got {preset!r}")
+    cfg = apply_overrides(get_preset(preset), overrides)
+    if seeds is not None:
+        cfg["train_seeds"] = list(seeds)
+    check_run_config(cfg)
+    return {**cfg, "preset": preset}
 
 
 def _steps(value: Any, difficulty: str, where: str) -> int | None:
