@@ -64,10 +64,22 @@ import pandas as pd
 from darom.utils import atomic_write, atomic_write_text
 
 MIN_SEEDS = 3  # independent training seeds a row needs
+# The pre-registered design (docs/preregistration.md; tests/test_preregistration.py cross-checks the two)
+ALPHA = 0.05  # family-wise error per claim
+INTERIMS = (5, 10)  # training seeds per row at each look
+FIRST_GROUP = (0, 1, 2, 3, 4)  # the seeds of the first interim
+POWER = 0.8  # power of the seeds a decision would need (an inconclusive verdict)
+EXACT_LIMIT = 20000  # permutation tests enumerate every split below this many, else Monte Carlo
+PERMUTATIONS = 9999  # Monte Carlo permutations (seed 0)
 NEARLY_ALL = 95.0  # success rate (%) that counts as "nearly every episode"
 NEARLY_NONE = 1.0  # collision rate (%) that counts as "without collisions"
 SPEED_MARGIN = 1.0  # m/s of ego speed the safety controller may cost and still cost "nothing"
 HOLD_MARGIN = 5.0  # percentage points of success a delay profile may lose and still "hold up"
+EQUIVALENCE = {"success_rate": 5.0, "collision_rate": 5.0, "override_share": 5.0}  # ± points: "no difference"
+DESIGN = {"ALPHA": ALPHA, "INTERIMS": INTERIMS, "FIRST_GROUP": FIRST_GROUP, "POWER": POWER,
+          "EXACT_LIMIT": EXACT_LIMIT, "PERMUTATIONS": PERMUTATIONS, "NEARLY_ALL": NEARLY_ALL,
+          "NEARLY_NONE": NEARLY_NONE, "SPEED_MARGIN": SPEED_MARGIN, "HOLD_MARGIN": HOLD_MARGIN,
+          **{f'EQUIVALENCE["{k}"]': v for k, v in EQUIVALENCE.items()}}
 INDEPENDENT = "independent training seeds"
 REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE = "reproduced", "not reproduced", "inconclusive"
 STATEMENTS = {
