@@ -59,7 +59,7 @@ def test_steady_table_recomputes_student_t_intervals_and_labels_the_road(tmp_pat
     assert set(mpc["label"]) == {"MPC", "MPC (no delay, Ω_max = 0)"} and len(mpc) == 4
     assert list(df["difficulty"].drop_duplicates()) == ["easy", "hard"]
     md = (tmp_path / "out" / "table_steady_road.md").read_text()
-    assert "Beyond the paper" in md and "Delayed State Only ¹" in md and "t(0.975, n−1)" in md
+    assert "Beyond the paper" in md and "Delayed State Only ¹" in md and "percentile-bootstrap interval over seeds" in md
     with pytest.raises(FileNotFoundError, match="run_scores_main.csv is missing"):
         write_steady_table(tmp_path / "nowhere", evals, choices, tmp_path / "out2")
 

@@ -20,14 +20,35 @@ def test_main_table_layout_and_files(tmp_path):
     df = summaries_frame([_summary("mpc", "MPC", "easy", 83.37, 3.07), _summary("darom-gru", "DAROM-GRU", "hard", 99.8)])
     pretty = format_table(df, "main")
     assert list(pretty.columns[:3]) == ["Difficulty", "Method", "Success Rate (%)"]
-    assert pretty.iloc[0]["Success Rate (%)"] == "83.37 ± 3.07" and pretty.iloc[1]["Difficulty"] == "Hard"
+    assert pretty.iloc[0]["Success Rate (%)"] == "83.37 [80.30, 86.44]" and pretty.iloc[1]["Difficulty"] == "Hard"
+    assert pretty.iloc[1]["Success Rate (%)"] == "99.80 [98.80, 100.00]"  # a Student-t rate clipped to [0, 100]
     paths = write_table(df, "table_main_results", "main", tmp_path)
     back = pd.read_csv(paths["csv"])
     assert back["success_rate_mean"].tolist() == [83.37, 99.8]
     assert "DAROM-GRU" in paths["md"].read_text()
     assert "over n = 3 evaluation seeds of 10 episodes each; seeds are: re-runs of one model." in paths["md"].read_text()
     tex = paths["tex"].read_text()
-    assert r"\toprule" in tex and r"\bottomrule" in tex and r"$\pm$" in tex
+    assert r"\toprule" in tex and r"\bottomrule" in tex and "[" in tex
+
+
+def test_printed_intervals_of_rates_stay_inside_0_100():
+    """Per-seed rates near the bounds (a seed at 100 %, one at 0 %): the bootstrap interval that the tables
+    print (darom.experiments.metrics.seed_interval) stays in the seeds' range, where mean ± t·sd/√n does not."""
+    from darom.experiments.metrics import half_width, seed_interval, summarize
+
+    for seeds in ([100.0, 100.0, 79.4], [0.0, 0.0, 52.9], [100.0, 0.0, 100.0, 97.1, 100.0]):
+        low, high = seed_interval(seeds)
+        assert 0.0 <= low <= sum(seeds) / len(seeds) <= high <= 100.0
+    assert 100.0 < sum([100.0, 100.0, 79.4]) / 3 + half_width([100.0, 100.0, 79.4])  # the old interval ran past
+    assert seed_interval([80.0, 90.0]) == seed_interval([80.0, 90.0], seed=0)  # seeded
+    episodes = pd.DataFrame({"eval_seed": [0, 0, 1, 1, 2, 2], "outcome": ["success", "success", "collision",
+                             "success", "success", "success"], "return": 1.0, "velocity": 20.0, "jerk": 0.0,
+                             "abs_jerk": 0.0, "merge_time": 5.0, "safety_overrides": [10, 0, 5, 5, 0, 0],
+                             "steps": [100, 100, 50, 50, 100, 100]})
+    s = summarize(episodes)
+    assert s["override_share"]["mean"] == pytest.approx((5.0 + 10.0 + 0.0) / 3)  # 10/200, 10/100, 0/200
+    for m in ("success_rate", "collision_rate", "override_share"):
+        assert 0.0 <= s[m]["low"] <= s[m]["mean"] <= s[m]["high"] <= 100.0
 
 
 def test_single_seed_interval_is_shown_as_missing_not_zero():

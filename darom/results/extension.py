@@ -6,7 +6,8 @@ delay does cost a compensating MPC. Its learned rows are not retrained here: the
 that was played on that road before the paper's road became the default (3 training seeds,
 50,000 Hard steps, 5,000 on Easy and Medium; per-run scores in ``figures/steady/laptop/``) is
 carried. This module relabels those rows as the steady road's, recomputes their intervals from
-the per-run scores (Student-t, :func:`darom.experiments.metrics.half_width`) and says which model each
+the per-run scores (Student-t, :func:`darom.experiments.metrics.half_width`, and the printed
+percentile-bootstrap interval, :func:`darom.experiments.metrics.seed_interval`) and says which model each
 row played: those runs kept the *first* of equally good in-training evaluations, so a Hard run
 that never merged in a held-out evaluation played its 5,000-step model (``first_checkpoint``),
 which the selection rule of today (:func:`darom.experiments.sac_run.selection_key`) no longer does. Their
@@ -22,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from darom.experiments.metrics import half_width
+from darom.experiments.metrics import half_width, seed_interval
 from darom.results.stats import SCORE_COLUMNS
 from darom.results.tables import write_table
 from darom.utils import atomic_write_text
@@ -58,9 +59,11 @@ def steady_rows(scores: pd.DataFrame, evals: pd.DataFrame) -> pd.DataFrame:
     for (difficulty, method, label), g in scores.groupby(["difficulty", "method", "label"], sort=False):
         row = {"difficulty": difficulty, "method": method, "label": label, "n_seeds": len(g),
                "n_episodes": None, "protocol": PROTOCOL, "interval": "t(0.975, n−1)·sd/√n"}
-        for metric in SCORE_COLUMNS:
-            row[f"{metric}_mean"] = float(g[metric].mean())
-            row[f"{metric}_ci95"] = half_width(g[metric], "t")
+        for metric in SCORE_COLUMNS:  # the carried scores predate the override share: NaN
+            values = g[metric] if metric in g else pd.Series(np.nan, index=g.index)
+            row[f"{metric}_mean"] = float(values.mean())
+            row[f"{metric}_ci95"] = half_width(values, "t")
+            row[f"{metric}_low"], row[f"{metric}_high"] = seed_interval(values)
         row["avg_jerk_mean"] = row["avg_jerk_ci95"] = np.nan  # not in the per-run scores
         keys = [(method, int(s)) for s in g["run"]] if difficulty == "hard" else []
         known = [k for k in keys if k in steps.index]
@@ -82,7 +85,7 @@ def mpc_rows(choices: pd.DataFrame) -> pd.DataFrame:
                "interval": "none (one evaluation seed)", "model_env_steps": None, "first_checkpoint": False}
         for metric in [*SCORE_COLUMNS, "avg_jerk"]:
             row[f"{metric}_mean"] = float(r[metric]) if metric in r else np.nan
-            row[f"{metric}_ci95"] = np.nan
+            row[f"{metric}_ci95"] = row[f"{metric}_low"] = row[f"{metric}_high"] = np.nan
         rows.append(row)
     return pd.DataFrame(rows)
 

@@ -37,7 +37,7 @@ from darom.agents.methods import get_method
 SCORE = "success_rate"  # the score of a run (%), see the module docstring
 TARGET = "darom-gru"  # X of P(X > Y)
 REPS = 2000  # bootstrap replications
-SCORE_COLUMNS = ("success_rate", "collision_rate", "no_merge_rate", "avg_return", "avg_velocity")
+SCORE_COLUMNS = ("success_rate", "collision_rate", "no_merge_rate", "avg_return", "avg_velocity", "override_share")
 
 
 def run_scores(kind: str, preset: str, out: str | os.PathLike = "runs", profiles: Sequence[str] = ("uniform",),

@@ -1,8 +1,11 @@
 """The paper's tables from evaluation summaries, as CSV, Markdown and LaTeX (booktabs).
 
-The CSV keeps numbers (``<metric>_mean`` and ``<metric>_ci95`` columns) for
-machines; Markdown and LaTeX show ``mean ± ci95`` in the paper's layout.
-Every file is written atomically.
+The CSV keeps numbers (``<metric>_mean``, ``<metric>_ci95`` (Student-t half-width) and
+``<metric>_low`` / ``_high`` (the percentile-bootstrap interval over seeds,
+:func:`darom.experiments.metrics.seed_interval`)) for machines; Markdown and LaTeX show
+``mean [low, high]`` in the paper's layout, so that no printed interval of a rate leaves [0, 100].
+Every table has the safety controller's override share (% of steps); the ablation table says
+which rows have the controller. Every file is written atomically.
 """
 from __future__ import annotations
 
@@ -20,14 +23,16 @@ HEADERS = {
     "success_rate": "Success Rate (%)", "collision_rate": "Collision Rate (%)",
     "no_merge_rate": "No Merge Rate (%)", "avg_return": "Avg. Return",
     "avg_velocity": "Avg. Ego Vel. (m/s)", "avg_jerk": "Avg. Jerk (m/s³)",
+    "override_share": "SC Overrides (% steps)",
 }
+RATE_METRICS = ("success_rate", "collision_rate", "no_merge_rate", "override_share")  # %, kept in [0, 100]
 KINDS: dict[str, dict[str, Any]] = {
     "main": {"keys": [("difficulty", "Difficulty"), ("label", "Method")],
              "metrics": list(HEADERS)},
     "ablation": {"keys": [("label", "Ablation Variant")],
-                 "metrics": ["success_rate", "collision_rate", "no_merge_rate", "avg_return"]},
+                 "metrics": ["success_rate", "collision_rate", "no_merge_rate", "avg_return", "override_share"]},
     "delay_profiles": {"keys": [("delay_profile", "Delay Profile")],
-                       "metrics": ["success_rate", "collision_rate", "no_merge_rate", "avg_return"]},
+                       "metrics": ["success_rate", "collision_rate", "no_merge_rate", "avg_return", "override_share"]},
 }
 
 
@@ -53,8 +58,9 @@ def summaries_frame(summaries: Iterable[dict[str, Any]], preset: str | None = No
             row["timesteps"] = steps_for(cfg, s["method"], s["difficulty"]) if get_method(s["method"]).learned \
                 else None
         for metric in HEADERS:
-            row[f"{metric}_mean"] = s[metric]["mean"]
-            row[f"{metric}_ci95"] = s[metric]["ci95"]
+            cell = s.get(metric) or {"mean": np.nan, "ci95": np.nan}  # absent: a summary made before it existed
+            row[f"{metric}_mean"], row[f"{metric}_ci95"] = cell["mean"], cell["ci95"]
+            row[f"{metric}_low"], row[f"{metric}_high"] = cell.get("low", np.nan), cell.get("high", np.nan)
         faults = s.get("sim_error_rate", {"mean": 0.0, "ci95": 0.0})  # absent: made before faults were counted
         row["sim_error_rate_mean"], row["sim_error_rate_ci95"] = faults["mean"], faults["ci95"]
         rows.append(row)
@@ -78,10 +84,25 @@ def road_of(df: pd.DataFrame) -> str:
     return roads.pop() if len(roads) == 1 else "mixed"
 
 
-def _cell(mean: float, ci: float) -> str:
-    if mean is None or (isinstance(mean, float) and np.isnan(mean)):
+def _nan(x: Any) -> bool:
+    return x is None or (isinstance(x, (float, np.floating)) and np.isnan(x))
+
+
+def _cell(mean: float, ci: float, low: float = np.nan, high: float = np.nan, rate: bool = False) -> str:
+    """``mean [low, high]``; without a bootstrap interval the Student-t one (a rate's clipped to [0, 100])."""
+    if _nan(mean):
         return "–"
-    return f"{mean:.2f} ± {ci:.2f}" if ci is not None and not np.isnan(ci) else f"{mean:.2f}"
+    if _nan(low) or _nan(high):
+        if _nan(ci):
+            return f"{mean:.2f}"
+        low, high = mean - ci, mean + ci
+        if rate:
+            low, high = max(low, 0.0), min(high, 100.0)
+    return f"{mean:.2f} [{low:.2f}, {high:.2f}]"
+
+
+def _column(df: pd.DataFrame, name: str) -> list[Any]:
+    return list(df[name]) if name in df else [np.nan] * len(df)
 
 
 def format_table(df: pd.DataFrame, kind: str = "main") -> pd.DataFrame:
@@ -90,9 +111,21 @@ def format_table(df: pd.DataFrame, kind: str = "main") -> pd.DataFrame:
     spec = KINDS[kind]
     out = pd.DataFrame({header: df[col].astype(str).str.title() if col == "difficulty" or col == "delay_profile"
                         else df[col] for col, header in spec["keys"]})
+    if kind == "ablation":
+        from darom.agents.methods import get_method
+
+        out.insert(1, "Safety Controller", ["with SC" if get_method(m).safety else "without SC" for m in df["method"]])
     for metric in spec["metrics"]:
-        out[HEADERS[metric]] = [_cell(m, c) for m, c in zip(df[f"{metric}_mean"], df[f"{metric}_ci95"])]
+        out[HEADERS[metric]] = [_cell(*v, rate=metric in RATE_METRICS) for v in zip(
+            _column(df, f"{metric}_mean"), _column(df, f"{metric}_ci95"), _column(df, f"{metric}_low"),
+            _column(df, f"{metric}_high"))]
     return out.reset_index(drop=True)
+
+
+ABLATION_NOTE = ("The paper's comparison is the full augmented state with the safety controller against the "
+                 "variants without it: it confounds the state with the controller and decides nothing. Claim 4 "
+                 "compares with the controller held fixed (`*-sc` variants against DAROM-GRU; variants without "
+                 "SC against DAROM-GRU w/o SC): docs/preregistration.md.")
 
 
 def protocol_note(df: pd.DataFrame) -> str:
@@ -103,7 +136,9 @@ def protocol_note(df: pd.DataFrame) -> str:
     seeds = sorted(set(df["n_seeds"].dropna().astype(int))) if "n_seeds" in df else []
     episodes = sorted(set(df["n_episodes"].dropna().astype(int))) if "n_episodes" in df else []
     intervals = "; ".join(sorted(set(df["interval"].dropna().astype(str)))) if "interval" in df else ""
-    return (f"\nMean ± {intervals or '1.96·sd/√n'} over n = {'/'.join(map(str, seeds))} evaluation seeds of "
+    bootstrap = "low" in "".join(df.columns)
+    interval = "95 % percentile-bootstrap interval over seeds" if bootstrap else (intervals or "1.96·sd/√n")
+    return (f"\nMean [{interval}] over n = {'/'.join(map(str, seeds))} evaluation seeds of "
             f"{'/'.join(map(str, episodes))} episodes each; seeds are: {protocols}. Road: {road_of(df)}.\n")
 
 
@@ -113,8 +148,9 @@ def write_table(df: pd.DataFrame, name: str, kind: str = "main", folder: str | o
     folder = Path(folder)
     pretty = format_table(df, kind)
     paths = {"csv": atomic_write(folder / f"{name}.csv", lambda tmp: df.to_csv(tmp, index=False))}
+    note = protocol_note(df) + (f"\n{ABLATION_NOTE}\n" if kind == "ablation" else "")
     paths["md"] = atomic_write_text(folder / f"{name}.md", pretty.to_markdown(index=False, disable_numparse=True)
-                                    + "\n" + protocol_note(df))
+                                    + "\n" + note)
     n_keys = len(KINDS[kind]["keys"])
     tex = pretty.style.hide(axis="index").to_latex(
         hrules=True, column_format="l" * n_keys + "c" * (pretty.shape[1] - n_keys), caption=caption)
