@@ -1,154 +1,121 @@
-"""The claim checker on hand-built tables: every verdict path of every claim
-(reproduced / not reproduced / inconclusive), and the precondition on seeds."""
+"""The claims' verdicts on hand-built per-seed scores: which comparisons each claim reads (claim 4 with the
+safety controller held fixed, claim 5 paired), the three-way decisions and the pending state before the
+first interim, and the files written."""
+import numpy as np
 import pandas as pd
 import pytest
 
-from darom.results import claims
-from darom.results.claims import INCONCLUSIVE, NOT_REPRODUCED, REPRODUCED
 from darom.agents.methods import get_method
+from darom.results import claims
+from darom.results.claims import NOT_REPRODUCED, PENDING_FIRST, REPRODUCED
 
 IND = "independent training seeds"
+METHODS = ("drl-ormoc", "no-encoder", "darom-mlp", "darom-gru-nosc", "darom-gru", "darom-transformer",
+           *claims.ABLATIONS, *(f"{a}-sc" for a in claims.ABLATIONS))
 
 
-def _row(method, s=99.0, s_ci=0.5, c=0.0, c_ci=0.0, v=29.0, v_ci=0.2, profile="uniform", protocol=IND, n=3):
-    return {"method": method, "label": get_method(method).label, "difficulty": "hard", "delay_profile": profile,
-            "n_episodes": 34, "n_seeds": n, "protocol": protocol, "success_rate_mean": s, "success_rate_ci95": s_ci,
-            "collision_rate_mean": c, "collision_rate_ci95": c_ci, "avg_velocity_mean": v, "avg_velocity_ci95": v_ci}
-
-
-def _main(**rows):
-    """A Hard main table where every method is mediocre unless given."""
-    base = {m: _row(m, s=50.0, s_ci=5.0, c=10.0, c_ci=2.0) for m in
-            ("mpc", "drl-ormoc", "no-encoder", "darom-mlp", "darom-gru-nosc", "darom-gru", "darom-transformer")}
-    base.update(rows)
-    return pd.DataFrame(list(base.values()))
-
-
-@pytest.mark.parametrize("row,verdict", [
-    (_row("darom-gru", s=99.8, s_ci=0.2, c=0.0, c_ci=0.0), REPRODUCED),
-    (_row("darom-gru", s=80.0, s_ci=5.0), NOT_REPRODUCED),  # clearly below 95 %
-    (_row("darom-gru", s=99.0, s_ci=0.5, c=3.0, c_ci=0.5), NOT_REPRODUCED),  # collides
-    (_row("darom-gru", s=95.0, s_ci=3.0), INCONCLUSIVE),  # interval straddles 95 %
-    (_row("darom-gru", s=99.8, s_ci=0.2, protocol="re-runs of one model"), INCONCLUSIVE),  # paper's protocol
-    (_row("darom-gru", s=99.8, s_ci=0.2, n=2), INCONCLUSIVE),  # too few seeds
-])
-def test_claim_1(row, verdict):
-    v = claims.claim_1(_main(**{"darom-gru": row}))
-    assert v.verdict == verdict, v
-    assert "DAROM-GRU" in v.numbers and ">= 95" in v.test
-
-
-def _rliable(q_gru=99.0, q_mlp=80.0, q_tr=80.0, p_mlp=(0.9, 0.6, 1.0), p_tr=(0.9, 0.6, 1.0)):
-    iqm = pd.DataFrame({"method": ["darom-gru", "darom-mlp", "darom-transformer"], "iqm": [q_gru, q_mlp, q_tr]})
-    poi = pd.DataFrame({"method_y": ["darom-mlp", "darom-transformer"], "probability": [p_mlp[0], p_tr[0]],
-                        "probability_low": [p_mlp[1], p_tr[1]], "probability_high": [p_mlp[2], p_tr[2]]})
-    return iqm, poi
-
-
-@pytest.mark.parametrize("gru,rl,verdict", [
-    (_row("darom-gru", s=99.0, s_ci=0.5), _rliable(), REPRODUCED),
-    (_row("darom-gru", s=30.0, s_ci=2.0), _rliable(), NOT_REPRODUCED),  # below the baselines
-    (_row("darom-gru", s=99.0, s_ci=0.5), _rliable(p_tr=(0.1, 0.0, 0.3)), NOT_REPRODUCED),  # Transformer better
-    (_row("darom-gru", s=99.0, s_ci=0.5), _rliable(p_mlp=(0.6, 0.2, 1.0)), INCONCLUSIVE),  # P straddles 0.5
-    (_row("darom-gru", s=99.0, s_ci=0.5), _rliable(q_gru=70.0), INCONCLUSIVE),  # GRU's IQM not the best
-    (_row("darom-gru", s=56.0, s_ci=3.0), _rliable(), INCONCLUSIVE),  # overlaps the baselines
-    (_row("darom-gru", s=99.0, s_ci=0.5, n=1, protocol="re-runs of one model"), _rliable(), INCONCLUSIVE),
-])
-def test_claim_2(gru, rl, verdict):
-    v = claims.claim_2(_main(**{"darom-gru": gru}), *rl)
-    assert v.verdict == verdict, v
-    assert "P(GRU > DAROM-MLP)" in v.numbers
-
-
-def test_claim_2_without_rliable_tables_is_inconclusive():
-    v = claims.claim_2(_main(**{"darom-gru": _row("darom-gru")}), None, None)
-    assert v.verdict == INCONCLUSIVE and "missing" in v.test
-
-
-@pytest.mark.parametrize("gru,nosc,verdict", [
-    (_row("darom-gru", c=0.0, c_ci=0.0, v=29.0), _row("darom-gru-nosc", c=8.0, c_ci=2.0, v=29.3), REPRODUCED),
-    (_row("darom-gru", c=5.0, c_ci=1.0, v=29.0), _row("darom-gru-nosc", c=8.0, c_ci=2.0, v=29.0), NOT_REPRODUCED),
-    (_row("darom-gru", c=0.0, c_ci=0.0, v=20.0, v_ci=0.5), _row("darom-gru-nosc", c=8.0, c_ci=2.0, v=29.0),
-     NOT_REPRODUCED),  # the controller costs 9 m/s
-    (_row("darom-gru", c=0.0, c_ci=0.0, v=29.0), _row("darom-gru-nosc", c=0.0, c_ci=0.0, v=29.0),
-     INCONCLUSIVE),  # nothing to remove
-    (_row("darom-gru", c=0.0, c_ci=0.0, v=27.5, v_ci=1.5), _row("darom-gru-nosc", c=8.0, c_ci=2.0, v=29.0),
-     INCONCLUSIVE),  # speed interval neither clearly costs nor clearly free
-])
-def test_claim_3(gru, nosc, verdict):
-    v = claims.claim_3(_main(**{"darom-gru": gru, "darom-gru-nosc": nosc}))
-    assert v.verdict == verdict, v
-
-
-def _ablation(full, **variants):
-    rows = {m: _row(m, s=40.0, s_ci=5.0) for m in ("delayed-only", "delayed-delay", "delayed-actions",
-                                                   "linear-predictor")}
-    rows.update(variants)
-    rows["darom-gru"] = full
-    return pd.DataFrame(list(rows.values()))
-
-
-@pytest.mark.parametrize("table,verdict", [
-    (_ablation(_row("darom-gru", s=99.0)), REPRODUCED),
-    (_ablation(_row("darom-gru", s=60.0, s_ci=3.0), **{"linear-predictor": _row("linear-predictor", s=95.0)}),
-     NOT_REPRODUCED),
-    (_ablation(_row("darom-gru", s=99.0), **{"linear-predictor": _row("linear-predictor", s=97.0, s_ci=3.0)}),
-     INCONCLUSIVE),
-])
-def test_claim_4(table, verdict):
-    assert claims.claim_4(table).verdict == verdict
-
-
-def test_claim_4_names_the_rows_it_lacks_and_shows_the_others():
-    table = _ablation(_row("darom-gru", s=16.7, s_ci=8.4))
-    v = claims.claim_4(table[table["method"] != "delayed-actions"])
-    assert v.verdict == INCONCLUSIVE and "(row delayed-actions) missing" in v.test
-    assert v.numbers.startswith("success ") and v.numbers.count(" %") == 4 and "16.7 ± 8.4" in v.numbers
-    assert "(all 5 rows) missing" in claims.claim_4(None).test and claims.claim_4(None).numbers == "–"
-
-
-def _profiles(uniform=(99.0, 0.5), **others):
-    rows = [_row("darom-gru", *uniform, profile="uniform")]
-    rows += [_row("darom-gru", *others.get(p, (98.0, 1.0)), profile=p)
-             for p in ("bimodal", "bursty", "triangular", "exponential")]
+def _scores(n=5, success=None, profile_success=None, protocol=IND, seed=0, **metric_rows):
+    """Per-seed scores of every Hard row: success 50 ± noise unless ``success[method]`` (a number or a list)."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    success = success or {}
+    cells = [(m, "uniform") for m in METHODS] + [("darom-gru", p) for p in claims.PROFILES]
+    for m, p in cells:
+        given = (profile_success or {}).get(p) if p != "uniform" else success.get(m)
+        s = np.resize(np.asarray(given if given is not None else 50.0, dtype=float), n) + \
+            (0.0 if given is not None else rng.normal(0, 2, n))
+        for run in range(n):
+            row = {"method": m, "label": get_method(m).label, "difficulty": "hard", "delay_profile": p,
+                   "protocol": protocol, "run": run, "success_rate": float(np.clip(s[run], 0, 100)),
+                   "collision_rate": 10.0 + rng.normal(0, 1), "avg_velocity": 25.0 + rng.normal(0, 0.2),
+                   "override_share": (30.0 + rng.normal(0, 1)) if get_method(m).safety else 0.0}
+            for metric, per_method in metric_rows.items():
+                if m in per_method:
+                    row[metric] = float(np.atleast_1d(per_method[m])[run % len(np.atleast_1d(per_method[m]))])
+            rows.append(row)
     return pd.DataFrame(rows)
 
 
-@pytest.mark.parametrize("table,verdict", [
-    (_profiles(), REPRODUCED),
-    (_profiles(bursty=(70.0, 4.0)), NOT_REPRODUCED),
-    (_profiles(bursty=(93.0, 3.0)), INCONCLUSIVE),  # within the margin's reach either way
-    (_profiles(uniform=(0.0, 0.0), bimodal=(0.0, 0.0), bursty=(0.0, 0.0), triangular=(0.0, 0.0),
-               exponential=(0.0, 0.0)), INCONCLUSIVE),  # nothing to hold up
-])
-def test_claim_5(table, verdict):
-    assert claims.claim_5(table).verdict == verdict
+def test_every_claim_is_pending_below_the_first_interim():
+    scores = _scores(n=3)
+    for c in claims.STATEMENTS:
+        v = claims.check_claim(c, scores)
+        assert v.verdict == PENDING_FIRST and v.n == 3 and v.interim == "–", v
+        assert "--seeds 0 1 2 3 4" in v.settle
 
 
-def test_write_claims_reads_a_folder_and_marks_missing_tables(tmp_path):
-    _main(**{"darom-gru": _row("darom-gru", s=99.8, s_ci=0.2)}).to_csv(tmp_path / "table_main_results.csv",
-                                                                       index=False)
+def test_claim_4_reads_the_comparisons_with_the_controller_held_fixed():
+    # The paper's comparison (DAROM-GRU with SC 95 % vs the ablations without SC at 10 %) would call it
+    # reproduced; with the controller held fixed every variant does as well as the full state: not reproduced.
+    same = [95.0, 96.0, 94.0, 95.5, 94.5]
+    low = [10.0, 12.0, 8.0, 11.0, 9.0]
+    success = {"darom-gru": same, "darom-gru-nosc": low, **{a: low for a in claims.ABLATIONS},
+               **{f"{a}-sc": same for a in claims.ABLATIONS}}
+    v = claims.check_claim(4, _scores(n=10, success=success))
+    assert v.verdict == NOT_REPRODUCED and "equivalent" in v.test, v
+    assert "Delayed State Only + SC" in v.test and "S(DAROM-GRU w/o SC) > S(Delayed State Only)" in v.test
+    # the full state better on both sides: reproduced at the first interim
+    success = {"darom-gru": same, "darom-gru-nosc": [40.0, 42, 38, 41, 39], **{a: low for a in claims.ABLATIONS},
+               **{f"{a}-sc": [60.0, 62, 58, 61, 59] for a in claims.ABLATIONS}}
+    v = claims.check_claim(4, _scores(n=5, success=success))
+    assert v.verdict == REPRODUCED and v.interim == "1 of 2 (n = 5)", v
+    # the *-sc rows absent: pending, and the settle command trains them (the ablation_sc table)
+    scores = _scores(n=5, success=success)
+    v = claims.check_claim(4, scores[~scores["method"].str.endswith("-sc")])
+    assert v.verdict == PENDING_FIRST and "rows missing: Delayed State Only + SC" in v.test
+    assert "--tables ablation_sc" in v.settle
+
+
+def test_claim_5_is_paired_and_independent_of_claim_1s_bar():
+    # seeds differ a lot (40..80 %), each profile within 1 point of its own seed's uniform score: paired,
+    # the differences decide at n = 5 although uniform is far below claim 1's 95 % bar
+    uniform = np.array([40.0, 80.0, 55.0, 70.0, 62.0])
+    v = claims.check_claim(5, _scores(n=5, success={"darom-gru": uniform},
+                                      profile_success={p: uniform + 1.0 for p in claims.PROFILES}))
+    assert v.verdict == REPRODUCED and "paired differences" in v.test, v
+    assert "bimodal − uniform 1.0" in v.numbers
+    # one profile loses 20 points on every seed: not reproduced
+    worse = {p: uniform + 1.0 for p in claims.PROFILES} | {"bursty": uniform - 20.0}
+    v = claims.check_claim(5, _scores(n=5, success={"darom-gru": uniform}, profile_success=worse))
+    assert v.verdict == NOT_REPRODUCED
+
+
+def test_claim_1_2_and_3_decide_both_ways():
+    high = [99.0, 100.0, 98.5, 99.5, 100.0]
+    assert claims.check_claim(1, _scores(success={"darom-gru": high},
+                                         collision_rate={"darom-gru": [0.0]})).verdict == REPRODUCED
+    assert claims.check_claim(1, _scores(success={"darom-gru": [60.0, 62, 58, 61, 59]})).verdict == NOT_REPRODUCED
+    others = {m: [20.0, 22, 18, 21, 19] for m in ("no-encoder", "drl-ormoc", "darom-mlp", "darom-transformer")}
+    assert claims.check_claim(2, _scores(success={"darom-gru": high, **others})).verdict == REPRODUCED
+    assert claims.check_claim(2, _scores(success={"darom-gru": [20.0, 22, 18, 21, 19],
+                                                  "no-encoder": high})).verdict == NOT_REPRODUCED
+    v = claims.check_claim(3, _scores(collision_rate={"darom-gru": [0.0], "darom-gru-nosc": [60.0, 65, 55, 70, 62]},
+                                      avg_velocity={"darom-gru": [29.0, 29.1, 28.9, 29.0, 29.2],
+                                                    "darom-gru-nosc": [12.0, 14, 10, 13, 11]}))
+    assert v.verdict == REPRODUCED and "V(DAROM-GRU) > V(DAROM-GRU w/o SC) − 1" in v.test
+
+
+def test_override_share_is_a_claim_and_a_number():
+    v = claims.check_claim(6, _scores(override_share={"darom-gru": [7.0, 6, 8, 7, 6.5]}))
+    assert v.verdict == REPRODUCED and "O(DAROM-GRU) 6.9" in v.numbers  # 30 % for the others
+    assert "SC overrides (% of steps): " in claims.check_claim(2, _scores()).numbers
+
+
+def test_re_runs_of_one_model_decide_nothing():
+    v = claims.check_claim(1, _scores(success={"darom-gru": [100.0]}, protocol="re-runs of one model"))
+    assert v.verdict == PENDING_FIRST and "not independent training seeds" in v.test
+
+
+def test_unknown_claim_names_the_allowed_ones():
+    with pytest.raises(ValueError, match="allowed: 1, 2, 3, 4, 5, 6"):
+        claims.claim_specs(7)
+
+
+def test_write_claims_reads_run_scores_and_writes_the_table(tmp_path):
+    _scores(n=3).to_csv(tmp_path / "run_scores_main.csv", index=False)
     verdicts = claims.write_claims(tmp_path)
-    assert [v.claim for v in verdicts] == [1, 2, 3, 4, 5]
-    assert verdicts[0].verdict == REPRODUCED
-    assert verdicts[3].verdict == INCONCLUSIVE and "table_ablation.csv" in verdicts[3].test
+    assert [v.claim for v in verdicts] == [1, 2, 3, 4, 5, 6]
     md = (tmp_path / "table_claims.md").read_text()
-    assert "| 1 " in md and "reproduced" in md and "independent training seeds" in md
-    assert pd.read_csv(tmp_path / "table_claims.csv")["verdict"].tolist()[0] == REPRODUCED
-
-
-def test_an_inconclusive_verdict_names_the_run_that_settles_it():
-    overlap = claims.claim_1(_main(**{"darom-gru": {**_row("darom-gru", s=95.0, s_ci=3.0), "preset": "laptop"}}))
-    assert overlap.verdict == INCONCLUSIVE
-    assert "6 training seeds instead of 3" in overlap.settle and "--seeds 0 1 2 3 4 5" in overlap.settle
-    assert "--preset laptop --tables main --methods darom-gru" in overlap.settle
-    reruns = claims.claim_3(_main(**{m: _row(m, n=1, protocol="re-runs of one model")
-                                     for m in ("darom-gru", "darom-gru-nosc")}))
-    assert reruns.verdict == INCONCLUSIVE and "independent training seeds" in reruns.settle
-    assert "--methods darom-gru,darom-gru-nosc" in reruns.settle and "--seeds" not in reruns.settle
-    missing = claims.claim_4(None)
-    assert "--tables ablation --methods darom-gru,delayed-only,delayed-delay,delayed-actions,linear-predictor" \
-        in missing.settle
-    decided = claims.claim_1(_main(**{"darom-gru": _row("darom-gru", s=99.8, s_ci=0.2)}))
-    assert decided.verdict == REPRODUCED and decided.settle == ""
-    assert "To settle" in claims.claims_markdown([overlap, decided])
+    assert md.count(PENDING_FIRST) == 6 and "| N " in md and "| Interim " in md
+    back = pd.read_csv(tmp_path / "table_claims.csv")
+    assert list(back.columns) == claims.COLUMNS and set(back["n"]) == {3}

@@ -78,15 +78,15 @@ def test_main_results_cover_every_method_and_difficulty(executed):
 
 
 def test_claims_verdicts_are_printed_and_written(executed):
-    from darom.results.claims import INCONCLUSIVE, NOT_REPRODUCED, REPRODUCED
+    from darom.results.claims import PENDING_FIRST
 
     verdicts = {**_numbers(executed, "03_main_results")["claims"], **_numbers(executed, "04_ablations")["claims"]}
     last = _numbers(executed, "05_delay_profiles")["claims"]
-    assert set(last) == {"1", "2", "3", "4", "5"} and set(last.values()) <= {REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE}
-    assert all(last[k] == INCONCLUSIVE for k in last)  # smoke: one training seed, so no verdict either way
+    assert set(last) == {"1", "2", "3", "4", "5", "6"}
+    assert all(last[k] == PENDING_FIRST for k in last)  # smoke: one training seed, below the first interim
     assert verdicts["2"] == last["2"]
     md = (executed["figures"] / "table_claims.md").read_text()
-    assert md.count("| inconclusive ") == 5 and "precondition failed" in md
+    assert md.count(PENDING_FIRST) == 6 and "preregistration" in md
     nb = (executed["executed"] / "03_main_results.ipynb").read_text()
     assert "DAROM-GRU merges in nearly every episode" in nb and "table_probability_of_improvement" in nb
     scores = pd.read_csv(executed["figures"] / "run_scores_main.csv")

@@ -52,9 +52,9 @@ def test_a_changed_table_changes_the_readme_and_only_between_markers(copy):
     before = (copy / "README.md").read_text()
     assert _update(copy) is True
     after = (copy / "README.md").read_text()
-    assert "42.12 ±" in after and "42.12 ±" not in before  # the Hard rows of the README
+    assert "42.12 [" in after and "42.12 [" not in before  # the Hard rows of the README
     results = (copy / "docs" / "results.md").read_text()
-    assert "42.12 ±" in results and "| main | DAROM-GRU, Hard | 42.1 / 99.8 |" in results  # and the full tables
+    assert "42.12 [" in results and "| main | DAROM-GRU, Hard | 42.1 / 99.8 |" in results  # and the full tables
     gap = after.split("<!-- paper-gap:start -->")[1].split("<!-- paper-gap:end -->")[0]
     assert ". SAC steps per agent: Easy " in gap and "the paper's 7M)" in gap  # a sentence, names kept
     outside = lambda t: t.split("<!-- results:start -->")[0] + t.split("<!-- paper-gap:end -->")[1]  # noqa: E731

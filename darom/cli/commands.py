@@ -100,7 +100,7 @@ def report(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def claims(args: argparse.Namespace) -> dict[str, Any]:
-    """``claims``: the five claims' verdicts from the tables (:func:`darom.results.claims.write_claims`)."""
+    """``claims``: the claims' verdicts from the per-seed scores (:func:`darom.results.claims.write_claims`)."""
     from darom.results.claims import write_claims
 
     if not Path(args.figures).is_dir():

@@ -170,7 +170,8 @@ COMMANDS = {
     "evaluate": ("evaluate a method with the paper's protocol", _evaluate, commands.evaluate),
     "report": ("regenerate the README's and docs/ pages' generated blocks from the committed tables", _report,
                commands.report),
-    "claims": ("check the paper's five claims from the tables; writes table_claims.md",
+    "claims": ("decide the paper's five claims (and one beyond it) by the pre-registered sequential test; "
+               "writes table_claims.md",
                lambda s: (s.add_argument("--figures", default="figures", help="folder of the tables"),
                           _json(s, "the verdicts")),
                commands.claims),

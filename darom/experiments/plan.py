@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
-TABLES = {"main": "main", "ablation": "ablation", "profiles": "delay_profiles", "delay_profiles": "delay_profiles"}
+TABLES = {"main": "main", "ablation": "ablation", "ablation_sc": "ablation_sc", "profiles": "delay_profiles",
+          "delay_profiles": "delay_profiles"}  # ablation_sc: the ablations with the safety controller (claim 4)
 
 
 @dataclass
@@ -58,7 +59,8 @@ def parse_tables(tables: str | Sequence[str]) -> list[str]:
     names = [t.strip() for t in (tables.split(",") if isinstance(tables, str) else tables) if t.strip()]
     bad = [t for t in names if t not in TABLES]
     if bad or not names:
-        raise ValueError(f"unknown table {', '.join(bad) or repr(tables)}; allowed: main, ablation, profiles")
+        raise ValueError(f"unknown table {', '.join(bad) or repr(tables)}; allowed: main, ablation, ablation_sc, "
+                         "profiles")
     return list(dict.fromkeys(TABLES[t] for t in names))
 
 

@@ -1,55 +1,28 @@
-"""The paper's five claims on Hard, checked from the tables: ``python -m darom claims``.
+"""The paper's five claims on Hard, and one beyond it, decided by a pre-registered group-sequential test:
+``python -m darom claims``.
 
-Each claim gets one verdict, ``reproduced``, ``not reproduced`` or
-``inconclusive``, with the numbers and the test that decided it. Inputs are the
-CSV tables in a figures folder (``table_main_results.csv``,
-``table_ablation.csv``, ``table_delay_profiles.csv``, and for claim 2 the rliable
-tables ``table_iqm_hard.csv`` and ``table_probability_of_improvement.csv`` of
-:mod:`darom.results.stats`). The output is ``table_claims.md`` (and ``.csv``).
+The design is ``docs/preregistration.md`` (its constants are :data:`DESIGN`, cross-checked by a test);
+the procedure is :func:`darom.results.sequential.decide`. Inputs: the per-training-seed scores
+``run_scores_*.csv`` of a figures folder (:func:`darom.results.stats.run_scores`), Hard rows, seeds
+in order. Output: ``table_claims.md`` / ``.csv`` with, per claim, the verdict, n, the interim, the
+test and its p-values, the numbers (mean and percentile-bootstrap interval over seeds, which stays in
+[0, 100] for a rate; the safety controller's override share) and the run that would settle it.
 
-Intervals. A row's interval is ``[mean - ci95, mean + ci95]`` as its table
-prints it: under the ``training_seeds`` protocol (the only one that can decide a
-claim, below) Student-t, t_{0.975, n-1}·sd/√n over its n training seeds
-(:func:`darom.experiments.metrics.half_width`); claim 2 (b) uses rliable's stratified
-bootstrap. "A above B" means A's lower end exceeds B's upper end; "A below B"
-the reverse; anything else is an overlap.
+Verdicts: ``reproduced``, ``not reproduced`` (the opposite shown, or the difference shown inside the
+equivalence margin), ``pending (first interim at n = 5)`` (fewer seeds, or rows missing),
+``open (next interim at n = 10)``, ``inconclusive`` (only at the last interim, with the seeds per row a
+decision would need at the observed effect, power 0.8). Only rows of independent training seeds count.
 
-Precondition (every claim). Every row a claim reads must come from independent
-training seeds (``protocol == "independent training seeds"``) with at least
-:data:`MIN_SEEDS` of them. Otherwise the claim is ``inconclusive``: intervals
-over evaluation re-runs of one model (the paper's protocol) say nothing about
-training variance, which is what decides whether a method works or beats
-another. A missing table also makes its claims ``inconclusive``.
+The comparisons (x claimed above y), with S success, C collision, V speed, O override share:
 
-The tests, with S = success rate (%), C = collision rate (%), V = ego speed (m/s):
-
-1. *DAROM-GRU merges in nearly every episode without collisions (paper 99.8 / 0.0).*
-   reproduced: low(S) >= :data:`NEARLY_ALL` and high(C) <= :data:`NEARLY_NONE`;
-   not reproduced: high(S) < NEARLY_ALL or low(C) > NEARLY_NONE.
-2. *The Delay-Aware Encoders beat No Encoder and DRL-ORMOC; the GRU is the best encoder.*
-   (a) S(DAROM-GRU) above S(No Encoder) and above S(DRL-ORMOC); (b) for E in
-   DAROM-MLP, DAROM-Transformer: IQM(GRU) >= IQM(E) and the 95 % interval of
-   P(GRU > E) lies above 0.5. reproduced: (a) and (b); not reproduced: S(GRU)
-   below either baseline's, or P(GRU > E) interval below 0.5 for some E.
-3. *The safety controller removes the remaining collisions without costing speed.*
-   DAROM-GRU against DAROM-GRU w/o SC. Removes: high(C_GRU) <= NEARLY_NONE and
-   C_GRU below C_noSC. No speed cost: low(V_GRU) >= mean(V_noSC) -
-   :data:`SPEED_MARGIN`. reproduced: both; not reproduced: low(C_GRU) > NEARLY_NONE,
-   or C_GRU above C_noSC, or V_GRU below V_noSC.
-4. *Only the full augmented state (o_t, u_t, ω_t) works: each ablation and the linear
-   predictor do worse.* reproduced: S(full) above S(A) for each of the four
-   variants of the ablation table; not reproduced: S(full) below S(A) for some A.
-5. *DAROM-GRU trained on uniform delays holds up under the four other profiles.*
-   reproduced: low(S_uniform) >= NEARLY_ALL and low(S_P) >= mean(S_uniform) -
-   :data:`HOLD_MARGIN` for every other profile P; not reproduced: high(S_P) <
-   mean(S_uniform) - HOLD_MARGIN for some P. (An agent that fails on uniform too
-   has nothing to hold up: inconclusive.)
-
-Everything else is ``inconclusive``, and an inconclusive verdict names the run that would settle it
-(``settle``): the grid that trains the missing rows, the laptop preset's independent seeds where the
-rows are re-runs of one model, or twice the training seeds where the intervals overlap (n = 6 instead
-of 3 narrows a Student-t interval about 2.4-fold: t 2.57 vs 4.30, and √2). The thresholds are ours (the paper states
-the claims in words) and were fixed before any run was checked.
+1. DAROM-GRU merges in nearly every episode without collisions: S > 95 and C < 1 (one sample, t).
+2. S(DAROM-GRU) > S of No Encoder, DRL-ORMOC, DAROM-MLP, DAROM-Transformer (permutation; ±5 equivalence).
+3. C(DAROM-GRU) < C(w/o SC) (±5 equivalence) and V(DAROM-GRU) > V(w/o SC) − 1 m/s (non-inferiority).
+4. With the controller held fixed: S(DAROM-GRU) > S(each ``*-sc`` ablation), and S(DAROM-GRU w/o SC) >
+   S(each ablation without SC) (±5 equivalence). The paper's comparison (DAROM-GRU with SC against the
+   ablations without) is in the ablation table and decides nothing.
+5. Paired per seed: S(profile) − S(uniform) > −5 for each other profile (one sample of differences, t).
+6. (beyond the paper) with SC: O(DAROM-GRU) < O(No Encoder) and < O(each ``*-sc`` ablation) (±5).
 """
 from __future__ import annotations
 
@@ -61,9 +34,9 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
+from darom.results.sequential import Comparison, Decision, decide
 from darom.utils import atomic_write, atomic_write_text
 
-MIN_SEEDS = 3  # independent training seeds a row needs
 # The pre-registered design (docs/preregistration.md; tests/test_preregistration.py cross-checks the two)
 ALPHA = 0.05  # family-wise error per claim
 INTERIMS = (5, 10)  # training seeds per row at each look
@@ -80,238 +53,269 @@ DESIGN = {"ALPHA": ALPHA, "INTERIMS": INTERIMS, "FIRST_GROUP": FIRST_GROUP, "POW
           "EXACT_LIMIT": EXACT_LIMIT, "PERMUTATIONS": PERMUTATIONS, "NEARLY_ALL": NEARLY_ALL,
           "NEARLY_NONE": NEARLY_NONE, "SPEED_MARGIN": SPEED_MARGIN, "HOLD_MARGIN": HOLD_MARGIN,
           **{f'EQUIVALENCE["{k}"]': v for k, v in EQUIVALENCE.items()}}
+
 INDEPENDENT = "independent training seeds"
 REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE = "reproduced", "not reproduced", "inconclusive"
+PENDING, OPEN_ = "pending", "open"
+PENDING_FIRST = f"pending (first interim at n = {INTERIMS[0]})"
 STATEMENTS = {
     1: "DAROM-GRU merges in nearly every episode without collisions",
     2: "the Delay-Aware Encoders beat No Encoder and DRL-ORMOC; the GRU is the best encoder",
     3: "the safety controller removes the remaining collisions without costing speed",
-    4: "only the full augmented state (o_t, u_t, ω_t) works: each ablation does worse",
+    4: "only the full augmented state (o_t, u_t, ω_t) works: each ablation does worse (controller held fixed)",
     5: "DAROM-GRU trained on uniform delays holds up under the four other profiles",
+    6: "(beyond the paper) with the safety controller, the full augmented state drives by itself: "
+       "DAROM-GRU's override share is below No Encoder's and each ablation's",
 }
-# the grid table and the methods each claim reads (for the run that would settle it)
-CLAIM_ROWS = {1: ("main", ("darom-gru",)),
-              2: ("main", ("darom-gru", "no-encoder", "drl-ormoc", "darom-mlp", "darom-transformer")),
-              3: ("main", ("darom-gru", "darom-gru-nosc")),
-              4: ("ablation", ("darom-gru", "delayed-only", "delayed-delay", "delayed-actions", "linear-predictor")),
-              5: ("profiles", ("darom-gru",))}
-SOURCES = {1: "table_main_results", 2: "table_main_results, table_iqm_hard, table_probability_of_improvement",
-           3: "table_main_results", 4: "table_ablation", 5: "table_delay_profiles"}
+ABLATIONS = ("delayed-only", "delayed-delay", "delayed-actions", "linear-predictor")
+PROFILES = ("bimodal", "bursty", "triangular", "exponential")
+SHORT = {"success_rate": "S", "collision_rate": "C", "avg_velocity": "V", "override_share": "O"}
+SCORE_FILES = ("run_scores_main.csv", "run_scores_ablation.csv", "run_scores_ablation_sc.csv",
+               "run_scores_delay_profiles.csv")
+TEST_NAMES = {"pairwise": "two-sample permutation test of the difference of per-seed means",
+              "one": "one-sided one-sample Student-t on per-seed values",
+              "paired": "one-sided Student-t on per-seed paired differences from uniform"}
+
+
+@dataclass(frozen=True)
+class Spec:
+    """One comparison of a claim, by rows: ``x`` (method, profile) claimed above ``y`` on ``metric``.
+
+    :param higher: whether higher is better on ``metric`` (else both sides are negated)
+    :param shift: the bound of x − y (−margin: non-inferiority); for one sample the threshold, as measured
+    :param paired: x − y per seed as one sample (claim 5)
+    """
+
+    metric: str
+    x: tuple[str, str]
+    y: tuple[str, str] | None = None
+    higher: bool = True
+    shift: float = 0.0
+    equivalence: float = 0.0
+    paired: bool = False
+
+
+def claim_specs(claim: int) -> list[Spec]:
+    """The pre-registered comparisons of ``claim`` (module docstring)."""
+    u = "uniform"
+    if claim == 1:
+        return [Spec("success_rate", ("darom-gru", u), shift=NEARLY_ALL),
+                Spec("collision_rate", ("darom-gru", u), higher=False, shift=NEARLY_NONE)]
+    if claim == 2:
+        return [Spec("success_rate", ("darom-gru", u), (m, u), equivalence=EQUIVALENCE["success_rate"])
+                for m in ("no-encoder", "drl-ormoc", "darom-mlp", "darom-transformer")]
+    if claim == 3:
+        return [Spec("collision_rate", ("darom-gru", u), ("darom-gru-nosc", u), higher=False,
+                     equivalence=EQUIVALENCE["collision_rate"]),
+                Spec("avg_velocity", ("darom-gru", u), ("darom-gru-nosc", u), shift=-SPEED_MARGIN)]
+    if claim == 4:
+        e = EQUIVALENCE["success_rate"]
+        return [Spec("success_rate", ("darom-gru", u), (f"{a}-sc", u), equivalence=e) for a in ABLATIONS] + \
+            [Spec("success_rate", ("darom-gru-nosc", u), (a, u), equivalence=e) for a in ABLATIONS]
+    if claim == 5:
+        return [Spec("success_rate", ("darom-gru", p), ("darom-gru", u), shift=-HOLD_MARGIN, paired=True)
+                for p in PROFILES]
+    if claim == 6:
+        return [Spec("override_share", ("darom-gru", u), (m, u), higher=False,
+                     equivalence=EQUIVALENCE["override_share"]) for m in ("no-encoder", *(f"{a}-sc" for a in ABLATIONS))]
+    raise ValueError(f"unknown claim {claim!r}; allowed: {', '.join(map(str, STATEMENTS))}")
 
 
 @dataclass(frozen=True)
 class Verdict:
-    """One claim's verdict with its numbers and the test that decided it."""
+    """One claim's verdict with n, the interim, the test and the numbers behind it."""
 
     claim: int
     statement: str
     verdict: str
+    n: int
+    interim: str
     numbers: str
     test: str
     source: str
-    settle: str = ""  # an inconclusive verdict: the run that would settle it
+    settle: str = ""  # an undecided verdict: the run that would settle it
 
 
-class _Row:
-    """A table row's mean and interval for the metrics the claims read."""
-
-    def __init__(self, row: pd.Series) -> None:
-        self.row, self.label = row, str(row["label"])
-
-    def mean(self, metric: str) -> float:
-        return float(self.row[f"{metric}_mean"])
-
-    def low(self, metric: str) -> float:
-        return self.mean(metric) - self._ci(metric)
-
-    def high(self, metric: str) -> float:
-        return self.mean(metric) + self._ci(metric)
-
-    def _ci(self, metric: str) -> float:
-        ci = float(self.row[f"{metric}_ci95"])
-        return 0.0 if np.isnan(ci) else ci
-
-    def text(self, metric: str, unit: str = "%") -> str:
-        ci = float(self.row[f"{metric}_ci95"])
-        interval = f" ± {ci:.1f}" if not np.isnan(ci) else ""
-        return f"{self.label} {self.mean(metric):.1f}{interval} {unit}"
-
-    def independent(self) -> bool:
-        return self.row.get("protocol") == INDEPENDENT and int(self.row.get("n_seeds", 0)) >= MIN_SEEDS
+def read_scores(folder: str | os.PathLike) -> pd.DataFrame:
+    """Every per-seed score of ``folder``'s ``run_scores_*.csv`` (one row per method, difficulty, profile, run)."""
+    frames = [pd.read_csv(Path(folder) / f) for f in SCORE_FILES if (Path(folder) / f).is_file()]
+    if not frames:
+        return pd.DataFrame(columns=["method", "difficulty", "delay_profile", "protocol", "run"])
+    df = pd.concat(frames, ignore_index=True)
+    return df.drop_duplicates(["method", "difficulty", "delay_profile", "run"]).reset_index(drop=True)
 
 
-def above(a: _Row, b: _Row, metric: str) -> bool:
-    """A's interval lies entirely above B's."""
-    return a.low(metric) > b.high(metric)
+def _label(method: str) -> str:
+    from darom.agents.methods import get_method
+
+    return get_method(method).label
 
 
-def below(a: _Row, b: _Row, metric: str) -> bool:
-    """A's interval lies entirely below B's."""
-    return a.high(metric) < b.low(metric)
-
-
-def _read(folder: Path, name: str) -> pd.DataFrame | None:
-    path = folder / f"{name}.csv"
-    return pd.read_csv(path) if path.exists() else None
-
-
-def _rows(df: pd.DataFrame | None, methods: Sequence[str], difficulty: str = "hard",
-          profile: str = "uniform") -> dict[str, _Row] | None:
-    if df is None:
+def _values(scores: pd.DataFrame, row: tuple[str, str], metric: str) -> pd.Series | None:
+    """A Hard row's per-seed values in seed order (``None`` if the row or the metric is absent)."""
+    sel = scores[(scores["method"] == row[0]) & (scores["difficulty"] == "hard")
+                 & (scores["delay_profile"] == row[1])]
+    if sel.empty or metric not in sel or sel[metric].isna().all():
         return None
-    sel = df[(df["difficulty"] == difficulty) & (df["delay_profile"] == profile)].set_index("method")
-    if any(m not in sel.index for m in methods):
-        return None
-    return {m: _Row(sel.loc[m]) for m in methods}
+    return sel.sort_values("run").set_index("run")[metric].astype(float)
 
 
-def _decide(reproduced: bool, refuted: bool, rows: Sequence[_Row]) -> tuple[str, str]:
-    """The verdict, and the precondition's note when it fails."""
-    if not all(r.independent() for r in rows):
-        seeds = sorted({int(r.row.get("n_seeds", 0)) for r in rows})
-        protocols = sorted({str(r.row.get("protocol")) for r in rows})
-        return INCONCLUSIVE, (f"precondition failed: rows are {'; '.join(protocols)} (n = {'/'.join(map(str, seeds))})"
-                              f", need {INDEPENDENT}, n >= {MIN_SEEDS}. ")
-    if refuted:
-        return NOT_REPRODUCED, ""
-    return (REPRODUCED if reproduced else INCONCLUSIVE), ""
+def _name(spec: Spec, side: tuple[str, str]) -> str:
+    profile = f", {side[1]}" if spec.paired or side[1] != "uniform" else ""
+    return f"{SHORT.get(spec.metric, spec.metric)}({_label(side[0])}{profile})"
 
 
-def settle_run(claim: int, why: str, rows: Sequence[_Row] = ()) -> str:
-    """The command that would settle an inconclusive ``claim``: ``why`` is "missing" (rows or tables
-    absent), "seeds" (rows not from independent training seeds) or "overlap" (intervals too wide)."""
-    table, methods = CLAIM_ROWS[claim]
-    preset = next((str(r.row["preset"]) for r in rows if isinstance(r.row.get("preset"), str)), "laptop")
-    grid = f"python -m darom grid --preset {{}} --tables {table} --methods {','.join(methods)}"
-    if why == "overlap":
-        n = max(int(r.row.get("n_seeds", MIN_SEEDS)) for r in rows) if rows else MIN_SEEDS
-        seeds = " ".join(str(s) for s in range(2 * n))
-        return (f"{2 * n} training seeds instead of {n}: `{grid.format(preset)} --seeds {seeds}`, then "
-                f"`python -m darom claims`")
-    if why == "seeds":
-        return (f"independent training seeds (>= {MIN_SEEDS}): `{grid.format('laptop')}`, then `python -m darom "
-                f"claims` (or `./run_all.sh --preset laptop`)")
-    return f"`{grid.format(preset)}`, then `python -m darom claims`"
+def spec_label(spec: Spec) -> str:
+    """How the claims table writes a comparison, e.g. ``S(DAROM-GRU) > S(No Encoder) ± 5``."""
+    op = ">" if spec.higher else "<"
+    if spec.paired:
+        return f"{_name(spec, spec.x)} − {_name(spec, spec.y)} > {spec.shift:g}"
+    if spec.y is None:
+        return f"{_name(spec, spec.x)} {op} {abs(spec.shift):g}"
+    margin = f" {'−' if spec.higher else '+'} {abs(spec.shift):g}" if spec.shift else ""
+    eq = f" (equivalence ±{spec.equivalence:g})" if spec.equivalence else ""
+    return f"{_name(spec, spec.x)} {op} {_name(spec, spec.y)}{margin}{eq}"
 
 
-def _verdict(claim: int, outcome: tuple[str, str], numbers: str, test: str, rows: Sequence[_Row] = ()) -> Verdict:
-    settle = "" if outcome[0] != INCONCLUSIVE else settle_run(claim, "seeds" if outcome[1] else "overlap", rows)
-    return Verdict(claim, STATEMENTS[claim], outcome[0], numbers, outcome[1] + test, SOURCES[claim], settle)
+def comparison(spec: Spec, scores: pd.DataFrame) -> Comparison | str:
+    """The oriented :class:`~darom.results.sequential.Comparison` of ``spec``, or why it cannot be made
+    (a missing row, or rows not of independent training seeds)."""
+    rows = [spec.x] + ([spec.y] if spec.y is not None else [])
+    series = [_values(scores, r, spec.metric) for r in rows]
+    missing = [f"{_label(r[0])} ({r[1]})" for r, v in zip(rows, series) if v is None]
+    if missing:
+        return "rows missing: " + ", ".join(missing)
+    for r in rows:
+        protocols = set(scores.loc[(scores["method"] == r[0]) & (scores["delay_profile"] == r[1])
+                                   & (scores["difficulty"] == "hard"), "protocol"].astype(str))
+        if protocols != {INDEPENDENT}:
+            return f"{_label(r[0])}: rows are {'; '.join(sorted(protocols))}, not {INDEPENDENT}"
+    sign = 1.0 if spec.higher else -1.0
+    x = series[0]
+    if spec.paired:
+        y = series[1]
+        common = x.index.intersection(y.index)
+        return Comparison(spec_label(spec), tuple(x[common] - y[common]), None, spec.shift)
+    if spec.y is None:
+        return Comparison(spec_label(spec), tuple(sign * x), None, sign * spec.shift)
+    return Comparison(spec_label(spec), tuple(sign * x), tuple(sign * series[1]), spec.shift, spec.equivalence)
 
 
-def _missing(claim: int, what: str, numbers: str = "–") -> Verdict:
-    return Verdict(claim, STATEMENTS[claim], INCONCLUSIVE, numbers, f"{what} missing: nothing to test",
-                   SOURCES[claim], settle_run(claim, "missing"))
+def _interval(values: pd.Series | None, unit: str) -> str:
+    from darom.experiments.metrics import seed_interval
+
+    if values is None:
+        return "–"
+    low, high = seed_interval(values)
+    band = f" [{low:.1f}, {high:.1f}]" if not np.isnan(low) else ""
+    return f"{values.mean():.1f}{band} {unit} (n = {len(values)})"
 
 
-def _absent(df: pd.DataFrame | None, methods: Sequence[str]) -> tuple[str, list[_Row]]:
-    """Which Hard uniform rows of ``methods`` a table lacks (words), and the rows it has."""
-    if df is None:
-        return f"all {len(methods)} rows", []
-    sel = df[(df["difficulty"] == "hard") & (df["delay_profile"] == "uniform")].set_index("method")
-    lacking = [m for m in methods if m not in sel.index]
-    return ("row " if len(lacking) == 1 else "rows ") + ", ".join(lacking), \
-        [_Row(sel.loc[m]) for m in methods if m in sel.index]
+def numbers(claim: int, scores: pd.DataFrame) -> str:
+    """Each row's mean with its percentile-bootstrap interval over seeds, and the override share of the rows
+    with the controller (claim 5: the paired differences from uniform)."""
+    from darom.agents.methods import get_method
+
+    parts, seen = [], set()
+    for spec in claim_specs(claim):
+        unit = "m/s" if spec.metric == "avg_velocity" else "%"
+        if spec.paired:
+            x, y = _values(scores, spec.x, spec.metric), _values(scores, spec.y, spec.metric)
+            diff = None if x is None or y is None else (x - y).dropna()
+            parts.append(f"{spec.x[1]} − uniform {_interval(diff, 'points')}")
+            continue
+        for side in [spec.x] + ([spec.y] if spec.y is not None else []):
+            if (side, spec.metric) not in seen:
+                seen.add((side, spec.metric))
+                parts.append(f"{_name(spec, side)} {_interval(_values(scores, side, spec.metric), unit)}")
+    if claim in (1, 2, 3, 4, 5):
+        rows = sorted({s.x for s in claim_specs(claim)} | {s.y for s in claim_specs(claim) if s.y is not None})
+        share = [f"{_label(m)}{'' if p == 'uniform' else ', ' + p} "
+                 f"{_interval(_values(scores, (m, p), 'override_share'), '%')}"
+                 for m, p in rows if get_method(m).safety and _values(scores, (m, p), "override_share") is not None]
+        if share:
+            parts.append("SC overrides (% of steps): " + ", ".join(share))
+    return "; ".join(parts)
 
 
-def claim_1(main: pd.DataFrame | None) -> Verdict:
-    rows = _rows(main, ["darom-gru"])
-    if rows is None:
-        return _missing(1, "table_main_results.csv (Hard DAROM-GRU row)")
-    g = rows["darom-gru"]
-    ok = g.low("success_rate") >= NEARLY_ALL and g.high("collision_rate") <= NEARLY_NONE
-    bad = g.high("success_rate") < NEARLY_ALL or g.low("collision_rate") > NEARLY_NONE
-    return _verdict(1, _decide(ok, bad, [g]),
-                    f"success {g.text('success_rate')}, collision {g.text('collision_rate')}",
-                    f"low(S) >= {NEARLY_ALL:g} % and high(C) <= {NEARLY_NONE:g} %", [g])
+def _table(method: str, profile: str) -> str:
+    from darom.agents.methods import get_method
+
+    if profile != "uniform":
+        return "profiles"
+    return {"ablation": "ablation", "ablation-sc": "ablation_sc"}.get(get_method(method).group, "main")
 
 
-def claim_2(main: pd.DataFrame | None, iqm: pd.DataFrame | None, poi: pd.DataFrame | None) -> Verdict:
-    baselines, encoders = ["no-encoder", "drl-ormoc"], ["darom-mlp", "darom-transformer"]
-    rows = _rows(main, ["darom-gru", *baselines, *encoders])
-    if rows is None:
-        return _missing(2, "table_main_results.csv (Hard rows)")
-    if iqm is None or poi is None or not set(encoders) <= set(poi["method_y"]) \
-            or not {"darom-gru", *encoders} <= set(iqm["method"]):
-        return _missing(2, "table_iqm_hard.csv / table_probability_of_improvement.csv")
-    g = rows["darom-gru"]
-    q = iqm.set_index("method")["iqm"]
-    p = poi.set_index("method_y")
-    beats = all(above(g, rows[b], "success_rate") for b in baselines)
-    best = all(q["darom-gru"] >= q[e] and p.loc[e, "probability_low"] > 0.5 for e in encoders)
-    refuted = any(below(g, rows[b], "success_rate") for b in baselines) or \
-        any(p.loc[e, "probability_high"] < 0.5 for e in encoders)
-    numbers = "success " + ", ".join(rows[m].text("success_rate") for m in ["darom-gru", *baselines]) + "; " + \
-        "; ".join(f"IQM {rows[e].label} {q[e]:.1f} %, P(GRU > {rows[e].label}) {p.loc[e, 'probability']:.2f} "
-                  f"[{p.loc[e, 'probability_low']:.2f}, {p.loc[e, 'probability_high']:.2f}]" for e in encoders) + \
-        f"; IQM DAROM-GRU {q['darom-gru']:.1f} %"
-    used = [g, *(rows[m] for m in baselines + encoders)]
-    return _verdict(2, _decide(beats and best, refuted, used), numbers,
-                    "S(GRU) above S(No Encoder) and S(DRL-ORMOC); IQM(GRU) >= IQM(MLP), IQM(Transformer) and "
-                    "P(GRU > E) interval above 0.5 for both", used)
+def settle_run(claim: int, n: int, preset: str = "laptop") -> str:
+    """The grid call that brings every row of ``claim`` to ``n`` training seeds (seeds 0..n−1), then the claims.
+    (The ``*-sc`` rows are the ``ablation_sc`` table of :func:`darom.experiments.jobs.table_cells`.)"""
+    by_table: dict[str, list[str]] = {}
+    for spec in claim_specs(claim):
+        for side in [spec.x] + ([spec.y] if spec.y is not None else []):
+            methods = by_table.setdefault(_table(*side), [])
+            if side[0] not in methods:
+                methods.append(side[0])
+    seeds = " ".join(map(str, range(n)))
+    calls = [f"`python -m darom grid --preset {preset} --tables {t} --methods {','.join(m)} --seeds {seeds}`"
+             for t, m in by_table.items()]
+    return f"n = {n} training seeds per row: " + "; ".join(calls) + ", then `python -m darom claims`"
 
 
-def claim_3(main: pd.DataFrame | None) -> Verdict:
-    rows = _rows(main, ["darom-gru", "darom-gru-nosc"])
-    if rows is None:
-        return _missing(3, "table_main_results.csv (Hard DAROM-GRU and w/o SC rows)")
-    g, n = rows["darom-gru"], rows["darom-gru-nosc"]
-    removes = g.high("collision_rate") <= NEARLY_NONE and below(g, n, "collision_rate")
-    no_cost = g.low("avg_velocity") >= n.mean("avg_velocity") - SPEED_MARGIN
-    refuted = g.low("collision_rate") > NEARLY_NONE or above(g, n, "collision_rate") or below(g, n, "avg_velocity")
-    return _verdict(3, _decide(removes and no_cost, refuted, [g, n]),
-                    f"collision {g.text('collision_rate')} vs {n.text('collision_rate')}; speed "
-                    f"{g.text('avg_velocity', 'm/s')} vs {n.text('avg_velocity', 'm/s')}",
-                    f"high(C_GRU) <= {NEARLY_NONE:g} % and C_GRU below C_noSC; "
-                    f"low(V_GRU) >= mean(V_noSC) - {SPEED_MARGIN:g} m/s", [g, n])
+def _test_text(claim: int, decision: Decision | None, reason: str = "") -> str:
+    kind = "paired" if claim == 5 else "one" if claim == 1 else "pairwise"
+    head = (f"group-sequential, interims n = {'/'.join(map(str, INTERIMS))}, α = {ALPHA:g} per claim "
+            f"(α/{len(INTERIMS)} a look; against the claim α/({len(INTERIMS)}·m)); {TEST_NAMES[kind]}; "
+            f"reproduced if all of: " + "; ".join(spec_label(s) for s in claim_specs(claim)))
+    if reason:
+        return f"{head}. Not testable yet: {reason}"
+    if decision is None or decision.look is None:
+        return head
+    tested = [f"{o.label}: {o.decision}" + (f" at look {o.look}" if o.look else "")
+              + (f" (p = {o.p_claimed:.3g} / against {o.p_against:.3g})" if not np.isnan(o.p_claimed) else "")
+              + (f", needs n ≈ {o.seeds}" if o.seeds else "") for o in decision.outcomes]
+    return head + ". " + "; ".join(tested)
 
 
-def claim_4(ablation: pd.DataFrame | None) -> Verdict:
-    variants = ["delayed-only", "delayed-delay", "delayed-actions", "linear-predictor"]
-    rows = _rows(ablation, ["darom-gru", *variants])
-    if rows is None:  # say which rows are missing, and what the others show
-        lacking, have = _absent(ablation, ["darom-gru", *variants])
-        return _missing(4, f"table_ablation.csv ({lacking})",
-                        "success " + ", ".join(r.text("success_rate") for r in have) if have else "–")
-    full = rows["darom-gru"]
-    ok = all(above(full, rows[v], "success_rate") for v in variants)
-    bad = any(below(full, rows[v], "success_rate") for v in variants)
-    return _verdict(4, _decide(ok, bad, list(rows.values())),
-                    "success " + ", ".join(r.text("success_rate") for r in rows.values()),
-                    "S(full) above S(A) for each of the four variants", list(rows.values()))
+def check_claim(claim: int, scores: pd.DataFrame, preset: str = "laptop") -> Verdict:
+    """One claim's verdict from per-seed ``scores`` (:func:`read_scores`)."""
+    made = [comparison(s, scores) for s in claim_specs(claim)]
+    source = ", ".join(sorted({f"run_scores_{_table(*side).replace('profiles', 'delay_profiles')}" for s in
+                               claim_specs(claim) for side in [s.x] + ([s.y] if s.y is not None else [])}))
+    reasons = [m for m in made if isinstance(m, str)]
+    if reasons:
+        n = min([c.n for c in made if isinstance(c, Comparison)], default=0)
+        return Verdict(claim, STATEMENTS[claim], PENDING_FIRST, n, "–", numbers(claim, scores),
+                       _test_text(claim, None, "; ".join(dict.fromkeys(reasons))), source,
+                       settle_run(claim, INTERIMS[0], preset))
+    d = decide(made, INTERIMS, ALPHA, POWER, EXACT_LIMIT, PERMUTATIONS)
+    interim = "–" if d.look is None else f"{d.look} of {len(INTERIMS)} (n = {INTERIMS[d.look - 1]})"
+    settle = ""
+    if d.verdict.startswith(PENDING):
+        settle = settle_run(claim, INTERIMS[0], preset)
+    elif d.verdict.startswith(OPEN_):
+        settle = settle_run(claim, INTERIMS[d.look], preset)
+    elif d.verdict == INCONCLUSIVE:
+        settle = (f"a decision needs about n = {d.seeds} seeds per row at the observed effect (power {POWER:g}, "
+                  "normal approximation); beyond the pre-registered design" if d.seeds else
+                  "no bound in reach at the observed effect (no spread)")
+    return Verdict(claim, STATEMENTS[claim], d.verdict, d.n, interim, numbers(claim, scores),
+                   _test_text(claim, d), source, settle)
 
 
-def claim_5(profiles: pd.DataFrame | None) -> Verdict:
-    others = ["bimodal", "bursty", "triangular", "exponential"]
-    if profiles is None:
-        return _missing(5, "table_delay_profiles.csv")
-    by_profile = {p: _rows(profiles, ["darom-gru"], profile=p) for p in ["uniform", *others]}
-    if any(r is None for r in by_profile.values()):
-        return _missing(5, "table_delay_profiles.csv (all five profiles)")
-    rows = {p: r["darom-gru"] for p, r in by_profile.items()}
-    u = rows["uniform"]
-    floor = u.mean("success_rate") - HOLD_MARGIN
-    ok = u.low("success_rate") >= NEARLY_ALL and all(rows[p].low("success_rate") >= floor for p in others)
-    bad = any(rows[p].high("success_rate") < floor for p in others)
-    numbers = "success " + ", ".join(f"{p} {rows[p].text('success_rate').split(' ', 1)[1]}" for p in rows)
-    return _verdict(5, _decide(ok, bad, list(rows.values())), numbers,
-                    f"low(S_uniform) >= {NEARLY_ALL:g} % and low(S_P) >= mean(S_uniform) - {HOLD_MARGIN:g} "
-                    "for every other profile P", list(rows.values()))
+def check_claims(folder: str | os.PathLike = "figures", claims: Sequence[int] = tuple(STATEMENTS)) -> list[Verdict]:
+    """The verdicts from the per-seed scores in ``folder`` (see the module docstring)."""
+    scores = read_scores(folder)
+    presets = sorted(set(scores["preset"].dropna().astype(str))) if "preset" in scores else []
+    return [check_claim(c, scores, presets[0] if len(presets) == 1 else "laptop") for c in claims]
 
 
-def check_claims(folder: str | os.PathLike = "figures") -> list[Verdict]:
-    """The five verdicts from the tables in ``folder`` (see the module docstring)."""
-    folder = Path(folder)
-    main = _read(folder, "table_main_results")
-    return [claim_1(main), claim_2(main, _read(folder, "table_iqm_hard"),
-                                   _read(folder, "table_probability_of_improvement")),
-            claim_3(main), claim_4(_read(folder, "table_ablation")), claim_5(_read(folder, "table_delay_profiles"))]
+COLUMNS = ["claim", "statement", "verdict", "n", "interim", "numbers", "test", "source", "settle"]
 
 
 def claims_frame(verdicts: Sequence[Verdict], claims: Sequence[int] | None = None) -> pd.DataFrame:
     """The verdicts as a table (only ``claims`` when given)."""
     rows = [asdict(v) for v in verdicts if claims is None or v.claim in claims]
-    return pd.DataFrame(rows, columns=["claim", "statement", "verdict", "numbers", "test", "source", "settle"])
+    return pd.DataFrame(rows, columns=COLUMNS)
 
 
 def headed(frame: pd.DataFrame) -> pd.DataFrame:
@@ -320,17 +324,18 @@ def headed(frame: pd.DataFrame) -> pd.DataFrame:
 
 
 def claims_markdown(verdicts: Sequence[Verdict], claims: Sequence[int] | None = None) -> str:
-    """The verdict table in Markdown, with the rule that decided each verdict."""
+    """The verdict table in Markdown, with a note on the design."""
     df = headed(claims_frame(verdicts, claims))
-    note = (f"\nVerdicts by `darom.results.claims` (tests in its docstring). Intervals are the tables' 95 % intervals "
-            f"(Student-t over training seeds, t(0.975, n−1)·sd/√n); claim 2 (b) uses rliable's stratified "
-            f"bootstrap. A verdict needs rows from >= {MIN_SEEDS} independent training seeds, else it is "
-            f"inconclusive.\n")
+    note = (f"\nVerdicts by `darom.results.claims`, by the design pre-registered in docs/preregistration.md: "
+            f"interims at n = {' and '.join(map(str, INTERIMS))} training seeds per row (seeds 0–{INTERIMS[0] - 1} "
+            f"first), α = {ALPHA:g} family-wise per claim, split across looks. Intervals: 95 % percentile "
+            f"bootstrap over per-seed values (inside [0, 100] for a rate; descriptive: verdicts come from the "
+            f"tests). Only rows of {INDEPENDENT} count.\n")
     return df.to_markdown(index=False, disable_numparse=True) + "\n" + note
 
 
 def write_claims(folder: str | os.PathLike = "figures", out: str | os.PathLike | None = None) -> list[Verdict]:
-    """Check the claims from ``folder``'s tables and write ``table_claims.md`` and ``.csv``
+    """Check the claims from ``folder``'s per-seed scores and write ``table_claims.md`` and ``.csv``
     into ``out`` (default: ``folder``); returns the verdicts."""
     verdicts = check_claims(folder)
     out = Path(out) if out is not None else Path(folder)

@@ -33,6 +33,7 @@ from typing import Any, Sequence
 from darom.utils import atomic_write_json
 
 KINDS = {"main": ("table_main_results", "main"), "ablation": ("table_ablation", "ablation"),
+         "ablation_sc": ("table_ablation_sc", "ablation"),  # the ablations with the controller (claim 4)
          "delay_profiles": ("table_delay_profiles", "delay_profiles")}  # grid kind -> (table, table kind)
 
 
@@ -76,8 +77,8 @@ def read_carry(folder: str | os.PathLike, preset: str, overrides: dict[str, Any]
         raise ValueError(f"--carry {folder} holds preset {saved.get('preset')!r} with overrides "
                          f"{saved.get('overrides') or {}}, not preset {preset!r} with {overrides or {}}")
     out = {}
-    for name, table_kind in KINDS.values():
-        table, scores = Path(folder) / f"{name}.csv", Path(folder) / f"run_scores_{table_kind}.csv"
+    for kind, (name, _) in KINDS.items():
+        table, scores = Path(folder) / f"{name}.csv", Path(folder) / f"run_scores_{kind}.csv"
         if table.is_file():
             out[name] = (read_csv(table, fix=fix), read_csv(scores, fix=fix))
     return out
@@ -87,6 +88,18 @@ def _ids(df: Any) -> list[str]:
     from darom.experiments.plan import row_id
 
     return [row_id(*k) for k in zip(df["method"], df["difficulty"], df["delay_profile"])]
+
+
+def with_reference(ablation: Any, main: Any) -> Any:
+    """The ablation table with the main table's Hard DAROM-GRU w/o SC row appended (claim 4 compares the
+    variants without the controller against it), when the main table has it and the ablation one does not."""
+    import pandas as pd
+
+    if main is None or "darom-gru-nosc" in set(ablation["method"]):
+        return ablation
+    ref = main[(main["method"] == "darom-gru-nosc") & (main["difficulty"] == "hard")
+               & (main["delay_profile"] == "uniform")]
+    return pd.concat([ablation, ref], ignore_index=True) if not ref.empty else ablation
 
 
 def write_interim(preset: str, runs: str | os.PathLike = "runs", folder: str | os.PathLike | None = None,
@@ -120,6 +133,7 @@ def write_interim(preset: str, runs: str | os.PathLike = "runs", folder: str | o
     result: dict[str, Any] = {"preset": preset, "runs": str(Path(runs).absolute()), "overrides": overrides or {},
                               "carried_from": str(carry) if carry is not None else None, "tables": {}}
     rows = evaluated_rows(preset, runs, overrides, seeds)
+    written: dict[str, Any] = {}
     for kind, (name, table_kind) in KINDS.items():
         summaries, missing, ids = rows[kind]
         order = {rid: i for i, rid in enumerate(ids)}
@@ -144,8 +158,10 @@ def write_interim(preset: str, runs: str | os.PathLike = "runs", folder: str | o
             continue
         keys = _ids(df)
         df = df.iloc[sorted(range(len(df)), key=lambda i: order[keys[i]])].reset_index(drop=True)
-        if kind == "ablation":
+        if kind == "ablation":  # the without-SC reference of claim 4 beside the variants without SC
+            df = with_reference(df, written.get("main"))
             label_ablation(df)
+        written[kind] = df
         write_table(df, name, table_kind, folder, caption=f"{name} of preset {preset}, rows evaluated so far")
         if scores is None:
             continue

@@ -6,8 +6,8 @@ from the files they name, never typed by hand. In ``README.md``:
 
 - ``results``: the claims' verdicts (:mod:`darom.results.claims`), the Hard rows of the main
   table and one line on the preset, budget and seeds behind them;
-- ``paper-gap``: per table, in how many rows the paper's success rate lies inside our
-  interval and the largest gaps (``data/paper_results.csv``);
+- ``paper-gap``: per table, our success rate minus the paper's with its interval, the largest
+  gaps first (``data/paper_results.csv``; a misprinted paper row is left out);
 - ``tutorials``: links to the published executed notebooks (:mod:`darom.results.tutorials`).
 
 In the documentation pages of ``docs/`` (each updated only if the page exists, so a

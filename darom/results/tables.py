@@ -173,8 +173,10 @@ FULL_STATE_LABEL = "Full Augmented State"  # the ablation table's name of the fu
 
 
 def label_ablation(df: pd.DataFrame) -> pd.DataFrame:
-    """The ablation table's labels: the full DAROM-GRU row is the paper's "Full Augmented State" (in place)."""
+    """The ablation table's labels: the full DAROM-GRU row is the paper's "Full Augmented State", DAROM-GRU
+    w/o SC (claim 4's reference without the controller) "Full Augmented State w/o SC" (in place)."""
     df.loc[df["method"] == "darom-gru", "label"] = FULL_STATE_LABEL
+    df.loc[df["method"] == "darom-gru-nosc", "label"] = f"{FULL_STATE_LABEL} w/o SC"
     return df
 
 
