@@ -123,4 +123,4 @@ def test_cli_errors_are_one_line(copy, capsys):
     assert cli.main(["claims", "--figures", str(copy / "nope")]) == 2
     assert "error: figures folder" in capsys.readouterr().err
     assert cli.main(["claims", "--figures", str(copy / "figures"), "--json"]) == 0
-    assert '"claim 1": "inconclusive"' in capsys.readouterr().out
+    assert '"claim 1": "pending (first interim at n = 5)"' in capsys.readouterr().out  # n = 3 committed

@@ -218,7 +218,8 @@ def paper_gap_block(figures: Path, preset: str, rows: bool = False) -> str:
                      for m in ("success_rate", "collision_rate", "avg_return")]
             key = (r["label"], r["difficulty"], r["delay_profile"])
             gap = (f"{gaps.loc[key, 'gap']:+.1f} [{gaps.loc[key, 'gap_low']:+.1f}, {gaps.loc[key, 'gap_high']:+.1f}]"
-                   if key in gaps.index else "left out (the paper's row is a misprint)")
+                   if key in gaps.index else "–" if pd.isna(r["success_rate (paper)"])
+                   else "left out (the paper's row is a misprint)")
             cells.insert(1, gap)
             out.append(f"| {kind} | {row} | " + " | ".join(cells) + " |")
     return "\n".join(out)
