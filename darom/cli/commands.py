@@ -109,6 +109,22 @@ def claims(args: argparse.Namespace) -> dict[str, Any]:
     return {**{f"claim {v.claim}": v.verdict for v in verdicts}, "table": str(Path(args.figures) / "table_claims.md")}
 
 
+def settle(args: argparse.Namespace) -> dict[str, Any]:
+    """``settle --dry-run``: what the open claims need at their next interim (:func:`darom.results.settle.settle_plan`)."""
+    from darom.results.settle import settle_plan, settle_text
+
+    if not args.dry_run:
+        raise ValueError("settle runs only with --dry-run so far (it prints the runs the next interim needs); "
+                         "train them with the printed `python -m darom grid` calls")
+    if not Path(args.figures).is_dir():
+        raise FileNotFoundError(f"figures folder {args.figures} does not exist")
+    plan = settle_plan(args.figures, args.preset)
+    if not args.json:
+        print(settle_text(plan))
+    return {"training runs": len(plan["training"]), "evaluations": len(plan["evaluations"]),
+            "hours": plan["hours"], **{f"claim {k}": v["command"] for k, v in plan["claims"].items() if v["command"]}}
+
+
 def interim(args: argparse.Namespace) -> dict[str, Any]:
     """``interim``: the tables of a part-way grid (:func:`darom.results.interim.write_interim`)."""
     from darom.experiments.presets import parse_set

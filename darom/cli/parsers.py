@@ -154,6 +154,13 @@ def _simple(s: argparse.ArgumentParser, *args: tuple[str, str]) -> None:
     _json(s)
 
 
+def _settle(s: argparse.ArgumentParser) -> None:
+    s.add_argument("--preset", default="laptop", help=_PRESETS)
+    s.add_argument("--figures", default="figures", help="folder of the per-seed scores and compute tables")
+    s.add_argument("--dry-run", action="store_true", help="print what the next interim needs; train nothing")
+    _json(s, "the plan")
+
+
 # command -> (help, options, handler), in the order --help lists them
 COMMANDS = {
     "build-network": ("regenerate the on-ramp .net.xml from the plain XML with netconvert",
@@ -177,6 +184,8 @@ COMMANDS = {
                commands.claims),
     "interim": ("tables and claims of the rows of a part-way grid evaluated so far (after `grid --trained-only`)",
                 _interim, commands.interim),
+    "settle": ("the training seeds and evaluations the open claims need at their next interim (--dry-run)",
+               _settle, commands.settle),
     "publish-notebooks": ("copy executed notebooks, made small, to a tutorials folder",
                           lambda s: _simple(s, ("src", "folder of executed notebooks, e.g. outputs/quick"),
                                             ("dst", "where to publish them, e.g. docs/tutorials")),
