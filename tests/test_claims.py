@@ -103,7 +103,7 @@ def test_override_share_is_a_claim_and_a_number():
 
 def test_re_runs_of_one_model_decide_nothing():
     v = claims.check_claim(1, _scores(success={"darom-gru": [100.0]}, protocol="re-runs of one model"))
-    assert v.verdict == PENDING_FIRST and "not independent training seeds" in v.test
+    assert v.verdict == PENDING_FIRST and "not independent training seeds" in v.test and v.n == 5
 
 
 def test_unknown_claim_names_the_allowed_ones():

@@ -184,7 +184,7 @@ def test_trained_only_evaluates_the_finished_rows_and_interim_tables_show_them(l
     claims = pd.read_csv(folder / "table_claims.csv").set_index("claim")
     assert "missing" in claims.loc[2, "test"]  # No Encoder's row is not there
     assert "missing" not in claims.loc[1, "test"] and claims.loc[1, "verdict"] == "pending (first interim at n = 5)"
-    assert claims.loc[1, "n"] == 2  # 2 seeds, below the first interim
+    assert "not independent training seeds" in claims.loc[1, "test"]  # smoke: re-runs of one model
     assert (folder / "fig_reliable_hard.png").exists()  # DAROM-GRU against the MPC on Hard
     assert set(pd.read_csv(folder / "run_scores_main.csv")["method"]) == {"darom-gru", "mpc"}  # evaluated rows only
     assert json.loads((folder / "interim.json").read_text())["claims"]["1"] == claims.loc[1, "verdict"]

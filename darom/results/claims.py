@@ -283,7 +283,9 @@ def check_claim(claim: int, scores: pd.DataFrame, preset: str = "laptop") -> Ver
                                claim_specs(claim) for side in [s.x] + ([s.y] if s.y is not None else [])}))
     reasons = [m for m in made if isinstance(m, str)]
     if reasons:
-        n = min([c.n for c in made if isinstance(c, Comparison)], default=0)
+        present = [_values(scores, side, s.metric) for s in claim_specs(claim) for side in [s.x] + [s.y]
+                   if side is not None]
+        n = min([len(v) for v in present if v is not None], default=0)  # the seeds of the rows there are
         return Verdict(claim, STATEMENTS[claim], PENDING_FIRST, n, "–", numbers(claim, scores),
                        _test_text(claim, None, "; ".join(dict.fromkeys(reasons))), source,
                        settle_run(claim, INTERIMS[0], preset))
