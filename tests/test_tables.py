@@ -146,3 +146,22 @@ def test_the_same_figure_is_the_same_pdf_byte_for_byte(tmp_path):
         files += save_figure(fig, [tmp_path / name])
         time.sleep(1.1)  # a creation date in seconds would differ
     assert files[0].read_bytes() == files[1].read_bytes()
+
+
+def test_the_ablation_table_carries_the_without_sc_reference_and_says_who_has_the_controller(tmp_path):
+    main = summaries_frame([_summary("darom-gru-nosc", "DAROM-GRU w/o SC", "hard", 13.7),
+                            _summary("darom-gru", "DAROM-GRU", "hard", 90.2)], "laptop")
+    write_table(main, "table_main_results", "main", tmp_path)
+    ablation = summaries_frame([_summary("delayed-only", "Delayed State Only", "hard", 35.3),
+                                _summary("darom-gru", "DAROM-GRU", "hard", 90.2)], "laptop")
+    paths = write_table(ablation, "table_ablation", "ablation", tmp_path)
+    back = pd.read_csv(paths["csv"])
+    assert list(back["label"]) == ["Delayed State Only", "Full Augmented State", "Full Augmented State w/o SC"]
+    md = paths["md"].read_text()
+    rows = {line.split("|")[1].strip(): line.split("|")[2].strip() for line in md.splitlines()[2:] if "|" in line}
+    assert rows["Full Augmented State w/o SC"] == "without SC" and rows["Full Augmented State"] == "with SC"
+    assert rows["Delayed State Only"] == "without SC"
+    assert "decides nothing" in md
+    other = summaries_frame([_summary("delayed-only", "Delayed State Only", "hard", 35.3)], "quick")  # another preset
+    assert list(pd.read_csv(write_table(other, "table_ablation", "ablation", tmp_path)["csv"])["method"]) == \
+        ["delayed-only"]

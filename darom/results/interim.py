@@ -90,18 +90,6 @@ def _ids(df: Any) -> list[str]:
     return [row_id(*k) for k in zip(df["method"], df["difficulty"], df["delay_profile"])]
 
 
-def with_reference(ablation: Any, main: Any) -> Any:
-    """The ablation table with the main table's Hard DAROM-GRU w/o SC row appended (claim 4 compares the
-    variants without the controller against it), when the main table has it and the ablation one does not."""
-    import pandas as pd
-
-    if main is None or "darom-gru-nosc" in set(ablation["method"]):
-        return ablation
-    ref = main[(main["method"] == "darom-gru-nosc") & (main["difficulty"] == "hard")
-               & (main["delay_profile"] == "uniform")]
-    return pd.concat([ablation, ref], ignore_index=True) if not ref.empty else ablation
-
-
 def write_interim(preset: str, runs: str | os.PathLike = "runs", folder: str | os.PathLike | None = None,
                   overrides: dict[str, Any] | None = None, seeds: Sequence[int] | None = None,
                   carry: str | os.PathLike | None = None) -> dict[str, Any]:
@@ -133,7 +121,6 @@ def write_interim(preset: str, runs: str | os.PathLike = "runs", folder: str | o
     result: dict[str, Any] = {"preset": preset, "runs": str(Path(runs).absolute()), "overrides": overrides or {},
                               "carried_from": str(carry) if carry is not None else None, "tables": {}}
     rows = evaluated_rows(preset, runs, overrides, seeds)
-    written: dict[str, Any] = {}
     for kind, (name, table_kind) in KINDS.items():
         summaries, missing, ids = rows[kind]
         order = {rid: i for i, rid in enumerate(ids)}
@@ -158,10 +145,8 @@ def write_interim(preset: str, runs: str | os.PathLike = "runs", folder: str | o
             continue
         keys = _ids(df)
         df = df.iloc[sorted(range(len(df)), key=lambda i: order[keys[i]])].reset_index(drop=True)
-        if kind == "ablation":  # the without-SC reference of claim 4 beside the variants without SC
-            df = with_reference(df, written.get("main"))
+        if kind == "ablation":
             label_ablation(df)
-        written[kind] = df
         write_table(df, name, table_kind, folder, caption=f"{name} of preset {preset}, rows evaluated so far")
         if scores is None:
             continue

@@ -142,10 +142,31 @@ def protocol_note(df: pd.DataFrame) -> str:
             f"{'/'.join(map(str, episodes))} episodes each; seeds are: {protocols}. Road: {road_of(df)}.\n")
 
 
+def with_reference(ablation: pd.DataFrame, main: str | os.PathLike) -> pd.DataFrame:
+    """The ablation table with the Hard DAROM-GRU w/o SC row of the main table ``main`` (a CSV) appended: claim 4
+    compares the variants without the controller against it. Only a main table of the same preset and road
+    counts; an ablation table that has the row, or no such main table, is returned as it is."""
+    from darom.agents.methods import get_method
+
+    path = Path(main)
+    if "darom-gru-nosc" in set(ablation["method"]) or not path.is_file() \
+            or all(get_method(m).safety for m in ablation["method"]):  # the variants with SC: no such reference
+        return ablation
+    other = pd.read_csv(path)
+    ref = other[(other["method"] == "darom-gru-nosc") & (other["difficulty"] == "hard")
+                & (other["delay_profile"] == "uniform")]
+    same = all(set(ref[c].astype(str)) == set(ablation[c].astype(str)) for c in ("preset", "road")
+               if c in ref and c in ablation)
+    return pd.concat([ablation, ref], ignore_index=True) if not ref.empty and same else ablation
+
+
 def write_table(df: pd.DataFrame, name: str, kind: str = "main", folder: str | os.PathLike = "figures",
                 caption: str | None = None) -> dict[str, Path]:
-    """Write ``<name>.csv`` (numbers), ``<name>.md`` and ``<name>.tex`` (booktabs) into ``folder``."""
+    """Write ``<name>.csv`` (numbers), ``<name>.md`` and ``<name>.tex`` (booktabs) into ``folder``; an ablation
+    table gets the main table's DAROM-GRU w/o SC row from ``folder`` (:func:`with_reference`)."""
     folder = Path(folder)
+    if kind == "ablation":  # claim 4's reference without the controller, from the main table beside it
+        df = label_ablation(with_reference(df, folder / "table_main_results.csv"))
     pretty = format_table(df, kind)
     paths = {"csv": atomic_write(folder / f"{name}.csv", lambda tmp: df.to_csv(tmp, index=False))}
     note = protocol_note(df) + (f"\n{ABLATION_NOTE}\n" if kind == "ablation" else "")
