@@ -33,6 +33,7 @@ from typing import Any, Sequence
 from darom.utils import atomic_write_json
 
 KINDS = {"main": ("table_main_results", "main"), "ablation": ("table_ablation", "ablation"),
+         "ablation_sc": ("table_ablation_sc", "ablation"),  # the ablations with the controller (claim 4)
          "delay_profiles": ("table_delay_profiles", "delay_profiles")}  # grid kind -> (table, table kind)
 
 
@@ -76,8 +77,8 @@ def read_carry(folder: str | os.PathLike, preset: str, overrides: dict[str, Any]
         raise ValueError(f"--carry {folder} holds preset {saved.get('preset')!r} with overrides "
                          f"{saved.get('overrides') or {}}, not preset {preset!r} with {overrides or {}}")
     out = {}
-    for name, table_kind in KINDS.values():
-        table, scores = Path(folder) / f"{name}.csv", Path(folder) / f"run_scores_{table_kind}.csv"
+    for kind, (name, _) in KINDS.items():
+        table, scores = Path(folder) / f"{name}.csv", Path(folder) / f"run_scores_{kind}.csv"
         if table.is_file():
             out[name] = (read_csv(table, fix=fix), read_csv(scores, fix=fix))
     return out
