@@ -109,6 +109,29 @@ def claims(args: argparse.Namespace) -> dict[str, Any]:
     return {**{f"claim {v.claim}": v.verdict for v in verdicts}, "table": str(Path(args.figures) / "table_claims.md")}
 
 
+def settle(args: argparse.Namespace) -> dict[str, Any]:
+    """``settle``: the open claims to their next interims (:func:`darom.results.campaign.settle`)."""
+    from darom.experiments.presets import parse_set
+    from darom.results.campaign import settle as run_settle
+
+    claims = None
+    if args.claims is not None:
+        try:
+            claims = [int(c) for c in args.claims.split(",") if c.strip()]
+        except ValueError:
+            raise ValueError(f"--claims {args.claims!r}: comma-separated claim numbers, e.g. 1,5 (allowed: 1-6)")
+    if args.archive is not None and args.no_archive:
+        raise ValueError("--archive and --no-archive exclude each other")
+    result = run_settle(args.preset, args.figures, args.runs, False if args.no_archive else (args.archive or True),
+                        True if args.readme is None else args.readme, args.jobs, args.backend, args.address,
+                        args.max_seeds, args.hours, args.dry_run, tuple(claims) if claims is not None else
+                        tuple(range(1, 7)), parse_set(args.set), args.compute)
+    if not args.json:
+        print("\n".join(result["lines"]))
+        return None
+    return result
+
+
 def interim(args: argparse.Namespace) -> dict[str, Any]:
     """``interim``: the tables of a part-way grid (:func:`darom.results.interim.write_interim`)."""
     from darom.experiments.presets import parse_set

@@ -100,6 +100,32 @@ def _interim(s: argparse.ArgumentParser) -> None:
     _json(s)
 
 
+def _settle(s: argparse.ArgumentParser) -> None:
+    s.add_argument("--preset", default="laptop", help=_PRESETS)
+    s.add_argument("--jobs", type=int, default=2, help="training runs (and evaluation chunks) at a time")
+    s.add_argument("--backend", default="local", help="local (worker processes) or ray")
+    s.add_argument("--address", default=None, help="Ray cluster: auto or HOST:PORT (default: start a local Ray)")
+    s.add_argument("--max-seeds", type=int, default=None,
+                   help="never more training seeds per row (default: the last interim's n)")
+    s.add_argument("--hours", type=float, default=None,
+                   help="stop scheduling new training runs once their estimated wall hours would exceed this")
+    s.add_argument("--dry-run", action="store_true",
+                   help="print the runs the next interim needs and their estimated compute; write nothing")
+    s.add_argument("--claims", default=None, help="comma-separated: settle only these claims (default: all)")
+    s.add_argument("--figures", default=None,
+                   help="the decisions so far and where the tables go (default: figures/; smoke: outputs/smoke/figures)")
+    s.add_argument("--runs", default=os.environ.get("DAROM_RUNS", "runs"), help="run folder")
+    s.add_argument("--archive", default=None, metavar="DIR",
+                   help="folder of evaluation chunks and run records (default: figures/<preset>-episodes; smoke: none)")
+    s.add_argument("--no-archive", action="store_true", help="play and train everything here")
+    s.add_argument("--readme", default=None,
+                   help="README whose blocks are rewritten (default: README.md; smoke: outputs/smoke/README.md)")
+    s.add_argument("--compute", default="figures/compute_training.csv",
+                   help="measured training runs the estimates come from (python -m darom compute)")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a preset key (repeatable)")
+    _json(s)
+
+
 def _bench(s: argparse.ArgumentParser) -> None:
     s.add_argument("target", help="what to benchmark: env, mpc, train, evaluate, memory")
     s.add_argument("--difficulty", default="hard")
@@ -185,6 +211,8 @@ COMMANDS = {
                      "blocks of docs/roads.md", _steady_table, commands.steady_table),
     "compute": ("the compute each finished training run took (wall and CPU seconds)", _compute, commands.compute),
     "grid": ("train and evaluate the tables' grid (local processes or a Ray cluster)", _grid, commands.grid),
+    "settle": ("train and evaluate what the open claims need at their next interim, then every table, the claims "
+               "and the README blocks (--dry-run: print it)", _settle, commands.settle),
     "toy": ("the toy Pendulum random-delay MDP of notebook 00: train (resumable), write its figure", _toy,
             commands.toy),
 }

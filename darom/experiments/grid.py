@@ -104,7 +104,7 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
              gpus_per_run: float = 0, retries: int = 2, progress_interval: float = 30.0,
              profiles: dict[str, Sequence[str]] | None = None, log: TextIO | None = None,
              trained_only: bool = False, archive: str | os.PathLike | None = None,
-             methods: Sequence[str] | None = None) -> dict[str, Any]:
+             methods: Sequence[str] | None = None, difficulties: Sequence[str] | None = None) -> dict[str, Any]:
     """Run (the missing part of) a grid; returns counts of done / cached / failed work.
 
     :param tables: ``main``, ``ablation``, ``profiles``, comma-separated or a list
@@ -126,6 +126,7 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
     :param archive: a folder of evaluation chunks shared with other machines (:mod:`darom.experiments.archive`,
         e.g. committed): chunks are taken from it, and every chunk played goes into it
     :param methods: only these methods' runs and rows (e.g. ``["linear-predictor"]``)
+    :param difficulties: only these difficulties' runs and rows (e.g. ``["hard"]``)
     """
     _check(tables, preset, seeds, backend, address, jobs, out, chunk_episodes, cpus_per_task, gpus_per_run, retries)
     parse_methods(methods)
@@ -134,7 +135,8 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
 
         check_output_dir(archive, "--archive (the folder of evaluation chunks)")
     log = log or sys.stderr
-    p = plan(tables, preset, seeds, out, overrides, chunk_episodes, profiles, trained_only, archive, methods)
+    p = plan(tables, preset, seeds, out, overrides, chunk_episodes, profiles, trained_only, archive, methods,
+             difficulties)
     if archive is not None:
         sync_archive(p, out, archive)
     rows = {r.id: r for r in p.rows}

@@ -91,7 +91,8 @@ def _default_profiles(kind: str) -> tuple[str, ...]:
 def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None = None,
          out: str | os.PathLike = "runs", overrides: dict[str, Any] | None = None, chunk_episodes: int = 50,
          profiles: dict[str, Sequence[str]] | None = None, trained_only: bool = False,
-         archive: str | os.PathLike | None = None, methods: Sequence[str] | None = None) -> Plan:
+         archive: str | os.PathLike | None = None, methods: Sequence[str] | None = None,
+         difficulties: Sequence[str] | None = None) -> Plan:
     """List the work of a grid and what of it is cached. It only reads (the run folder, the archive):
     what is to be copied to and from the archive is listed in the plan (:func:`darom.experiments.grid.sync_archive`
     copies it).
@@ -110,6 +111,8 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
         records (curves, evaluations) are to go there too (``Plan.records``), and a training run that no
         chunk needs and whose record is there is left out (``Plan.archived``): its figures read the record
     :param methods: only these methods' training runs and rows (default: every method of the tables)
+    :param difficulties: only these difficulties' training runs and rows (default: every one of the tables;
+        ``python -m darom settle`` asks for ``["hard"]``, where the claims are)
     """
     from darom.experiments.archive import archived_chunk, archived_run, read_chunk, run_entry
     from darom.experiments.evaluation import cached_summary, evaluation_key
@@ -119,9 +122,14 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
 
     kinds = parse_tables(tables)
     keep = parse_methods(methods)
+    if difficulties is not None:
+        from darom.agents.methods import check_difficulty
+
+        difficulties = {check_difficulty(d) for d in difficulties}
     trainings, cached, skipped, by_dir, records, to_store, to_restore = [], [], [], {}, [], [], []
     for j in training_jobs(kinds, preset, seeds):
-        if keep is not None and j["method"] not in keep:
+        if (keep is not None and j["method"] not in keep) or (difficulties is not None
+                                                               and j["difficulty"] not in difficulties):
             continue
         config = resolve_config(j["method"], j["difficulty"], j["seed"], preset, overrides=overrides)
         run_dir = run_dir_for(config, out)
@@ -139,7 +147,8 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
     for kind in kinds:
         for e in evaluation_jobs(kind, preset, out, (profiles or {}).get(kind) or _default_profiles(kind),
                                  overrides, seeds):
-            if e["out"] in rows or (keep is not None and e["method"] not in keep):
+            if e["out"] in rows or (keep is not None and e["method"] not in keep) or \
+                    (difficulties is not None and e["difficulty"] not in difficulties):
                 continue
             runs = e["run"] if isinstance(e["run"], list) else [e["run"]] * len(e["seeds"])
             key = evaluation_key(e["method"], e["difficulty"], e["profile"], e["episodes"], e["seeds"], runs,

@@ -78,6 +78,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "table_episodes": 2,          # evaluation episodes per seed for the tables
         "table_repeats": 1,           # evaluation repeats of one model (paper: 3), paper protocol
         "table_protocol": "training_seeds",  # or "paper": re-runs of the first seed's model
+        "claims_interims": (2, 3),    # training seeds per row at each look of the claims: TEST-ONLY (smoke)
         "env": {"road": "paper",      # the release's road (darom.scenario.config.ROADS); named in every
                                       # preset, so a run's config hash says which road it drove
                 "ego_time_limit_s": 30.0,  # s, shorter episodes keep smoke runs fast
@@ -99,6 +100,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "table_episodes": 10,
         "table_repeats": 3,
         "table_protocol": "training_seeds",
+        "claims_interims": (5, 10),   # the pre-registered looks (docs/preregistration.md, darom.results.claims)
         "env": {"road": "paper"},
         "train_env": {},
     },
@@ -116,6 +118,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "table_episodes": 500,
         "table_repeats": 3,
         "table_protocol": "paper",
+        "claims_interims": (5, 10),
         "env": {"road": "paper"},
         "train_env": {},
     },

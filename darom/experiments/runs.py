@@ -75,7 +75,8 @@ def resolve_config(method: str, difficulty: str = "hard", seed: int = 0, preset:
     cfg["timesteps"] = cfg["timesteps"] if timesteps is not None else steps_for(cfg, method, difficulty)
     max_delay = check_max_delay(max_delay)
     profile = profile_spec(delay_profile, max_delay)
-    for key in ("train_seeds", "table_episodes", "table_repeats", "table_protocol", "timesteps_by_method"):
+    for key in ("train_seeds", "table_episodes", "table_repeats", "table_protocol", "timesteps_by_method",
+                "claims_interims"):  # what the tables and claims read, not what a run trains
         cfg.pop(key, None)
     return {"method": m.to_dict(), "difficulty": difficulty, "seed": seed, "preset": preset,
             "delay_profile": profile, "max_delay": max_delay, **cfg}

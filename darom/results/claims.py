@@ -261,10 +261,11 @@ def settle_run(claim: int, n: int, preset: str = "laptop") -> str:
     return f"n = {n} training seeds per row: " + "; ".join(calls) + ", then `python -m darom claims`"
 
 
-def _test_text(claim: int, decision: Decision | None, reason: str = "") -> str:
+def _test_text(claim: int, decision: Decision | None, reason: str = "",
+               interims: Sequence[int] = INTERIMS) -> str:
     kind = "paired" if claim == 5 else "one" if claim == 1 else "pairwise"
-    head = (f"group-sequential, interims n = {'/'.join(map(str, INTERIMS))}, α = {ALPHA:g} per claim "
-            f"(α/{len(INTERIMS)} a look; against the claim α/({len(INTERIMS)}·m)); {TEST_NAMES[kind]}; "
+    head = (f"group-sequential, interims n = {'/'.join(map(str, interims))}, α = {ALPHA:g} per claim "
+            f"(α/{len(interims)} a look; against the claim α/({len(interims)}·m)); {TEST_NAMES[kind]}; "
             f"reproduced if all of: " + "; ".join(spec_label(s) for s in claim_specs(claim)))
     if reason:
         return f"{head}. Not testable yet: {reason}"
@@ -277,36 +278,41 @@ def _test_text(claim: int, decision: Decision | None, reason: str = "") -> str:
 
 
 def check_claim(claim: int, scores: pd.DataFrame, preset: str = "laptop") -> Verdict:
-    """One claim's verdict from per-seed ``scores`` (:func:`read_scores`)."""
+    """One claim's verdict from per-seed ``scores`` (:func:`read_scores`), at ``preset``'s interims
+    (:func:`preset_interims`)."""
+    interims = preset_interims(preset)
     made = [comparison(s, scores) for s in claim_specs(claim)]
     source = ", ".join(sorted({f"run_scores_{_table(*side).replace('profiles', 'delay_profiles')}" for s in
                                claim_specs(claim) for side in [s.x] + ([s.y] if s.y is not None else [])}))
     reasons = [m for m in made if isinstance(m, str)]
     if reasons:
         n = min([c.n for c in made if isinstance(c, Comparison)], default=0)
-        return Verdict(claim, STATEMENTS[claim], PENDING_FIRST, n, "–", numbers(claim, scores),
-                       _test_text(claim, None, "; ".join(dict.fromkeys(reasons))), source,
-                       settle_run(claim, INTERIMS[0], preset))
-    d = decide(made, INTERIMS, ALPHA, POWER, EXACT_LIMIT, PERMUTATIONS)
-    interim = "–" if d.look is None else f"{d.look} of {len(INTERIMS)} (n = {INTERIMS[d.look - 1]})"
+        return Verdict(claim, STATEMENTS[claim], f"pending (first interim at n = {interims[0]})", n, "–", numbers(claim, scores),
+                       _test_text(claim, None, "; ".join(dict.fromkeys(reasons)), interims), source,
+                       settle_run(claim, interims[0], preset))
+    d = decide(made, interims, ALPHA, POWER, EXACT_LIMIT, PERMUTATIONS)
+    interim = "–" if d.look is None else f"{d.look} of {len(interims)} (n = {interims[d.look - 1]})"
     settle = ""
     if d.verdict.startswith(PENDING):
-        settle = settle_run(claim, INTERIMS[0], preset)
+        settle = settle_run(claim, interims[0], preset)
     elif d.verdict.startswith(OPEN_):
-        settle = settle_run(claim, INTERIMS[d.look], preset)
+        settle = settle_run(claim, interims[d.look], preset)
     elif d.verdict == INCONCLUSIVE:
         settle = (f"a decision needs about n = {d.seeds} seeds per row at the observed effect (power {POWER:g}, "
                   "normal approximation); beyond the pre-registered design" if d.seeds else
                   "no bound in reach at the observed effect (no spread)")
     return Verdict(claim, STATEMENTS[claim], d.verdict, d.n, interim, numbers(claim, scores),
-                   _test_text(claim, d), source, settle)
+                   _test_text(claim, d, interims=interims), source, settle)
 
 
-def check_claims(folder: str | os.PathLike = "figures", claims: Sequence[int] = tuple(STATEMENTS)) -> list[Verdict]:
-    """The verdicts from the per-seed scores in ``folder`` (see the module docstring)."""
+def check_claims(folder: str | os.PathLike = "figures", claims: Sequence[int] = tuple(STATEMENTS),
+                 preset: str | None = None) -> list[Verdict]:
+    """The verdicts from the per-seed scores in ``folder`` (see the module docstring), at ``preset``'s
+    interims (default: the preset its tables record, :func:`folder_preset`)."""
     scores = read_scores(folder)
     presets = sorted(set(scores["preset"].dropna().astype(str))) if "preset" in scores else []
-    return [check_claim(c, scores, presets[0] if len(presets) == 1 else "laptop") for c in claims]
+    preset = preset or (presets[0] if len(presets) == 1 else folder_preset(folder))
+    return [check_claim(c, scores, preset) for c in claims]
 
 
 COLUMNS = ["claim", "statement", "verdict", "n", "interim", "numbers", "test", "source", "settle"]
@@ -334,11 +340,42 @@ def claims_markdown(verdicts: Sequence[Verdict], claims: Sequence[int] | None = 
     return df.to_markdown(index=False, disable_numparse=True) + "\n" + note
 
 
-def write_claims(folder: str | os.PathLike = "figures", out: str | os.PathLike | None = None) -> list[Verdict]:
+def write_claims(folder: str | os.PathLike = "figures", out: str | os.PathLike | None = None,
+                 preset: str | None = None) -> list[Verdict]:
     """Check the claims from ``folder``'s per-seed scores and write ``table_claims.md`` and ``.csv``
-    into ``out`` (default: ``folder``); returns the verdicts."""
-    verdicts = check_claims(folder)
+    into ``out`` (default: ``folder``); returns the verdicts (``preset``: :func:`check_claims`)."""
+    verdicts = check_claims(folder, preset=preset)
     out = Path(out) if out is not None else Path(folder)
     atomic_write_text(out / "table_claims.md", claims_markdown(verdicts))
     atomic_write(out / "table_claims.csv", lambda tmp: claims_frame(verdicts).to_csv(tmp, index=False))
     return verdicts
+
+
+# --- the interims of a preset (issue 35: ``claims_interims``; laptop's are the pre-registered ones) ---
+
+def preset_interims(preset: str | None) -> tuple[int, ...]:
+    """The training seeds per row at each look for ``preset``: its ``claims_interims`` key
+    (:data:`darom.experiments.presets.PRESETS`; ``laptop``: the pre-registered :data:`INTERIMS`; ``smoke``:
+    tiny test-only ones), :data:`INTERIMS` when the preset has none or is ``None``.
+
+    :raises ValueError: an unknown preset, or interims that are not increasing positive integers
+    """
+    if preset is None:
+        return INTERIMS
+    from darom.experiments.presets import get_preset
+
+    interims = tuple(get_preset(preset).get("claims_interims", INTERIMS))
+    if not interims or any(isinstance(n, bool) or not isinstance(n, int) or n < 1 for n in interims) \
+            or list(interims) != sorted(set(interims)):
+        raise ValueError(f"claims_interims of preset {preset!r} must be increasing positive integers, got {interims!r}")
+    return interims
+
+
+def folder_preset(folder: str | os.PathLike) -> str:
+    """The preset whose tables ``folder`` holds (their ``preset`` column), ``laptop`` when none says."""
+    from darom.results.blocks import tables_preset
+
+    try:
+        return tables_preset(folder)
+    except (ValueError, OSError):
+        return "laptop"

@@ -54,9 +54,35 @@ def evaluated_rows(preset: str, runs: str | os.PathLike = "runs", overrides: dic
     for kind in KINDS:
         p = plan([kind], preset, seeds, runs, overrides)
         found = [(r, cached_summary(r.out, r.key)) for r in p.rows]
+        if seeds is None:  # every seed that exists: a row evaluated over other seeds (``settle``) counts too
+            found = [(r, s if s is not None else other_seeds_summary(kind, preset, runs, overrides, r))
+                     for r, s in found]
         out[kind] = ([s for _, s in found if s is not None], [r.id for r, s in found if s is None],
                      [r.id for r in p.rows])
     return out
+
+
+def other_seeds_summary(kind: str, preset: str, runs: str | os.PathLike, overrides: dict[str, Any] | None,
+                        row: Any) -> dict[str, Any] | None:
+    """The summary of ``row`` evaluated over other training seeds than the preset's (``python -m darom
+    settle`` brings the rows a claim reads to more seeds), if its key is exactly the one those seeds
+    (sorted) give: the same episodes, env and runs, so a row's n is every seed it was evaluated on."""
+    import json
+
+    from darom.experiments.evaluation import cached_summary
+    from darom.experiments.plan import plan
+
+    try:
+        key = json.loads((Path(row.out) / "summary.json").read_text())["key"]
+        seeds = sorted(int(s) for s in key["seeds"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if not seeds or seeds == sorted(row.key["seeds"]):
+        return None
+    found = [r for r in plan([kind], preset, seeds, runs, overrides, methods=[key["method"]],
+                             difficulties=[key["difficulty"]], profiles={kind: [key["delay_profile"]]}).rows
+             if r.id == row.id]
+    return cached_summary(found[0].out, found[0].key) if found else None
 
 
 def read_carry(folder: str | os.PathLike, preset: str, overrides: dict[str, Any] | None = None
@@ -169,6 +195,6 @@ def write_interim(preset: str, runs: str | os.PathLike = "runs", folder: str | o
         hard = scores[(scores["difficulty"] == "hard") & (scores["delay_profile"] == "uniform")]
         if kind == "main" and "darom-gru" in set(hard["method"]) and hard["method"].nunique() > 1:
             write_reliable(hard, folder)
-    result["claims"] = {v.claim: v.verdict for v in write_claims(folder)}
+    result["claims"] = {v.claim: v.verdict for v in write_claims(folder, preset=preset)}
     atomic_write_json(folder / "interim.json", result)
     return result

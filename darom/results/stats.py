@@ -67,6 +67,9 @@ def run_scores(kind: str, preset: str, out: str | os.PathLike = "runs", profiles
             raise FileNotFoundError(f"{path} is missing: evaluate the {kind} grid of preset {preset!r} first")
         per_run = per_seed_metrics(pd.read_csv(path)).rename(columns={"eval_seed": "run"})
         learned = get_method(job["method"]).learned
+        episodes = pd.read_csv(path, usecols=lambda c: c == "run")
+        if learned and "run" in episodes:  # the seeds the row holds decide (a settle row may hold more)
+            protocol = "independent training seeds" if episodes["run"].nunique() > 1 else "re-runs of one model"
         if "model_env_steps" not in per_run:  # a controller, or episodes played before it was recorded
             per_run["model_env_steps"] = np.nan
         frames.append(per_run[["run", *SCORE_COLUMNS, "model_env_steps"]].assign(
