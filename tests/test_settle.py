@@ -1,0 +1,178 @@
+"""``python -m darom settle``: the open comparisons' seeds at the next interim, planned from the decisions so
+far, run (real SUMO and SB3, smoke preset, cut down), resumed after a kill, and a second call that finds its
+work done; the laptop dry run over the committed figures; bad flags."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from darom import cli
+from darom.experiments.runs import resolve_config
+from darom.results import campaign
+from darom.results import claims as C
+
+ROOT = Path(__file__).resolve().parents[1]
+CUT = ["--set", "timesteps=150", "--set", "checkpoint_freq=50", "--set", "env.ego_time_limit_s=10.0"]
+
+
+def _snapshot(folder):
+    return {str(p): p.stat().st_mtime_ns for p in Path(folder).rglob("*") if p.is_file()}
+
+
+def _scores(rows):
+    """Per-seed scores as run_scores_*.csv holds them: {(method, profile): [success per seed]}."""
+    out = []
+    for (method, profile), values in rows.items():
+        for seed, v in enumerate(values):
+            out.append({"method": method, "difficulty": "hard", "delay_profile": profile,
+                        "protocol": C.INDEPENDENT, "run": seed, "success_rate": float(v), "collision_rate": 0.0,
+                        "avg_velocity": 25.0, "override_share": 5.0})
+    return pd.DataFrame(out)
+
+
+def test_the_interims_are_a_preset_key_and_not_part_of_a_runs_config():
+    assert C.preset_interims("laptop") == C.INTERIMS == (5, 10)  # the pre-registered looks
+    assert C.preset_interims("smoke") == (2, 3)  # test-only (docs/preregistration.md)
+    assert "claims_interims" not in resolve_config("darom-gru", "hard", 0, "laptop")  # run hashes unchanged
+
+
+def test_a_decided_comparison_needs_no_more_seeds_only_the_open_ones_do():
+    # claim 2 at n = 5: DAROM-GRU far above No Encoder (decided), level with the other three (open)
+    rng = np.random.default_rng(0)
+    gru = [90, 94, 88, 96, 92]
+    rows = {("darom-gru", "uniform"): gru, ("no-encoder", "uniform"): [0, 2, 1, 3, 0]}
+    for m in ("drl-ormoc", "darom-mlp", "darom-transformer"):
+        rows[(m, "uniform")] = list(np.clip(np.array(gru) + rng.normal(0, 8, 5), 0, 100))
+    scores = _scores(rows)
+    need = campaign.open_needs(scores, "laptop", [2])[0]
+    assert need.verdict.startswith("open") and need.n == 10
+    assert ("no-encoder", "uniform") not in need.rows  # stopped at the first look
+    assert set(need.rows) == {("darom-gru", "uniform"), ("drl-ormoc", "uniform"), ("darom-mlp", "uniform"),
+                              ("darom-transformer", "uniform")}
+    targets = campaign.row_targets([need], max_seeds=7)
+    assert set(targets.values()) == {7}  # never beyond --max-seeds
+    gs = campaign.groups(targets, scores)
+    assert [(g.table, g.n) for g in gs] == [("main", 7)] and "no-encoder" not in gs[0].methods
+    # a decided claim needs nothing; one whose rows are missing needs all of them at the first interim
+    assert campaign.open_needs(_scores({("darom-gru", "uniform"): [100] * 5}), "laptop", [1])[0].n is None
+    pending = campaign.open_needs(scores, "smoke", [3])[0]
+    assert pending.n == 2 and set(pending.rows) == {("darom-gru", "uniform"), ("darom-gru-nosc", "uniform")}
+
+
+def test_the_estimate_scales_the_measured_steps_per_second():
+    compute = pd.read_csv(ROOT / "figures" / "compute_training.csv")
+    done = compute[(compute["method"] == "darom-gru") & (compute["difficulty"] == "hard") & compute["complete"]]
+    minutes = campaign.minutes_per_run(compute, "darom-gru", "hard", 20_000)
+    assert minutes == pytest.approx(20_000 / done["steps_per_wall_s"].median() / 60)
+    assert campaign.minutes_per_run(compute, "delayed-only-sc", "hard", 20_000) == \
+        campaign.minutes_per_run(compute, "delayed-only", "hard", 20_000)  # its variant without -sc
+    assert campaign.minutes_per_run(None, "darom-gru", "hard", 100) is None
+
+
+def test_laptop_dry_run_over_the_committed_figures_lists_the_first_interim_and_writes_nothing(
+        tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(ROOT)
+    monkeypatch.setenv("DAROM_OUTPUTS", str(tmp_path / "outputs"))
+    before = _snapshot(ROOT / "figures")
+    readme = (ROOT / "README.md").stat().st_mtime_ns
+    assert cli.main(["settle", "--preset", "laptop", "--dry-run", "--runs", str(tmp_path / "runs"), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    scores = C.read_scores(ROOT / "figures")
+    rows = {side for claim in C.STATEMENTS for s in C.claim_specs(claim)
+            for side in [s.x] + ([s.y] if s.y is not None else [])}
+    want = set()
+    for method, profile in rows:
+        held = campaign.seeds_held(scores, (method, profile))
+        want |= {(method, seed) for seed in range(5) if seed not in held}
+    got = {(t["method"], t["seed"]) for t in result["training_runs"]}
+    assert got == want  # seeds 3 and 4 of every row there is, seeds 0-4 of the *-sc ablations
+    assert {s for m, s in got if not m.endswith("-sc")} == {3, 4}
+    assert {s for m, s in got if m.endswith("-sc")} == {0, 1, 2, 3, 4}
+    assert len({m for m, _ in got if m.endswith("-sc")}) == 4 and result["estimated_wall_h"] > 1
+    assert any("compute_training.csv" in line for line in result["lines"])
+    assert _snapshot(ROOT / "figures") == before and (ROOT / "README.md").stat().st_mtime_ns == readme
+    assert not (tmp_path / "runs").exists() and not (tmp_path / "outputs").exists()
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--preset", "nope"], "unknown preset 'nope'"),
+    (["--hours", "0"], "--hours must be a number of hours > 0"),
+    (["--max-seeds", "0"], "--max-seeds must be an integer >= 1"),
+    (["--claims", "7"], "unknown claim 7"),
+    (["--claims", "a"], "--claims 'a'"),
+    (["--backend", "slurm"], "backend"),
+    (["--jobs", "0"], "--jobs must be an integer >= 1"),
+])
+def test_bad_settle_flags_are_one_error_line_before_anything_is_written(argv, needle, tmp_path, capsys):
+    code = cli.main(["settle", "--preset", "smoke", "--figures", str(tmp_path / "fig"), "--runs",
+                     str(tmp_path / "runs"), *argv])  # the last --preset wins
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and err[0].startswith("error: ") and needle in err[0]
+    assert not any(tmp_path.iterdir())
+
+
+def test_hours_stops_scheduling_training_runs_the_estimate_does_not_fit(tmp_path, capsys):
+    code = cli.main(["settle", "--preset", "smoke", "--claims", "1", "--hours", "0.0001", "--figures",
+                     str(tmp_path / "fig"), "--runs", str(tmp_path / "runs"), "--readme", str(tmp_path / "R.md"),
+                     *CUT, "--json"])
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert code == 0 and result["trained"] == 0 and result["deferred"] == ["darom-gru seeds 0 1"]
+    assert any("--hours 0.0001: not scheduled" in line for line in result["lines"])
+    assert not (tmp_path / "runs").exists()
+
+
+def _settle(tmp, *extra, timeout=600):
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "DAROM_OUTPUTS": str(tmp / "outputs")}
+    return subprocess.run([sys.executable, "-m", "darom", "settle", "--preset", "smoke", "--claims", "1",
+                           "--jobs", "1", "--figures", str(tmp / "fig"), "--runs", str(tmp / "runs"),
+                           "--readme", str(tmp / "README.md"), *CUT, *extra], capture_output=True, text=True,
+                          env=env, cwd=ROOT, timeout=timeout)
+
+
+@pytest.mark.slow
+@pytest.mark.sumo
+def test_settle_smoke_from_nothing_killed_resumed_and_then_done(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "DAROM_OUTPUTS": str(tmp_path / "outputs")}
+    cmd = [sys.executable, "-m", "darom", "settle", "--preset", "smoke", "--claims", "1", "--jobs", "1",
+           "--figures", str(tmp_path / "fig"), "--runs", str(tmp_path / "runs"),
+           "--readme", str(tmp_path / "README.md"), *CUT]
+    # 1. from nothing, killed once its first training run has finished
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    deadline, first = time.time() + 300, []
+    while time.time() < deadline and not first and proc.poll() is None:
+        first = list((tmp_path / "runs").glob("darom-gru/hard/s*/done.json"))
+        time.sleep(0.5)
+    assert first and proc.poll() is None, "the first training run did not finish, or the call ended early"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(30)
+    assert not (tmp_path / "fig" / "table_claims.csv").exists()
+    stamp = first[0].stat().st_mtime_ns
+    # 2. the rerun resumes: the finished run is kept, the other one is trained, the tables are written
+    done = _settle(tmp_path, "--json")
+    assert done.returncode == 0, done.stderr[-3000:]
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    assert first[0].stat().st_mtime_ns == stamp and result["trained"] == 1 and result["evaluated"] == 1
+    assert "1 cached" in done.stderr
+    scores = pd.read_csv(tmp_path / "fig" / "run_scores_main.csv")
+    gru = scores[scores["method"] == "darom-gru"]
+    assert sorted(gru["run"]) == [0, 1] and set(gru["protocol"]) == {C.INDEPENDENT}  # every seed there is
+    claims = pd.read_csv(tmp_path / "fig" / "table_claims.csv").set_index("claim")
+    assert claims.loc[1, "n"] == 2 and claims.loc[1, "interim"] == "1 of 2 (n = 2)"  # smoke's first look
+    assert not claims.loc[1, "verdict"].startswith("pending")
+    assert result["open"]["1"] == claims.loc[1, "verdict"]
+    assert "not reproduced" in (tmp_path / "README.md").read_text() or claims.loc[1, "verdict"] in \
+        (tmp_path / "README.md").read_text()  # the README's blocks carry the verdict
+    # 3. a second call finds its work done: it trains nothing, plays nothing, writes nothing, and says so
+    before = _snapshot(tmp_path)
+    again = _settle(tmp_path)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "nothing trained or evaluated" in again.stdout and "claim 1: " + claims.loc[1, "verdict"] in again.stdout
+    assert _snapshot(tmp_path) == before
