@@ -78,8 +78,9 @@ def test_main_results_cover_every_method_and_difficulty(executed):
 
 
 def test_claims_verdicts_are_printed_and_written(executed):
-    from darom.results.claims import PENDING_FIRST
+    from darom.results.claims import preset_interims
 
+    PENDING_FIRST = f"pending (first interim at n = {preset_interims('smoke')[0]})"  # smoke's test-only looks
     verdicts = {**_numbers(executed, "03_main_results")["claims"], **_numbers(executed, "04_ablations")["claims"]}
     last = _numbers(executed, "05_delay_profiles")["claims"]
     assert set(last) == {"1", "2", "3", "4", "5", "6"}

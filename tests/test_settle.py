@@ -176,3 +176,12 @@ def test_settle_smoke_from_nothing_killed_resumed_and_then_done(tmp_path):
     assert again.returncode == 0, again.stderr[-3000:]
     assert "nothing trained or evaluated" in again.stdout and "claim 1: " + claims.loc[1, "verdict"] in again.stdout
     assert _snapshot(tmp_path) == before
+    # 4. the notebooks' tables read every seed that exists: smoke's preset trains seed 0 only, settle made 2
+    from darom.results.seeds import existing_seeds, table_summaries
+
+    cut = {"timesteps": 150, "checkpoint_freq": 50, "env.ego_time_limit_s": 10.0}
+    assert existing_seeds("darom-gru", "hard", "smoke", tmp_path / "runs", cut) == [0, 1]
+    [row] = table_summaries("delay_profiles", "smoke", tmp_path / "runs", 1, ("uniform",), cut,
+                            log=open(os.devnull, "w"))
+    assert row["n_seeds"] == 2 and sorted(row["key"]["seeds"]) == [0, 1]
+
