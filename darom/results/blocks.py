@@ -23,7 +23,6 @@ TABLES = {  # table -> (table kind, notebook, caption)
 PAPER_STEPS = 7_000_000
 
 
-TABLE_NAMES = ("table_main_results", "table_ablation", "table_delay_profiles")
 
 
 def replace_block(text: str, name: str, body: str) -> str:
@@ -66,13 +65,9 @@ def tables_preset(figures: str | os.PathLike) -> str:
 
     :raises ValueError: tables of two presets side by side, or no table that records one
     """
-    found: dict[str, str] = {}
-    for name in TABLE_NAMES:
-        path = Path(figures) / f"{name}.csv"
-        if path.exists():
-            df = pd.read_csv(path)
-            if "preset" in df:
-                found.update({str(v): name for v in df["preset"].dropna().unique()})
+    from darom.results.claims import recorded_presets
+
+    found = recorded_presets(figures)
     if len(found) != 1:
         what = ", ".join(f"{v} ({n}.csv)" for v, n in sorted(found.items())) or "none"
         raise ValueError(f"cannot tell which preset the tables in {figures} come from (found: {what}): "

@@ -371,11 +371,22 @@ def preset_interims(preset: str | None) -> tuple[int, ...]:
     return interims
 
 
-def folder_preset(folder: str | os.PathLike) -> str:
-    """The preset whose tables ``folder`` holds (their ``preset`` column), ``laptop`` when none says."""
-    from darom.results.blocks import tables_preset
+RECORDING_TABLES = ("table_main_results", "table_ablation", "table_delay_profiles")  # tables with a preset column
 
-    try:
-        return tables_preset(folder)
-    except (ValueError, OSError):
-        return "laptop"
+
+def recorded_presets(folder: str | os.PathLike) -> dict[str, str]:
+    """The presets the tables in ``folder`` record (their ``preset`` column): ``{preset: table name}``."""
+    found: dict[str, str] = {}
+    for name in RECORDING_TABLES:
+        path = Path(folder) / f"{name}.csv"
+        if path.exists():
+            df = pd.read_csv(path)
+            if "preset" in df:
+                found.update({str(v): name for v in df["preset"].dropna().unique()})
+    return found
+
+
+def folder_preset(folder: str | os.PathLike) -> str:
+    """The preset whose tables ``folder`` holds (:func:`recorded_presets`), ``laptop`` unless exactly one says."""
+    found = recorded_presets(folder)
+    return next(iter(found)) if len(found) == 1 else "laptop"
