@@ -38,7 +38,8 @@ from darom.results.sequential import OPEN, decide
 Row = tuple[str, str]  # (method, delay profile) of a Hard table row
 KIND = {"main": "main", "ablation": "ablation", "ablation_sc": "ablation_sc", "profiles": "delay_profiles"}
 COMPUTE_FILE = Path("figures") / "compute_training.csv"  # the measured training runs (python -m darom compute)
-WRITTEN = ("table_*", "run_scores_*", "fig_reliable_*", "interim.json")  # what write_interim writes
+WRITTEN = ("table_*", "run_scores_*", "fig_reliable_*")  # what write_interim writes (interim.json, which names
+# this machine's run folder, stays in the staging folder)
 
 
 @dataclass
@@ -192,12 +193,15 @@ def describe(needs: Sequence[Need], work: Work, jobs: int, compute_source: str) 
         rows = ", ".join(f"{m}{'' if p == 'uniform' else '/' + p}" for m, p in need.rows)
         lines.append(f"claim {need.claim}: {need.verdict}" + (f"; needs n = {need.n} of {rows}" if need.n else ""))
     by_method: dict[str, list[int]] = {}
+    each: dict[str, float | None] = {}
     for t in work.trainings:
         by_method.setdefault(t["method"], []).append(t["seed"])
-    unmeasured = sorted({t["method"] for t in work.trainings if t["minutes"] is None})
+        each[t["method"]] = t["minutes"]
+    unmeasured = sorted(m for m, v in each.items() if v is None)
     lines.append(f"{len(work.trainings)} Hard training runs to train"
-                 + (": " + "; ".join(f"{m} seeds {' '.join(map(str, s))}" for m, s in by_method.items())
-                    if by_method else ""))
+                 + (": " + "; ".join(f"{m} seeds {' '.join(map(str, s))}"
+                                     + (f" (~{each[m]:.0f} min each)" if each[m] is not None else "")
+                                     for m, s in by_method.items()) if by_method else ""))
     lines.append(f"{len(work.rows)} Hard row evaluations to merge, {work.chunks} evaluation chunks to play "
                  "(the rest come from the archive)")
     lines.append(f"estimated compute: {_fmt_minutes(work.minutes(), jobs)}, from {compute_source} (median "
