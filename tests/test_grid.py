@@ -183,7 +183,8 @@ def test_trained_only_evaluates_the_finished_rows_and_interim_tables_show_them(l
     assert "eval no-encoder/hard/uniform" in missing and "eval mpc/hard/uniform" not in missing
     claims = pd.read_csv(folder / "table_claims.csv").set_index("claim")
     assert "missing" in claims.loc[2, "test"]  # No Encoder's row is not there
-    assert "missing" not in claims.loc[1, "test"] and "precondition" in claims.loc[1, "test"]  # 2 seeds < 3
+    assert "missing" not in claims.loc[1, "test"]  # DAROM-GRU's row is there: 2 seeds, smoke's first look
+    assert claims.loc[1, "n"] == 2 and claims.loc[1, "interim"] == "1 of 2 (n = 2)"  # test-only interims 2, 3
     assert (folder / "fig_reliable_hard.png").exists()  # DAROM-GRU against the MPC on Hard
     assert set(pd.read_csv(folder / "run_scores_main.csv")["method"]) == {"darom-gru", "mpc"}  # evaluated rows only
     assert json.loads((folder / "interim.json").read_text())["claims"]["1"] == claims.loc[1, "verdict"]
