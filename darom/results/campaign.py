@@ -200,7 +200,7 @@ def describe(needs: Sequence[Need], work: Work, jobs: int, compute_source: str) 
     unmeasured = sorted(m for m, v in each.items() if v is None)
     lines.append(f"{len(work.trainings)} Hard training runs to train"
                  + (": " + "; ".join(f"{m} seeds {' '.join(map(str, s))}"
-                                     + (f" (~{each[m]:.0f} min each)" if each[m] is not None else "")
+                                     + (f" (~{each[m]:.{0 if each[m] >= 10 else 1}f} min each)" if each[m] is not None else "")
                                      for m, s in by_method.items()) if by_method else ""))
     lines.append(f"{len(work.rows)} Hard row evaluations to merge, {work.chunks} evaluation chunks to play "
                  "(the rest come from the archive)")
