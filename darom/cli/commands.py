@@ -111,19 +111,26 @@ def claims(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def settle(args: argparse.Namespace) -> dict[str, Any]:
-    """``settle --dry-run``: what the open claims need at their next interim (:func:`darom.results.settle.settle_plan`)."""
-    from darom.results.settle import settle_plan, settle_text
+    """``settle``: the open claims to their next interims (:func:`darom.results.campaign.settle`)."""
+    from darom.experiments.presets import parse_set
+    from darom.results.campaign import settle as run_settle
 
-    if not args.dry_run:
-        raise ValueError("settle runs only with --dry-run so far (it prints the runs the next interim needs); "
-                         "train them with the printed `python -m darom grid` calls")
-    if not Path(args.figures).is_dir():
-        raise FileNotFoundError(f"figures folder {args.figures} does not exist")
-    plan = settle_plan(args.figures, args.preset)
+    claims = None
+    if args.claims is not None:
+        try:
+            claims = [int(c) for c in args.claims.split(",") if c.strip()]
+        except ValueError:
+            raise ValueError(f"--claims {args.claims!r}: comma-separated claim numbers, e.g. 1,5 (allowed: 1-6)")
+    if args.archive is not None and args.no_archive:
+        raise ValueError("--archive and --no-archive exclude each other")
+    result = run_settle(args.preset, args.figures, args.runs, False if args.no_archive else (args.archive or True),
+                        True if args.readme is None else args.readme, args.jobs, args.backend, args.address,
+                        args.max_seeds, args.hours, args.dry_run, tuple(claims) if claims is not None else
+                        tuple(range(1, 7)), parse_set(args.set), args.compute)
     if not args.json:
-        print(settle_text(plan))
-    return {"training runs": len(plan["training"]), "evaluations": len(plan["evaluations"]),
-            "hours": plan["hours"], **{f"claim {k}": v["command"] for k, v in plan["claims"].items() if v["command"]}}
+        print("\n".join(result["lines"]))
+        return None
+    return result
 
 
 def interim(args: argparse.Namespace) -> dict[str, Any]:

@@ -104,7 +104,8 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
              gpus_per_run: float = 0, retries: int = 2, progress_interval: float = 30.0,
              profiles: dict[str, Sequence[str]] | None = None, log: TextIO | None = None,
              trained_only: bool = False, archive: str | os.PathLike | None = None,
-             methods: Sequence[str] | None = None, accept_archived: bool | None = None) -> dict[str, Any]:
+             methods: Sequence[str] | None = None, accept_archived: bool | None = None,
+             difficulties: Sequence[str] | None = None) -> dict[str, Any]:
     """Run (the missing part of) a grid; returns counts of done / cached / failed work.
 
     :param tables: ``main``, ``ablation``, ``profiles``, comma-separated or a list
@@ -128,6 +129,7 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
     :param methods: only these methods' runs and rows (e.g. ``["linear-predictor"]``)
     :param accept_archived: archived chunks and records of another key (or made before complete keys)
         stand in; every row they feed says so (:func:`darom.experiments.plan.plan`)
+    :param difficulties: only these difficulties' runs and rows (e.g. ``["hard"]``)
     """
     _check(tables, preset, seeds, backend, address, jobs, out, chunk_episodes, cpus_per_task, gpus_per_run, retries)
     parse_methods(methods)
@@ -140,7 +142,7 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
 
     resolved = resolve_preset(preset, overrides, seeds)  # once: every run and evaluation receives this one
     p = plan(tables, resolved, None, out, None, chunk_episodes, profiles, trained_only, archive, methods,
-             accept_archived)
+             accept_archived, difficulties)
     if archive is not None:
         sync_archive(p, out, archive)
     rows = {r.id: r for r in p.rows}

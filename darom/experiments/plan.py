@@ -98,7 +98,7 @@ def plan(tables: str | Sequence[str], preset: str | dict[str, Any], seeds: Seque
          out: str | os.PathLike = "runs", overrides: dict[str, Any] | None = None, chunk_episodes: int = 50,
          profiles: dict[str, Sequence[str]] | None = None, trained_only: bool = False,
          archive: str | os.PathLike | None = None, methods: Sequence[str] | None = None,
-         accept_archived: bool | None = None) -> Plan:
+         accept_archived: bool | None = None, difficulties: Sequence[str] | None = None) -> Plan:
     """List the work of a grid and what of it is cached. It only reads (the run folder, the archive):
     what is to be copied to and from the archive is listed in the plan (:func:`darom.experiments.grid.sync_archive`
     copies it). The preset is resolved once (:func:`darom.experiments.presets.resolve_preset`) and every run
@@ -126,6 +126,8 @@ def plan(tables: str | Sequence[str], preset: str | dict[str, Any], seeds: Seque
     :param accept_archived: an archived chunk or record whose key is not today's (or that predates complete
         keys) stands in anyway; the rows it feeds carry a note saying so (``Row.note``, ``archived_note`` of
         their summaries, printed under every table); ``None``: ``$DAROM_ACCEPT_ARCHIVED`` = 1
+    :param difficulties: only these difficulties' training runs and rows (default: every one of the tables;
+        ``python -m darom settle`` asks for ``["hard"]``, where the claims are)
     """
     from darom.experiments.archive import archived_record, legacy_run_name, lookup, read_chunk
     from darom.experiments.evaluation import cached_summary, evaluation_key
@@ -142,13 +144,18 @@ def plan(tables: str | Sequence[str], preset: str | dict[str, Any], seeds: Seque
     resolved = resolve_preset(preset, overrides, seeds)
     kinds = parse_tables(tables)
     keep = parse_methods(methods)
+    if difficulties is not None:
+        from darom.agents.methods import check_difficulty
+
+        difficulties = {check_difficulty(d) for d in difficulties}
     trainings, cached, skipped, by_dir, records, to_store, to_restore = [], [], [], {}, [], [], []
     notes: list[str] = []
     run_notes: dict[str, str] = {}
     legacy: dict[str, str] = {}  # run folder -> its name in an archive made before complete keys
     configs: dict[str, dict[str, Any]] = {}
     for j in training_jobs(kinds, resolved):
-        if keep is not None and j["method"] not in keep:
+        if (keep is not None and j["method"] not in keep) or (difficulties is not None
+                                                               and j["difficulty"] not in difficulties):
             continue
         config = j["config"]
         run_dir = run_dir_for(config, out)
@@ -175,7 +182,8 @@ def plan(tables: str | Sequence[str], preset: str | dict[str, Any], seeds: Seque
     rows: dict[str, Row] = {}
     for kind in kinds:
         for e in evaluation_jobs(kind, resolved, out, (profiles or {}).get(kind) or _default_profiles(kind)):
-            if e["out"] in rows or (keep is not None and e["method"] not in keep):
+            if e["out"] in rows or (keep is not None and e["method"] not in keep) or \
+                    (difficulties is not None and e["difficulty"] not in difficulties):
                 continue
             runs = e["run"] if isinstance(e["run"], list) else [e["run"]] * len(e["seeds"])
             key = evaluation_key(e["method"], e["difficulty"], e["profile"], e["episodes"], e["seeds"], runs,

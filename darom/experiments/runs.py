@@ -90,7 +90,8 @@ def resolve_config(method: str, difficulty: str = "hard", seed: int = 0, preset:
         cfg["timesteps"] = steps_for(cfg, method, difficulty)
     max_delay = check_max_delay(max_delay)
     profile = profile_spec(delay_profile, max_delay)
-    for key in ("train_seeds", "table_episodes", "table_repeats", "table_protocol", "timesteps_by_method"):
+    for key in ("train_seeds", "table_episodes", "table_repeats", "table_protocol", "timesteps_by_method",
+                "claims_interims"):  # what the tables and claims read, not what a run trains
         cfg.pop(key, None)
     cfg["env"], cfg["train_env"] = resolved_env(cfg.get("env") or {}, cfg.get("train_env") or {})
     return {"method": m.to_dict(), "difficulty": difficulty, "seed": seed, "preset": name,
