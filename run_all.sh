@@ -15,14 +15,17 @@
 # the notebook, its parameters and the darom sources; --fresh runs all again);
 # training runs and evaluations are cached under runs/ by config hash (an
 # interrupted training resumes from its last checkpoint). Executed notebooks
-# go to outputs/<preset>/; at the end they are published (made small) to
-# docs/tutorials/, the claims are checked (figures/table_claims.md) and the
-# README's results blocks regenerated. The grid takes evaluation chunks and finished runs' records
-# (curves, evaluations; no models) from, and adds them to, the committed archive figures/<preset>-episodes/
-# (darom.experiments.archive: named by the episodes and the training run's config hash), and the notebooks read
-# it (ARCHIVE_DIR), so a fresh machine trains nothing to arrive at the committed tables and figures;
-# --no-archive plays and trains everything here. Environment: DAROM_RUNS, DAROM_OUTPUTS
-# (instead of runs/ and outputs/), DAROM_NOTEBOOKS (run only these, space-separated).
+# go to outputs/<preset>/; at the end they are published (made small), the claims are checked
+# (table_claims.md) and the README's results blocks regenerated, each in the preset's own folder
+# (darom.results.folders): laptop, the headline: figures/, docs/tutorials/ and the README's blocks;
+# quick (the default) and paper: figures/<preset>/ and outputs/<preset>/tutorials, no README block;
+# smoke: all under outputs/smoke/. So the default run leaves the committed laptop results alone.
+# The grid takes evaluation chunks and finished runs' records (curves, evaluations; no models) from,
+# and adds them to, the committed archive figures/<preset>-episodes/ (darom.experiments.archive: named
+# by the episodes and the training run's config hash), and the notebooks read it (ARCHIVE_DIR), so a
+# fresh machine trains nothing to arrive at the committed tables and figures; --no-archive plays and
+# trains everything here. Environment: DAROM_RUNS, DAROM_OUTPUTS (instead of runs/ and outputs/),
+# DAROM_NOTEBOOKS (run only these, space-separated).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 preset=quick
@@ -40,7 +43,7 @@ while [ $# -gt 0 ]; do
     --no-archive) use_archive=0; shift ;;
     --ray) ray="${2:?--ray needs a value: auto, local or HOST:PORT}"; shift 2 ;;
     --ray=*) ray="${1#*=}"; shift ;;
-    -h|--help) sed -n '2,25p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,28p' "$0"; exit 0 ;;
     *) echo "run_all.sh: unknown option '$1' (allowed: --preset smoke|quick|laptop|paper, --jobs N, --ray auto|local|HOST:PORT, --fresh, --no-archive)" >&2; exit 2 ;;
   esac
 done
@@ -64,9 +67,12 @@ py="${DAROM_VENV:-$root/.venv}/bin/python"
 nbdir="${DAROM_NOTEBOOK_DIR:-$root/notebooks}"  # tests point this at stub notebooks
 out="${DAROM_OUTPUTS:-$root/outputs}/$preset"
 runs="${DAROM_RUNS:-$root/runs}"
-# The committed figures/ hold the quick (or paper) preset's results; smoke
-# runs write theirs under outputs/smoke/figures so they never overwrite them.
-if [ "$preset" = smoke ]; then figures="$out/figures"; else figures="$root/figures"; fi
+# One folder per preset (darom.results.folders): the committed figures/ hold the headline preset's
+# (laptop) results and the README's and docs' blocks show them; quick and paper write figures/<preset>/
+# (quick's is committed there) and no README block; smoke writes everything under outputs/smoke/.
+# No preset's run overwrites another's tables or blocks.
+folders="$("$py" -m darom.results.folders --preset "$preset" --root "$root" --outputs "$out")"
+eval "$folders"  # sets figures, readme (empty: none), tutorials, docs
 mkdir -p "$out" "$figures"
 log="$out/run_all.log"
 archive=()  # smoke keeps nothing: its chunks would only fill the repository
@@ -118,10 +124,10 @@ run_nb 05_delay_profiles -p PRESET "$preset" -p JOBS "$jobs" -p RUNS_DIR "$runs"
 if [ -n "${DAROM_NOTEBOOKS:-}" ]; then
   echo "[run_all] DAROM_NOTEBOOKS=$DAROM_NOTEBOOKS: a partial run, nothing published or reported"; exit 0
 fi
-if [ "$preset" = smoke ]; then readme="$out/README.md"; tutorials="$out/tutorials"; cp "$root/README.md" "$readme"
-else readme="$root/README.md"; tutorials="$root/docs/tutorials"; fi
+# (smoke: a scratch copy of the README under $out; quick, paper: no README, their claims table only)
+if [ "$preset" = smoke ]; then cp "$root/README.md" "$readme"; fi
 "$py" -m darom publish-notebooks "$out" "$tutorials" >/dev/null
-"$py" -m darom report --preset "$preset" --figures "$figures" --readme "$readme" --tutorials "$tutorials"
+"$py" -m darom report --preset "$preset" --figures "$figures" --tutorials "$tutorials" ${readme:+--readme "$readme"}
 
 echo "[run_all] $(date +%H:%M:%S) done. Executed notebooks: $out/ (published: $tutorials/)"
 echo "[run_all] figures and tables:"

@@ -92,11 +92,12 @@ def grid(args: argparse.Namespace) -> dict[str, Any]:
 
 def report(args: argparse.Namespace) -> dict[str, Any]:
     """``report``: the README's and docs' generated blocks (:func:`darom.results.report.update_readme`)."""
-    from darom.results.report import update_readme
+    from darom.results.report import report_paths, update_readme
 
+    readme, figures, preset, _ = report_paths(args.readme, args.figures, args.preset, args.tutorials)
     changed = update_readme(args.readme, args.figures, args.preset, args.tutorials, args.out, args.docs)
-    return {"readme": str(args.out or args.readme), "changed": changed,
-            "claims": str(Path(args.figures) / "table_claims.md")}
+    return {"preset": preset, "readme": str(args.out or readme) if (args.out or readme) else None,
+            "changed": changed, "claims": str(figures / "table_claims.md")}
 
 
 def claims(args: argparse.Namespace) -> dict[str, Any]:

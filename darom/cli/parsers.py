@@ -81,9 +81,11 @@ def _grid(s: argparse.ArgumentParser) -> None:
 def _report(s: argparse.ArgumentParser) -> None:
     s.add_argument("--preset", default=None,
                    help="the preset the tables come from (default: the one their preset column records)")
-    s.add_argument("--figures", default="figures", help="folder of the tables and figures")
-    s.add_argument("--readme", default="README.md")
-    s.add_argument("--tutorials", default="docs/tutorials", help="folder of the published notebooks")
+    s.add_argument("--figures", default=None, help="folder of the tables and figures (default: the preset's own, "
+                   "darom.results.folders: figures/ for the headline, figures/<preset>/ else)")
+    s.add_argument("--readme", default=None, help="the README whose blocks to rewrite (default: the preset's: "
+                   "README.md for the headline, none for quick and paper)")
+    s.add_argument("--tutorials", default=None, help="folder of the published notebooks (default: the preset's)")
     s.add_argument("--out", default=None, help="write the README here (default: in place)")
     s.add_argument("--docs", default=None, help="documentation pages to update (default: docs/ beside the README)")
     _json(s)

@@ -99,6 +99,23 @@ def _as_tuple(t: type | tuple[type, ...]) -> tuple[type, ...]:
     return t if isinstance(t, tuple) else (t,)
 
 
+def preset_figures(preset: str, figures_dir: str) -> Path:
+    """A notebook's figures folder: ``FIGURES_DIR``, or with ``""`` the preset's own
+    (:func:`darom.results.folders.preset_folders`: ``figures/`` for the headline, ``figures/<preset>/``
+    else); another preset's committed folder is refused (``PRESET = "quick"`` into ``figures/``).
+
+    :raises ParameterError: ``FIGURES_DIR`` is another preset's folder
+    """
+    from darom.results.folders import check_own, preset_folders
+
+    path = Path(figures_dir) if figures_dir else preset_folders(preset).figures
+    try:
+        check_own(preset, figures=path)
+    except ValueError as exc:
+        raise ParameterError(f"parameter FIGURES_DIR: {exc}") from None
+    return path
+
+
 def save_numbers(path: str | os.PathLike, numbers: Mapping[str, Any]) -> Path:
     """Atomically write a notebook's key numbers as JSON (what the tests read)."""
     return atomic_write_json(path, dict(numbers))
