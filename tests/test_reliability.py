@@ -185,7 +185,8 @@ def test_a_damaged_chunk_or_archive_entry_is_played_again(tmp_path, capsys):
     from darom.experiments.archive import read_chunk, restore, store
 
     job = {"method": "mpc", "difficulty": "easy", "profile": "uniform", "env_config": {}, "run": None,
-           "eval_seed": 0, "a": 0, "b": 1, "path": str(tmp_path / "out" / "s0_00000-00001.json")}
+           "eval_seed": 0, "a": 0, "b": 1, "episode_seeds": [1_000_003],
+           "path": str(tmp_path / "out" / "s0_00000-00001.json")}
     Path(job["path"]).parent.mkdir()
     Path(job["path"]).write_text('[{"seed": 1, "outcome": "success"}, {"seed"')
     assert read_chunk(job["path"]) is None and not Path(job["path"]).exists()

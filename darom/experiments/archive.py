@@ -51,13 +51,16 @@ def read_chunk(path: str | os.PathLike) -> list[dict[str, Any]] | None:
 def identity(job: dict[str, Any], out: str | os.PathLike) -> dict[str, Any]:
     """What decides the episodes of an evaluation chunk (a grid chunk task's ``job``).
 
-    :param job: ``method``, ``difficulty``, ``profile``, ``env_config``, ``run``, ``eval_seed``, ``a``, ``b``
+    :param job: ``method``, ``difficulty``, ``profile``, ``env_config``, ``run``, ``eval_seed``, ``a``, ``b``,
+        ``episode_seeds`` (the environment seeds it plays: a chunk of the tables' common random numbers,
+        :func:`darom.experiments.episodes.table_episode_seeds`, is never one of an older protocol's)
     :param out: the grid's run folder (a learned method's ``run`` lies under it)
     """
     run = _run_name(job["run"], out) if job.get("run") else None
     return {"method": job["method"], "difficulty": job["difficulty"], "profile": job["profile"],
             "env_config": job["env_config"] or {}, "run": run or None, "eval_seed": int(job["eval_seed"]),
-            "a": int(job["a"]), "b": int(job["b"]), "format": EVALUATION_FORMAT}
+            "a": int(job["a"]), "b": int(job["b"]), "episode_seeds": [int(e) for e in job["episode_seeds"]],
+            "format": EVALUATION_FORMAT}
 
 
 def _run_name(run: str | os.PathLike, out: str | os.PathLike) -> str:

@@ -1,8 +1,23 @@
 """Playing evaluation episodes: the deterministic policy of a method (:func:`load_policy`), one
 episode and its per-episode metrics (:func:`play_episode`), and many of them, in this process or in
-worker processes (one libsumo each, :func:`run_episodes`). Episode ``i`` of evaluation seed ``s``
-always uses the environment seed :func:`episode_seed` ``(s, i)``, so every method meets the same
-traffic and the same delays.
+worker processes (one libsumo each, :func:`run_episodes`).
+
+Which episodes are played is decided here, in one place (an episode is its environment seed: the
+traffic, the driver profiles, the delays ω_t and, on the steady road, the warm state):
+
+- **the tables** (:func:`table_episode_seeds`), by common random numbers: *every training seed and
+  every method* meets the same table episodes E_0..E_{n-1}, so comparisons pair on episodes as
+  well as on seeds. The paper says only that each result is "repeated 3 times" (one model, three
+  runs on different episodes), so under its protocol (and for a deterministic controller, whose
+  re-runs on the same episodes would repeat themselves) re-run g plays E_{g·n}..E_{g·n+n-1}: the
+  first of them is every other row's E_0..E_{n-1}. Until this rule (docs/decisions.md, "Common
+  random numbers"), training seed s played its own episodes ``episode_seed(s, i)``;
+- **the in-training model selection** (:func:`selection_episode_seeds`): training seed s picks its
+  model on ``10_000_000 + 1000·s + j``, and on a ``"restore"`` road from its own warm states
+  (:func:`selection_config`: buckets 2B..3B-1), disjoint from the tables' by construction: table
+  seeds lie in [:data:`TABLE_SEED_BASE`, :data:`SELECTION_SEED_BASE`), their warm states in B..2B-1;
+- **a direct** ``evaluate`` **call** (``python -m darom evaluate --seeds ...``, no ``episode_seeds``):
+  episode i of evaluation seed s is :func:`episode_seed` ``(s, i)``, as before.
 """
 from __future__ import annotations
 
@@ -19,9 +34,52 @@ from darom.artifacts import has_keys, load_checked, read_json, rerun_fix, zip_pr
 from darom.scenario.config import heldout_config
 from darom.scenario.scoring import darom_reward, jerk_stats
 
+TABLE_SEED_BASE = 1_000_003  # E_j = TABLE_SEED_BASE + j: the tables' episode j (= episode_seed(0, j))
+SELECTION_SEED_BASE = 10_000_000  # the in-training selection's first seed: every table seed lies below
+SELECTION_EPISODES_MAX = 1000  # selection episodes per training seed (seed s: base + 1000·s + j)
+
+
 def episode_seed(seed: int, index: int) -> int:
-    """Environment seed of evaluation episode ``index`` under evaluation seed ``seed``."""
+    """Environment seed of episode ``index`` of evaluation seed ``seed`` in a direct ``evaluate`` call."""
     return 1_000_003 * (int(seed) + 1) + int(index)
+
+
+def table_episode_seeds(n_seeds: int, episodes: int, independent: bool) -> list[list[int]]:
+    """The environment seeds of a table row's episodes, per evaluation seed (see the module docstring).
+
+    :param n_seeds: evaluation seeds of the row (training seeds, or re-runs)
+    :param episodes: n, episodes per evaluation seed (the preset's ``table_episodes``)
+    :param independent: one training run per seed (a learned row under the training-seeds protocol):
+        every seed plays E_0..E_{n-1}; else (re-runs of one model, a deterministic controller) re-run
+        g plays E_{g·n}..E_{g·n+n-1}
+    :raises ValueError: a row so large that its seeds would reach the selection's (9M episodes)
+    """
+    n_seeds, episodes = int(n_seeds), int(episodes)
+    groups = 1 if independent else n_seeds
+    if TABLE_SEED_BASE + groups * episodes > SELECTION_SEED_BASE:
+        raise ValueError(f"{groups} x {episodes} table episodes would reach the selection episodes' seeds "
+                         f"(at most {SELECTION_SEED_BASE - TABLE_SEED_BASE:,} table episodes per row)")
+    return [[TABLE_SEED_BASE + (0 if independent else g) * episodes + i for i in range(episodes)]
+            for g in range(n_seeds)]
+
+
+def selection_episode_seeds(train_seed: int, episodes: int) -> list[int]:
+    """The environment seeds of the in-training model selection of training seed ``train_seed``
+    (:class:`darom.experiments.sac_run.CheckpointAndEval`): ``10_000_000 + 1000·s + j``, never a table's.
+
+    :raises ValueError: more than :data:`SELECTION_EPISODES_MAX` episodes (they would reach seed s + 1's)
+    """
+    if not 0 <= int(episodes) <= SELECTION_EPISODES_MAX:
+        raise ValueError(f"eval_episodes must be 0..{SELECTION_EPISODES_MAX} (selection episodes per training "
+                         f"seed), got {episodes!r}")
+    return [SELECTION_SEED_BASE + SELECTION_EPISODES_MAX * int(train_seed) + j for j in range(int(episodes))]
+
+
+def selection_config(env_config: dict[str, Any] | None) -> dict[str, Any]:
+    """The env config of the selection episodes: on a ``"restore"`` road their warm states are the
+    ``"selection"`` split's (buckets 2B..3B-1, :func:`darom.scenario.config.split_buckets`), never
+    training's (0..B-1) nor the tables' (B..2B-1)."""
+    return {**(env_config or {}), "warm_state_split": "selection"}
 
 
 class DeterministicActor:

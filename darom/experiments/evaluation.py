@@ -1,9 +1,11 @@
 """The paper's evaluation protocol: ``darom.evaluate(...)`` or
 ``python -m darom evaluate --method M --difficulty D --delay-profile P --episodes N --seeds 0 1 2``.
 
-- Deterministic policy; episode ``i`` of evaluation seed ``s`` always uses the
-  environment seed :func:`episode_seed` ``(s, i)``, so every method meets the
-  same traffic and the same delays.
+- Deterministic policy; the episodes are environment seeds, decided in one place
+  (:mod:`darom.experiments.episodes`): a table row passes ``episode_seeds``
+  (:func:`darom.experiments.episodes.table_episode_seeds`: every training seed and every
+  method meets the same episodes); without them episode ``i`` of evaluation seed ``s`` is
+  :func:`episode_seed` ``(s, i)``. The key names the seeds played.
 - With one training run, the seeds are re-runs of that model on different
   episodes (the paper's "repeated 3 times"); with one run per seed, they are
   independent training seeds. The summary says which (``protocol``).
@@ -49,7 +51,8 @@ EVALUATION_FORMAT = 2
 def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, episodes: int = 20,
              seeds: Sequence[int] = (0, 1, 2), run: str | os.PathLike | Sequence[str | os.PathLike] | None = None,
              workers: int = 1, max_delay: int | None = None, env_config: dict[str, Any] | None = None,
-             out: str | os.PathLike | None = None, interval: str = "t") -> dict[str, Any]:
+             out: str | os.PathLike | None = None, interval: str = "t",
+             episode_seeds: Sequence[Sequence[int]] | None = None) -> dict[str, Any]:
     """Evaluate a method and return the summary (see module docstring).
 
     A learned method's run supplies what is not given: its delay profile, its Ω_max
@@ -66,6 +69,8 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
     :param max_delay: Ω_max in steps; ``None``: the run's (20 for the MPC)
     :param env_config: merge-env overrides (on top of the run's env config)
     :param interval: the ± of the summary, a key of :data:`INTERVALS` (Student-t by default)
+    :param episode_seeds: the environment seeds of each evaluation seed's ``episodes`` episodes (a
+        table's: :func:`darom.experiments.episodes.table_episode_seeds`); ``None``: :func:`episode_seed` ``(s, i)``
     :param out: folder for ``episodes.csv`` and ``summary.json``; an existing
         complete result there for the same inputs is reused, and an interrupted
         evaluation keeps its finished episodes (``episodes.partial.json``) and plays only the rest
@@ -112,7 +117,8 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
     delay_profile = profile_spec(delay_profile, max_delay, saved=out is not None)
     env_config = _overlay(trained["env"] if trained else {}, env_config or {})
     merge_config(env_config)  # checks every key and value
-    key = evaluation_key(method, difficulty, delay_profile, episodes, seeds, runs, max_delay, env_config, interval)
+    key = evaluation_key(method, difficulty, delay_profile, episodes, seeds, runs, max_delay, env_config, interval,
+                         episode_seeds)
     with writer(out) if out is not None else contextlib.nullcontext():  # one writer per evaluation folder
         cached = cached_summary(out, key)
         if cached is not None:
@@ -131,8 +137,7 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
                 atomic_write_json(partial_file, {"key": key, "rows": list(done.values())})
 
         order = []
-        for s, r in zip(seeds, runs):
-            ep_seeds = [episode_seed(s, i) for i in range(int(episodes))]
+        for s, r, ep_seeds in zip(seeds, runs, key["episode_seeds"]):
             order += [(s, e) for e in ep_seeds]
             todo = [e for e in ep_seeds if (s, e) not in done]
             if todo:
@@ -146,13 +151,20 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
 
 def evaluation_key(method: str, difficulty: str, delay_profile: Any, episodes: int, seeds: Sequence[int],
                    runs: Sequence[Any], max_delay: int = 20, env_config: dict[str, Any] | None = None,
-                   interval: str = "t") -> dict[str, Any]:
+                   interval: str = "t", episode_seeds: Sequence[Sequence[int]] | None = None) -> dict[str, Any]:
     """What names an evaluation's result (an ``out`` folder holding it is reused). Its runs are absolute
-    paths (:func:`_run_name`), so ``--out runs`` and ``--out /abs/path/runs`` name the same evaluation."""
+    paths (:func:`_run_name`), so ``--out runs`` and ``--out /abs/path/runs`` name the same evaluation;
+    ``episode_seeds`` (default :func:`episode_seed` ``(s, i)``) are the environment seeds each seed plays."""
+    if episode_seeds is None:
+        episode_seeds = [[episode_seed(s, i) for i in range(int(episodes))] for s in seeds]
+    episode_seeds = [[int(e) for e in row] for row in episode_seeds]
+    if len(episode_seeds) != len(seeds) or any(len(row) != int(episodes) for row in episode_seeds):
+        raise ValueError(f"episode_seeds must hold {int(episodes)} seeds for each of the {len(seeds)} evaluation "
+                         f"seeds, got {[len(row) for row in episode_seeds]}")
     return {"method": method, "difficulty": difficulty, "delay_profile": delay_profile, "episodes": int(episodes),
             "seeds": [int(s) for s in seeds], "runs": [_run_name(r) for r in runs],
-            "max_delay": max_delay, "env_config": heldout_config(env_config), "interval": interval,
-            "format": EVALUATION_FORMAT}
+            "episode_seeds": episode_seeds, "max_delay": max_delay, "env_config": heldout_config(env_config),
+            "interval": interval, "format": EVALUATION_FORMAT}
 
 
 def _run_name(run: Any) -> str | None:
@@ -192,8 +204,8 @@ def cached_summary(out: str | os.PathLike | None, key: dict[str, Any]) -> dict[s
 
 def _holds_episodes(episodes: pd.DataFrame, key: dict[str, Any]) -> bool:
     """Whether an ``episodes.csv`` holds exactly the episodes of ``key``, in its order."""
-    want = [(int(s), episode_seed(s, i), _run_name(r) or "") for s, r in zip(key["seeds"], key["runs"])
-            for i in range(int(key["episodes"]))]
+    want = [(int(s), int(e), _run_name(r) or "") for s, r, row in zip(key["seeds"], key["runs"], key["episode_seeds"])
+            for e in row]
     have = list(zip(episodes["eval_seed"], episodes["seed"],
                     [_run_name(r) or "" for r in episodes["run"].fillna("").astype(str)]))
     return have == want

@@ -62,12 +62,15 @@ def evaluation_jobs(kind: str, preset: str, out: str | os.PathLike = "runs", pro
 
     The preset's ``table_protocol`` (:func:`darom.experiments.presets.table_seeds`): every
     training seed evaluated once, or (the paper's protocol, and any single seed)
-    ``table_repeats`` evaluation seeds re-running the first seed's model.
+    ``table_repeats`` evaluation seeds re-running the first seed's model. Its ``episode_seeds`` are the
+    tables' common random numbers (:func:`darom.experiments.episodes.table_episode_seeds`): every
+    training seed and every method plays the same episodes.
     ``seeds`` replaces the preset's ``train_seeds``; ``overrides`` apply to the
     protocol too (``env.*``, ``table_episodes``). The interval (``interval``,
     :data:`darom.experiments.metrics.INTERVALS`) is the paper's 1.96·sd/√n under its protocol,
     else Student-t.
     """
+    from darom.experiments.episodes import table_episode_seeds
     from darom.experiments.presets import apply_overrides
     from darom.experiments.runs import resolve_config, run_dir_for
 
@@ -79,9 +82,10 @@ def evaluation_jobs(kind: str, preset: str, out: str | os.PathLike = "runs", pro
     for method, difficulty in table_cells(kind):
         runs = [str(run_dir_for(resolve_config(method, difficulty, s, preset, overrides=overrides), out))
                 for s in seeds] if get_method(method).learned else [None]
+        episode_seeds = table_episode_seeds(len(eval_seeds), cfg["table_episodes"], independent=len(runs) > 1)
         for profile in profiles:
             todo.append({"method": method, "difficulty": difficulty, "profile": profile,
-                         "episodes": cfg["table_episodes"], "seeds": eval_seeds,
+                         "episodes": cfg["table_episodes"], "seeds": eval_seeds, "episode_seeds": episode_seeds,
                          "run": runs if len(runs) > 1 else runs[0], "env_config": cfg["env"],
                          "interval": "normal" if protocol == "paper" else "t",
                          "out": str(Path(out) / "eval" / preset / method / difficulty / profile)})

@@ -141,17 +141,17 @@ def plan(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | None =
                 continue
             runs = e["run"] if isinstance(e["run"], list) else [e["run"]] * len(e["seeds"])
             key = evaluation_key(e["method"], e["difficulty"], e["profile"], e["episodes"], e["seeds"], runs,
-                                 env_config=e["env_config"], interval=e["interval"])
+                                 env_config=e["env_config"], interval=e["interval"], episode_seeds=e["episode_seeds"])
             rid = row_id(e["method"], e["difficulty"], e["profile"])
             row = rows[e["out"]] = Row(rid, key, Path(e["out"]), cached_summary(e["out"], key) is not None)
             folder = Path(e["out"]) / "chunks" / config_hash(key)
-            for s, r in zip(e["seeds"], runs):
+            for s, r, seeds_of in zip(e["seeds"], runs, key["episode_seeds"]):
                 jobs = []
                 for a in range(0, e["episodes"], chunk_episodes):
                     b = min(a + chunk_episodes, e["episodes"])
                     jobs.append({"method": e["method"], "difficulty": e["difficulty"], "profile": e["profile"],
                                  "env_config": e["env_config"], "run": r, "eval_seed": s, "a": a, "b": b,
-                                 "path": str(folder / f"s{s}_{a:05d}-{b:05d}.json")})
+                                 "episode_seeds": seeds_of[a:b], "path": str(folder / f"s{s}_{a:05d}-{b:05d}.json")})
                 here = [read_chunk(j["path"]) is not None for j in jobs]  # a damaged one is set aside
                 kept = [archive is not None and not h and archived_chunk(j, out, archive) for j, h in zip(jobs, here)]
                 if archive is not None:  # a chunk played here goes there, an archived one comes here

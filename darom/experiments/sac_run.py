@@ -115,7 +115,7 @@ class CheckpointAndEval(BaseCallback):
         return True
 
     def _evaluate(self) -> None:
-        from darom.experiments.episodes import run_episodes
+        from darom.experiments.episodes import run_episodes, selection_config, selection_episode_seeds
         from darom.experiments.metrics import per_seed_metrics
 
         cfg = self.config
@@ -124,8 +124,8 @@ class CheckpointAndEval(BaseCallback):
         _save_model(self.model, snapshot)
         # the training env holds this process's libsumo: evaluate in a worker process
         rows = run_episodes(None, cfg["method"]["name"], cfg["difficulty"], cfg["delay_profile"],
-                            seeds=[10_000_000 + cfg["seed"] * 1000 + i for i in range(cfg["eval_episodes"])],
-                            max_delay=cfg["max_delay"], env_config=cfg["env"], run=str(snapshot),
+                            seeds=selection_episode_seeds(cfg["seed"], cfg["eval_episodes"]),
+                            max_delay=cfg["max_delay"], env_config=selection_config(cfg["env"]), run=str(snapshot),
                             in_subprocess=True)
         metrics = per_seed_metrics(pd.DataFrame(rows).assign(eval_seed=0)).iloc[0]  # the tables' own metrics
         self.evals = [e for e in self.evals if e["env_steps"] < self.num_timesteps]

@@ -15,7 +15,9 @@ set, and keys given beside it win over the set:
 * ``"steady"``: this package's extension beyond the paper. The ego enters after 120-130 s, when
   the merge section holds its steady-state traffic (``docs/steady_road_study.md``); resets restore
   one of ``warm_state_buckets`` saved warm states (:mod:`darom.scenario.warmstate`), training
-  episodes from buckets 0..B-1 and evaluation episodes from B..2B-1 (``warm_state_split``).
+  episodes from buckets 0..B-1, table (evaluation) episodes from B..2B-1 and the in-training
+  selection episodes from 2B..3B-1 (``warm_state_split``, :func:`split_buckets`): three disjoint sets
+  of warm-state realisations.
 """
 from __future__ import annotations
 
@@ -30,7 +32,7 @@ COLLISION_ACTIONS: tuple[str, ...] = ("remove", "warn")
 BACKENDS: tuple[str, ...] = ("auto", "libsumo", "traci")
 RELEASE_WARMUP_S: float = 10.0  # s, the release's warm-up, counted in its 200 s episode limit
 WARM_STARTS: tuple[str, ...] = ("replay", "restore")
-WARM_STATE_SPLITS: tuple[str, ...] = ("train", "heldout")
+WARM_STATE_SPLITS: tuple[str, ...] = ("train", "heldout", "selection")  # buckets 0..B-1, B..2B-1, 2B..3B-1
 # road -> the keys it sets (see the module docstring); "paper" equals default_config's values
 ROADS: dict[str, dict[str, Any]] = {
     "paper": {"warmup_s": RELEASE_WARMUP_S, "settle_max_s": 0.0, "warm_start": "replay"},
@@ -47,8 +49,9 @@ def default_config() -> dict[str, Any]:
         "settle_max_s": 0.0,           # s, extra settling after warmup_s, drawn U{0, Δt, .., settle_max_s} per episode
         "warm_start": "replay",        # "replay": every reset replays the warm-up, SUMO seed from the episode
                                        # seed; "restore": load one of warm_state_buckets saved warm states
-        "warm_state_split": "train",   # "restore" only: buckets 0..B-1 ("train") or B..2B-1 ("heldout",
-                                       # what darom.experiments.episodes.run_episodes plays)
+        "warm_state_split": "train",   # "restore" only: buckets 0..B-1 ("train"), B..2B-1 ("heldout", the
+                                       # tables' episodes: darom.experiments.episodes.run_episodes) or
+                                       # 2B..3B-1 ("selection", the in-training model selection's)
         "settle_state_every_s": 2.0,   # s, a saved state every this much settling: a reset replays < this
         "warm_state_buckets": 64,      # distinct warm states per scenario; the episode seed picks one
         "warm_state_cache": True,      # restore warm states from disk (False: replay the warm-up every reset)
@@ -190,6 +193,15 @@ def _check(cfg: dict[str, Any]) -> None:
         check_number(f"config 'reward.events.{key}'", value)
     for key, value in cfg["reward_weights"].items():
         check_number(f"config 'reward_weights.{key}'", value)
+
+
+def split_buckets(split: str, buckets: int) -> range:
+    """The warm-state buckets of a ``warm_state_split`` (B = ``buckets``): ``"train"`` 0..B-1,
+    ``"heldout"`` (the tables' episodes) B..2B-1, ``"selection"`` (the in-training model selection's)
+    2B..3B-1; an episode seed picks one of them (:meth:`darom.scenario.env.OnRampMergeEnv.reset`)."""
+    check_choice("warm_state_split", split, WARM_STATE_SPLITS)
+    first = WARM_STATE_SPLITS.index(split) * int(buckets)
+    return range(first, first + int(buckets))
 
 
 def heldout_config(env_config: Mapping[str, Any] | None) -> dict[str, Any]:

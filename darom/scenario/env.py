@@ -64,7 +64,7 @@ import numpy as np
 
 from darom._sumo import require_libsumo, require_traci, sumo_home
 from darom.scenario import demand as dm, warmstate as ws
-from darom.scenario.config import default_config as _default_config, merge_config
+from darom.scenario.config import default_config as _default_config, merge_config, split_buckets
 from darom.scenario.network import DOWNSTREAM_EDGE, MERGE_EDGE, MERGE_END_JUNCTION, RAMP_EDGE, net_file
 from darom.scenario.observation import linear_predictor as _linear_predictor, observe_states, same_lane_gaps
 from darom.scenario.reward import COMPONENTS, reward_components, select_event, total_reward
@@ -181,8 +181,8 @@ class OnRampMergeEnv(SumoSession, ws.WarmStates, gym.Env):
         if replay:  # the paper's road: this episode's own traffic from an empty road
             bucket, sumo_seed = None, int(rng.integers(0, 2**31 - 1))
         else:  # a saved warm state; evaluation episodes draw from buckets of their own
-            bucket = int(rng.integers(0, cfg["warm_state_buckets"]))
-            bucket += cfg["warm_state_buckets"] if cfg["warm_state_split"] == "heldout" else 0
+            bucket = split_buckets(cfg["warm_state_split"], cfg["warm_state_buckets"])[
+                int(rng.integers(0, cfg["warm_state_buckets"]))]
         settle_steps = int(rng.integers(0, int(round(cfg["settle_max_s"] / DT)) + 1))
         traffic_seed = int(rng.integers(0, 2**63 - 1))  # driver profiles until the ego is in
         for attempt in range(1, RESET_ATTEMPTS + 1):

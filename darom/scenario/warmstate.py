@@ -211,10 +211,12 @@ class WarmStates:
         """Build the missing warm states of the config's split's first ``buckets`` buckets (default: all;
         ``warm_start`` "restore" only); returns how many were built. Resets build on demand anyway:
         this moves the cost up front."""
-        n = self.config["warm_state_buckets"] if buckets is None else int(buckets)
-        first = self.config["warm_state_buckets"] if self.config["warm_state_split"] == "heldout" else 0
+        from darom.scenario.config import split_buckets
+
+        split = split_buckets(self.config["warm_state_split"], self.config["warm_state_buckets"])
+        n = len(split) if buckets is None else int(buckets)
         built = 0
-        for b in range(first, first + n):
+        for b in range(split.start, split.start + n):
             if not self._warm_cache.path(self.warm_state_key(b, self.warm_offsets() - 1)).is_file():
                 self._bring_to_warm_state(b, self.warm_offsets() - 1)
                 built += 1
