@@ -103,7 +103,7 @@ def test_merged_chunks_equal_a_single_process_evaluation(local_grid, tmp_path):
     merged = json.loads((row.out / "summary.json").read_text())
     assert len(list((row.out / "chunks" / config_hash(row.key)).glob("*.json"))) == 4
     single = evaluate("darom-gru", "hard", "bursty", 3, [0, 1], row.key["runs"], workers=2,
-                      env_config={"ego_time_limit_s": 10.0}, out=tmp_path)
+                      env_config={"ego_time_limit_s": 10.0}, out=tmp_path, episode_seeds=row.key["episode_seeds"])
     assert json.dumps(single, sort_keys=True) == json.dumps(merged, sort_keys=True)
     pd.testing.assert_frame_equal(pd.read_csv(row.out / "episodes.csv"), pd.read_csv(tmp_path / "episodes.csv"))
 
