@@ -59,7 +59,9 @@ def identity(job: dict[str, Any], out: str | os.PathLike) -> dict[str, Any]:
     """What decides the episodes of an evaluation chunk (a grid chunk task's ``job``), as its config: the
     rest of its key (data, code, versions) is :func:`chunk_key`'s.
 
-    :param job: ``method``, ``difficulty``, ``profile``, ``env_config`` (resolved), ``run``, ``eval_seed``, ``a``, ``b``
+    :param job: ``method``, ``difficulty``, ``profile``, ``env_config`` (resolved), ``run``, ``eval_seed``, ``a``, ``b``,
+        ``episode_seeds`` (the environment seeds it plays: a chunk of the tables' common random numbers,
+        :func:`darom.experiments.episodes.table_episode_seeds`, is never one of an older protocol's)
     :param out: the grid's run folder (a learned method's ``run`` lies under it)
     """
     from darom.experiments.evaluation import controller_settings
@@ -68,8 +70,8 @@ def identity(job: dict[str, Any], out: str | os.PathLike) -> dict[str, Any]:
     run = _run_name(job["run"], out) if job.get("run") else None
     ident = {"method": job["method"], "difficulty": job["difficulty"], "profile": job["profile"],
              "env_config": job["env_config"] or {}, "run": run or None, "eval_seed": int(job["eval_seed"]),
-             "a": int(job["a"]), "b": int(job["b"]), "settings": controller_settings(job["method"]),
-             "format": EVALUATION_FORMAT}
+             "a": int(job["a"]), "b": int(job["b"]), "episode_seeds": [int(e) for e in job["episode_seeds"]],
+             "settings": controller_settings(job["method"]), "format": EVALUATION_FORMAT}
     return keyed_config(ident)
 
 

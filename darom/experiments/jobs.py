@@ -68,7 +68,9 @@ def evaluation_jobs(kind: str, preset: str | dict[str, Any], out: str | os.PathL
 
     The preset's ``table_protocol`` (:func:`darom.experiments.presets.table_seeds`): every
     training seed evaluated once, or (the paper's protocol, and any single seed)
-    ``table_repeats`` evaluation seeds re-running the first seed's model.
+    ``table_repeats`` evaluation seeds re-running the first seed's model. Its ``episode_seeds`` are the
+    tables' common random numbers (:func:`darom.experiments.episodes.table_episode_seeds`): every
+    training seed and every method plays the same episodes.
     ``seeds`` replaces the preset's ``train_seeds``; ``overrides`` apply to the
     protocol too (``env.*``, ``table_episodes``). The interval (``interval``,
     :data:`darom.experiments.metrics.INTERVALS`) is the paper's 1.96·sd/√n under its protocol,
@@ -77,6 +79,7 @@ def evaluation_jobs(kind: str, preset: str | dict[str, Any], out: str | os.PathL
 
     :param preset: a preset's name, or a preset resolved once (:func:`darom.experiments.presets.resolve_preset`)
     """
+    from darom.experiments.episodes import table_episode_seeds
     from darom.experiments.runs import resolve_config, resolved_env, run_dir_for
 
     cfg = resolve_preset(preset, overrides, seeds)
@@ -86,9 +89,10 @@ def evaluation_jobs(kind: str, preset: str | dict[str, Any], out: str | os.PathL
     for method, difficulty in table_cells(kind):
         runs = [str(run_dir_for(resolve_config(method, difficulty, s, cfg), out))
                 for s in seeds] if get_method(method).learned else [None]
+        episode_seeds = table_episode_seeds(len(eval_seeds), cfg["table_episodes"], independent=len(runs) > 1)
         for profile in profiles:
             todo.append({"method": method, "difficulty": difficulty, "profile": profile,
-                         "episodes": cfg["table_episodes"], "seeds": eval_seeds,
+                         "episodes": cfg["table_episodes"], "seeds": eval_seeds, "episode_seeds": episode_seeds,
                          "run": runs if len(runs) > 1 else runs[0], "env_config": env,
                          "env_override": cfg["env"], "interval": "normal" if protocol == "paper" else "t",
                          "out": str(Path(out) / "eval" / cfg["preset"] / method / difficulty / profile)})

@@ -187,7 +187,7 @@ def plan(tables: str | Sequence[str], preset: str | dict[str, Any], seeds: Seque
                 continue
             runs = e["run"] if isinstance(e["run"], list) else [e["run"]] * len(e["seeds"])
             key = evaluation_key(e["method"], e["difficulty"], e["profile"], e["episodes"], e["seeds"], runs,
-                                 env_config=e["env_config"], interval=e["interval"])
+                                 env_config=e["env_config"], interval=e["interval"], episode_seeds=e["episode_seeds"])
             rid = row_id(e["method"], e["difficulty"], e["profile"])
 
             def chunk_jobs(key: dict[str, Any]) -> list[list[dict[str, Any]]]:
@@ -196,8 +196,10 @@ def plan(tables: str | Sequence[str], preset: str | dict[str, Any], seeds: Seque
                           "env_config": e["env_config"], "env_override": e["env_override"], "run": r,
                           "legacy_run": legacy.get(str(r)) if r else None, "eval_seed": s, "a": a,
                           "b": min(a + chunk_episodes, e["episodes"]),
+                          "episode_seeds": seeds_of[a:min(a + chunk_episodes, e["episodes"])],
                           "path": str(folder / f"s{s}_{a:05d}-{min(a + chunk_episodes, e['episodes']):05d}.json")}
-                         for a in range(0, e["episodes"], chunk_episodes)] for s, r in zip(e["seeds"], runs)]
+                         for a in range(0, e["episodes"], chunk_episodes)]
+                        for s, r, seeds_of in zip(e["seeds"], runs, key["episode_seeds"])]
             by_seed = chunk_jobs(key)
             found: list[list[tuple[Any, str | None]]] = [[(None, None)] * len(jobs) for jobs in by_seed]
             if archive is not None and cached_summary(e["out"], key) is None:
