@@ -6,7 +6,8 @@ the encoders, the MPC and the safety controller are pure numpy/torch. The
 environment (:mod:`darom.scenario.env`, ``gym.make``) checks that SUMO (pip
 ``eclipse-sumo`` + ``libsumo``) is usable and fails fast with
 :class:`SumoNotFoundError` and an install hint otherwise. Heavy parts (torch,
-SB3) load lazily: ``darom.train`` and ``darom.evaluate`` import them on first use.
+SB3) load lazily: ``darom.train``, ``darom.evaluate`` and ``darom.load_policy`` (a shipped policy
+folder's actor, :mod:`darom.agents.policy_file`) import them on first use.
 """
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ from darom import _moved  # noqa: E402
 _moved.install()  # the old flat module names (models saved before the move pickle them)
 
 _LAZY = {"train": ("darom.experiments.training", "train"), "evaluate": ("darom.experiments.evaluation", "evaluate"),
-         "make_env": ("darom.agents.stack", "make_env")}
+         "make_env": ("darom.agents.stack", "make_env"), "load_policy": ("darom.agents.policy_file", "load_policy")}
 
 
 def __getattr__(name: str) -> Any:
@@ -39,4 +40,4 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module 'darom' has no attribute {name!r}")
 
 
-__all__ = ["ENV_ID", "SumoNotFoundError", "make_env", "train", "evaluate", "__version__"]
+__all__ = ["ENV_ID", "SumoNotFoundError", "make_env", "train", "evaluate", "load_policy", "__version__"]

@@ -3,7 +3,8 @@
 Every command is a thin wrapper around a library function (:mod:`darom.cli.commands`); every
 command's options are in :mod:`darom.cli.parsers`. Every failure of every command, from a bad flag
 (argparse) to an error raised by the library, is printed as one ``error:`` line on stderr with exit
-status 2, never a traceback (``DAROM_TRACEBACK=1`` prints it too, for debugging). Commands check
+status 2, never a traceback (``DAROM_TRACEBACK=1`` prints it too, for debugging). A command that
+ran and found failures (``archive verify``) prints one ``error:`` line per failure and exits with 1. Commands check
 their whole input before they write anything. Commands that report numbers print, with ``--json``,
 one JSON object as their last output line.
 """
@@ -53,8 +54,15 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or a bad flag (2, its error line already printed)
         return exc.code if isinstance(exc.code, int) else 2
+    from darom.cli.commands import Failures
+
     try:
         result = args.handler(args)
+    except Failures as failed:  # the command ran and found failures: one error line each, then its result
+        for line in failed.lines:
+            print(f"error: {' '.join(line.split())}", file=sys.stderr)
+        _print_result(failed.result, getattr(args, "json", False))
+        return 1
     except KeyboardInterrupt:
         print("error: interrupted (a rerun resumes from the last checkpoint)", file=sys.stderr)
         return 130

@@ -9,6 +9,19 @@ from pathlib import Path
 from typing import Any
 
 
+class Failures(Exception):
+    """A command that ran but found failures (``archive verify``'s mismatches): :func:`darom.cli.main`
+    prints one ``error:`` line per failure, then ``result``, and exits with status 1.
+
+    :param lines: one line per failure (without ``error:``)
+    :param result: what the command prints besides
+    """
+
+    def __init__(self, lines: list[str], result: dict[str, Any]) -> None:
+        super().__init__("; ".join(lines))
+        self.lines, self.result = lines, result
+
+
 def build_network(args: argparse.Namespace) -> Any:
     """``build-network``: the on-ramp ``.net.xml`` from the plain XML, with netconvert."""
     from darom.scenario.network import build_network as build
@@ -195,3 +208,38 @@ def toy(args: argparse.Namespace) -> dict[str, Any]:
     if not args.json:
         print(summary.to_string())
     return {"figure": str(figures / "fig_toy_pendulum.png"), "eval_return": summary["mean"].round(2).to_dict()}
+
+
+def export_policy(args: argparse.Namespace) -> dict[str, Any]:
+    """``export-policy``: a run's played SB3 model as a policy folder (:func:`darom.experiments.sac_run.ship_policy`)."""
+    from darom.experiments.sac_run import ship_policy
+
+    runs = [Path(r) for r in args.run]
+    for r in runs:  # every run checked before one is written
+        if not (r / "config.json").is_file():
+            raise ValueError(f"--run {r}: not a training run folder (no config.json)")
+        if not (r / "best_model.zip").is_file() and not (r / "model.zip").is_file():
+            raise ValueError(f"--run {r}: no SB3 model (best_model.zip or model.zip) to export")
+    if args.out is not None and len(runs) != 1:
+        raise ValueError(f"--out takes one --run, got {len(runs)}")
+    written = [ship_policy(r, args.out) for r in runs]
+    return {"policies": [str(p) for p in written]}
+
+
+def archive(args: argparse.Namespace) -> dict[str, Any]:
+    """``archive verify``: replay archived chunks and compare them (:func:`darom.experiments.verify.verify_archive`)."""
+    import sys
+
+    from darom.experiments.verify import verify_archive
+
+    if args.action != "verify":
+        raise ValueError(f"archive {args.action!r}: unknown action; allowed: verify")
+
+    def say(name: str, problem: str | None) -> None:
+        if not args.json:
+            print(f"{'ok' if problem is None else 'FAILED'} {name}", file=sys.stderr)
+    result = verify_archive(args.archive, None if args.sample == 0 else args.sample, args.seed, on_chunk=say)
+    summary = result.summary()
+    if result.failures:
+        raise Failures([f"chunk {name}: {problem}" for name, problem in result.failures], summary)
+    return summary

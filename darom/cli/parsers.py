@@ -148,6 +148,22 @@ def _toy(s: argparse.ArgumentParser) -> None:
     _json(s)
 
 
+def _export_policy(s: argparse.ArgumentParser) -> None:
+    s.add_argument("--run", nargs="+", required=True, metavar="RUN_DIR",
+                   help="training run folder(s) with best_model.zip or model.zip")
+    s.add_argument("--out", default=None, help="write the policy folder here (default: RUN_DIR/policy; one --run)")
+    _json(s)
+
+
+def _archive(s: argparse.ArgumentParser) -> None:
+    s.add_argument("action", choices=["verify"], help="verify: replay archived chunks and compare every field")
+    s.add_argument("--archive", default="figures/laptop-episodes", metavar="DIR",
+                   help="the archive of chunks and run records (default: figures/laptop-episodes)")
+    s.add_argument("--sample", type=int, default=5, help="chunks to replay, chosen at random (0: all)")
+    s.add_argument("--seed", type=int, default=0, help="seed of the random sample")
+    _json(s, "the counts")
+
+
 def _simple(s: argparse.ArgumentParser, *args: tuple[str, str]) -> None:
     for name, text in args:
         s.add_argument(name, help=text)
@@ -183,6 +199,10 @@ COMMANDS = {
     "steady-table": ("the steady road's table (beyond the paper) from carried per-run scores, and the measured "
                      "blocks of docs/roads.md", _steady_table, commands.steady_table),
     "compute": ("the compute each finished training run took (wall and CPU seconds)", _compute, commands.compute),
+    "export-policy": ("write a run's played SB3 model as a small policy folder (actor weights + JSON)",
+                      _export_policy, commands.export_policy),
+    "archive": ("archive verify: replay archived evaluation chunks from their shipped policies and compare",
+                _archive, commands.archive),
     "grid": ("train and evaluate the tables' grid (local processes or a Ray cluster)", _grid, commands.grid),
     "toy": ("the toy Pendulum random-delay MDP of notebook 00: train (resumable), write its figure", _toy,
             commands.toy),

@@ -19,18 +19,24 @@ playing it took (``compute``: wall and CPU seconds, host; :mod:`darom.experiment
 
 A finished training run's *record* goes there too, under ``runs/`` by the same folder name
 (:func:`store_run`): its config, ``done.json``, learning curves, held-out evaluations and what
-training took (:data:`RUN_RECORD`, a few kB), never its models. The learning-curve figures read
+training took (:data:`RUN_RECORD`, a few kB), and the policy its table rows play (``policy/``, the
+deterministic actor as float32 weights and a JSON that rebuilds it, :mod:`darom.agents.policy_file`;
+0.83 MB for DAROM-GRU), never its SB3 models. With the policy, ``python -m darom archive verify``
+replays archived chunks with today's code and compares them (:mod:`darom.experiments.verify`). The learning-curve figures read
 it where the run is not on this machine (:func:`run_record`), and :func:`darom.experiments.plan.plan` leaves
 out a training run whose record is archived and whose chunks are all there: a fresh machine then
 trains nothing to arrive at the committed tables and figures.
 """
 from __future__ import annotations
 
+import functools
 import json
 import os
+import shutil
 from pathlib import Path
 from typing import Any
 
+from darom.agents.policy_file import SPEC_FILE, WEIGHTS_FILE, find_policy, write_folder
 from darom.experiments.evaluation import EVALUATION_FORMAT
 from darom.utils import atomic_write_json, atomic_write_text, config_hash
 
@@ -140,15 +146,22 @@ def run_entry(archive: str | os.PathLike, run_dir: str | os.PathLike, out: str |
 
 
 def store_run(run_dir: str | os.PathLike, out: str | os.PathLike, archive: str | os.PathLike) -> Path | None:
-    """Copy a finished run's record (:data:`RUN_RECORD`) into the archive; returns the entry, or
-    ``None`` when the run has not finished. An entry already there is left as it is."""
+    """Copy a finished run's record (:data:`RUN_RECORD`) and its played policy (``policy/``) into the
+    archive; returns the entry, or ``None`` when the run has not finished. An entry already there is
+    left as it is, but for a policy it lacks (added when the run has one)."""
     from darom.experiments.runs import is_done
 
     run_dir = Path(run_dir)
     if not is_done(run_dir):
         return None
     dst = run_entry(archive, run_dir, out)
-    if archived_run(dst) is None:  # missing or torn (no done.json): written again, done.json last
+    complete = archived_run(dst) is not None
+    if not complete or find_policy(dst) is None:  # the played policy first (an entry stored before it had none)
+        policy = find_policy(run_dir)
+        if policy is not None:
+            write_folder(dst / "policy", {f.name: functools.partial(shutil.copyfile, f)
+                                          for f in (policy / WEIGHTS_FILE, policy / SPEC_FILE)})
+    if not complete:  # missing or torn (no done.json): written again, done.json last
         for name in RUN_RECORD:
             if (run_dir / name).exists():
                 text = (run_dir / name).read_text()
@@ -187,8 +200,8 @@ def run_record(run_dir: str | os.PathLike, out: str | os.PathLike,
 def record_or_train(method: str, difficulty: str, seed: int, timesteps: int | None = None, preset: str = "quick",
                     out: str | os.PathLike = "runs", overrides: dict[str, Any] | None = None,
                     archive: str | os.PathLike | None = None) -> Path:
-    """A run's folder when it finished here; else its archived record (curves and evaluations, no
-    model), saying so; else the run, trained here (:func:`darom.experiments.training.train`, resumable).
+    """A run's folder when it finished here; else its archived record (curves, evaluations and the
+    played ``policy/`` when shipped; no SB3 model), saying so; else the run, trained here (:func:`darom.experiments.training.train`, resumable).
 
     :param archive: the folder of :func:`store_run` (``None``: train what is not here)
     """
@@ -199,7 +212,8 @@ def record_or_train(method: str, difficulty: str, seed: int, timesteps: int | No
     if not is_done(run_dir) and archive is not None:
         entry = archived_run(run_entry(archive, run_dir, out))
         if entry is not None:
-            print(f"{run_dir} is not on this machine: its record from the archive ({entry}; curves and "
-                  f"evaluations, no model). Without an archive it is trained here.")
+            print(f"{run_dir} is not on this machine: its record from the archive ({entry}; curves, "
+                  f"evaluations and its played policy when shipped, no SB3 model). Without an archive it is "
+                  f"trained here.")
             return entry
     return train(method, difficulty, seed, timesteps, preset, out, overrides=overrides)

@@ -15,6 +15,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from darom.agents.methods import get_method
+from darom.agents.policy_file import ActorPolicy, find_policy, read_spec
 from darom.artifacts import has_keys, load_checked, read_json, rerun_fix, zip_problem
 from darom.scenario.config import heldout_config
 from darom.scenario.scoring import darom_reward, jerk_stats
@@ -24,38 +25,24 @@ def episode_seed(seed: int, index: int) -> int:
     return 1_000_003 * (int(seed) + 1) + int(index)
 
 
-class DeterministicActor:
+class DeterministicActor(ActorPolicy):
     """SB3 SAC's deterministic ``predict`` without its per-call overhead (mode
     switch, checks): the actor's mean action, squashed and rescaled to the
-    action space exactly as ``SAC.predict(obs, deterministic=True)``.
+    action space exactly as ``SAC.predict(obs, deterministic=True)``
+    (:func:`darom.agents.policy_file.deterministic_action`, the rule a shipped policy plays too).
 
     :param model: a loaded SB3 ``SAC`` model
     """
 
     def __init__(self, model: Any) -> None:
-        import torch
-
-        self.model, self._torch = model, torch
-        self.actor = model.policy.actor
-        model.policy.set_training_mode(False)
-        self.low = model.action_space.low.astype(np.float32)
-        self.high = model.action_space.high.astype(np.float32)
-        self.obs_shape = model.observation_space.shape
-
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, None]:
-        obs = np.asarray(observation, dtype=np.float32)
-        single = obs.shape == self.obs_shape
-        with self._torch.no_grad():
-            squashed = self.actor(self._torch.as_tensor(obs.reshape(-1, *self.obs_shape)),
-                                  deterministic=True).numpy()
-        action = np.clip(self.low + 0.5 * (squashed + 1.0) * (self.high - self.low), self.low, self.high)
-        return (action[0] if single else action), None
+        self.model = model
+        super().__init__(model.policy.actor, model.observation_space, model.action_space)
 
 
 def load_policy(method: str, run: str | os.PathLike | None, max_delay: int = 20, best: bool = True) -> Any:
-    """The policy of a method: the MPC controller, or the SAC model of a run
-    (``best_model.zip`` when there is one and ``best``, else ``model.zip``)."""
+    """The policy of a method: the MPC controller, or the SAC actor of a run (:func:`model_file`:
+    ``best_model.zip`` when there is one and ``best``, else ``model.zip``, else the run's shipped
+    policy folder, :mod:`darom.agents.policy_file`; ``run`` may also be a policy folder itself)."""
     m = get_method(method)
     if not m.learned:
         from darom.agents.mpc import MPCController
@@ -65,23 +52,32 @@ def load_policy(method: str, run: str | os.PathLike | None, max_delay: int = 20,
         raise ValueError(f"method {method!r} is learned: pass a training run directory (--run DIR)")
     run = Path(run)
     check_run(method, run)
+    path = model_file(run, best)[0]
+    if path.suffix != ".zip":  # a shipped policy: the same actions as the model it was exported from
+        from darom.agents.policy_file import load_policy as load_policy_file
+
+        return load_policy_file(path)
     from stable_baselines3 import SAC
 
-    return DeterministicActor(load_checked(model_file(run, best)[0], lambda p: SAC.load(p, device="cpu"),
-                                           fix=rerun_fix(run)))
+    return DeterministicActor(load_checked(path, lambda p: SAC.load(p, device="cpu"), fix=rerun_fix(run)))
 
 
 def model_file(run: str | os.PathLike, best: bool = True) -> tuple[Path, int | None]:
     """(the model a run's evaluation plays, the env step it was saved at: ``model_env_steps``).
 
-    :param run: a training run directory
+    :param run: a training run directory, an archived run record or a policy folder
     :param best: ``best_model.zip`` when there is one (its step from ``best_model.json``), else
-        ``model.zip`` (the run's final step, from ``done.json``)
+        ``model.zip`` (the run's final step, from ``done.json``); a run with neither plays its
+        shipped policy folder (``policy/``; its step from its ``policy.json``)
     """
     run = Path(run)
     if best and (run / "best_model.zip").exists():
         info = run / "best_model.json"
         return run / "best_model.zip", int(json.loads(info.read_text())["env_steps"]) if info.exists() else None
+    policy = find_policy(run)
+    if policy is not None and not (run / "model.zip").exists():
+        steps = read_spec(policy).get("env_steps")
+        return policy, int(steps) if steps is not None else None
     done = run / "done.json"
     steps = json.loads(done.read_text()).get("num_timesteps") if done.exists() else None
     return run / "model.zip", int(steps) if steps is not None else None
@@ -182,16 +178,31 @@ def run_episodes(policy: Any, method: str, difficulty: str, delay_profile: Any, 
 
 
 def check_run(method: str, run: str | os.PathLike) -> None:
+    """Check that ``run`` holds a policy of ``method`` that can be played (before an episode is):
+    a training run with an SB3 model or a shipped ``policy/``, an archived run record with
+    ``policy/``, or a policy folder.
+
+    :raises FileNotFoundError: neither a run nor a policy, or a run without a model
+    :raises ValueError: a run or policy of another method
+    :raises DamagedArtifact: a damaged file of it
+    """
     from darom.artifacts import DamagedArtifact
     from darom.experiments.runs import read_done, read_run_config
 
     run = Path(run)
+    policy = find_policy(run)
     if not (run / "config.json").exists():
-        raise FileNotFoundError(f"{run} is not a training run (no config.json)")
+        if policy is None:
+            raise FileNotFoundError(f"{run} is not a training run (no config.json) nor a policy folder "
+                                    f"(no policy.json)")
+        trained = read_spec(policy)["method"]
+        if trained != method:
+            raise ValueError(f"policy {policy} was trained by method {trained!r}, not {method!r}")
+        return
     trained = read_run_config(run)["method"]["name"]
     if trained != method:
         raise ValueError(f"run {run} trained method {trained!r}, not {method!r}")
-    if not (run / "model.zip").exists() and not (run / "best_model.zip").exists():
+    if not (run / "model.zip").exists() and not (run / "best_model.zip").exists() and policy is None:
         raise FileNotFoundError(f"no model in {run}: train it first")
     read_done(run)  # what names the models' steps (model_file), checked
     read_json(run / "best_model.json", fix=rerun_fix(run), check=has_keys("env_steps"))
@@ -199,3 +210,38 @@ def check_run(method: str, run: str | os.PathLike) -> None:
         problem = zip_problem(run / name) if (run / name).exists() else None
         if problem is not None:
             raise DamagedArtifact(run / name, problem, rerun_fix(run))
+    if policy is not None:
+        read_spec(policy)
+
+
+def run_config(run: str | os.PathLike) -> dict[str, Any]:
+    """The training config of a run (its ``config.json``) or of a policy folder (its ``policy.json``'s
+    ``run.config``): what an evaluation takes from it (Ω_max, delay profile, env config).
+
+    :raises ValueError: a policy folder that does not say its run's config
+    """
+    from darom.experiments.runs import read_run_config
+
+    run = Path(run)
+    if (run / "config.json").exists() or find_policy(run) is None:
+        return read_run_config(run)
+    config = (read_spec(run).get("run") or {}).get("config")
+    if not isinstance(config, dict):
+        raise ValueError(f"policy {find_policy(run)} does not say the config of the run it comes from "
+                         f"(policy.json run.config): evaluate its run folder instead")
+    return config
+
+
+def chunk_seeds(job: dict[str, Any]) -> list[int]:
+    """The environment seeds of an evaluation chunk: episodes ``[a, b)`` of evaluation seed ``eval_seed``."""
+    return [episode_seed(job["eval_seed"], i) for i in range(int(job["a"]), int(job["b"]))]
+
+
+def play_chunk(job: dict[str, Any]) -> list[dict[str, Any]]:
+    """Play an evaluation chunk in this process (a grid's chunk task, and ``archive verify``'s replay).
+
+    :param job: ``method``, ``difficulty``, ``profile``, ``env_config``, ``run`` (a run folder, an archived
+        run record with ``policy/``, or ``None``), ``eval_seed``, ``a``, ``b``
+    """
+    return run_episodes(None, job["method"], job["difficulty"], job["profile"], chunk_seeds(job),
+                        env_config=job["env_config"], run=job["run"], workers=1)

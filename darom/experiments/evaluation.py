@@ -61,7 +61,8 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
         ``.csv`` of latencies); ``None``: the run's training profile (``"uniform"`` for the MPC)
     :param episodes: episodes per evaluation seed
     :param seeds: evaluation seeds
-    :param run: one training run directory, or one per seed (learned methods)
+    :param run: one training run directory, or one per seed (learned methods); a shipped policy folder
+        (:mod:`darom.agents.policy_file`) or an archived run record with ``policy/`` plays that policy
     :param workers: worker processes
     :param max_delay: Ω_max in steps; ``None``: the run's (20 for the MPC)
     :param env_config: merge-env overrides (on top of the run's env config)
@@ -95,9 +96,9 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
             if r is None:
                 raise ValueError(f"method {method!r} is learned: pass a training run directory (--run DIR)")
             check_run(method, r)
-        from darom.experiments.runs import read_run_config
+        from darom.experiments.episodes import run_config
 
-        configs = [read_run_config(r) for r in runs]
+        configs = [run_config(r) for r in runs]  # a run folder's config.json, or a shipped policy's
         trained = configs[0]
         if len({c["max_delay"] for c in configs}) > 1:
             raise ValueError(f"the runs were trained with different Ω_max: {[c['max_delay'] for c in configs]}")

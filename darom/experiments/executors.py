@@ -31,7 +31,7 @@ def run_task(kind: str, job: dict[str, Any], threads: int) -> str | dict[str, st
         except Busy as busy:
             return {"elsewhere": describe(busy.holder)}
     from darom.experiments.archive import read_chunk
-    from darom.experiments.episodes import episode_seed, run_episodes
+    from darom.experiments.episodes import play_chunk
     from darom.utils import atomic_write_text
 
     if read_chunk(job["path"]) is None:  # else a retried chunk that had finished
@@ -39,9 +39,7 @@ def run_task(kind: str, job: dict[str, Any], threads: int) -> str | dict[str, st
         from darom.utils import atomic_write_json
 
         start, cpu = time.time(), cpu_seconds()
-        seeds = [episode_seed(job["eval_seed"], i) for i in range(job["a"], job["b"])]
-        rows = run_episodes(None, job["method"], job["difficulty"], job["profile"], seeds,
-                            env_config=job["env_config"], run=job["run"], workers=1)
+        rows = play_chunk(job)
         # what playing it took, in compute/ beside it (the archive keeps it with the episodes, darom.experiments.compute)
         atomic_write_json(chunk_compute_path(job["path"]), stamp(time.time() - start, cpu_seconds() - cpu))
         atomic_write_text(job["path"], json.dumps(rows))  # keeps the column order of play_episode

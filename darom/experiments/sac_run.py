@@ -2,6 +2,13 @@
 (model + replay buffer) and resumption, in-training evaluation keeping the
 best model. :func:`darom.experiments.training.train` is the public entry point.
 
+Every in-training evaluation also keeps that checkpoint's actor as a policy folder
+(:mod:`darom.agents.policy_file`, 0.83 MB for DAROM-GRU) in ``policies/step-<n>/``, so that another
+selection rule can re-select a run's played model without retraining; the played model
+(``best_model.zip``, or ``model.zip`` without in-training evaluations) is also ``policy/``, the
+folder the archive ships (:func:`ship_policy`; ``python -m darom export-policy`` writes it for runs
+trained before).
+
 The learner is SB3's ``SAC`` or :class:`darom.agents.fast_sac.FastSAC` (config
 ``sac.trainer``, "sb3" or "fast"). With ``n_envs`` > 1, experience comes from
 ``n_envs`` env worker processes (SB3 ``SubprocVecEnv``, one libsumo each) and
@@ -12,6 +19,7 @@ what the config says.
 from __future__ import annotations
 
 import functools
+import json
 import math
 import os
 import shutil
@@ -132,11 +140,55 @@ class CheckpointAndEval(BaseCallback):
         self.evals.append({"env_steps": self.num_timesteps,
                            **{k: float(metrics[k]) for k in ("success_rate", "collision_rate", "no_merge_rate",
                                                              "avg_return", "avg_velocity")}})
+        _export(self.model, policy_dir(self.run_dir, self.num_timesteps), cfg, self.run_dir, self.num_timesteps)
         atomic_write(self.run_dir / "evals.csv", lambda tmp: pd.DataFrame(self.evals).to_csv(tmp, index=False))
         if self.best is None or selection_key(self.evals[-1]) > selection_key(self.best):
             self.best = self.evals[-1]
             _save_model(self.model, self.run_dir / "best_model.zip")
             atomic_write_json(self.run_dir / "best_model.json", self.best)  # its env step: model_env_steps
+            _export(self.model, self.run_dir / "policy", cfg, self.run_dir, self.num_timesteps)  # the played one
+
+
+def policy_dir(run_dir: Path, env_steps: int) -> Path:
+    """The policy folder of the checkpoint evaluated at ``env_steps`` (``policies/step-<n>/``)."""
+    return Path(run_dir) / "policies" / f"step-{int(env_steps):012d}"
+
+
+def _export(model: SAC, folder: Path, config: dict[str, Any], run_dir: Path, env_steps: int) -> Path:
+    from darom.agents.policy_file import export_policy
+
+    name = f"{config['method']['name']}/{config['difficulty']}/{Path(run_dir).name}"
+    return export_policy(model, folder, config["method"]["name"], env_steps=env_steps,
+                         run={"name": name, "config_hash": Path(run_dir).name.rsplit("-", 1)[-1], "config": config})
+
+
+def ship_policy(run_dir: str | os.PathLike, out: str | os.PathLike | None = None) -> Path:
+    """Write the played model of a run (:func:`darom.experiments.episodes.model_file`: ``best_model.zip``,
+    else ``model.zip``) as a policy folder, ``policy/`` in the run by default; a ``policy/`` that already
+    holds that model's step is kept. Used at the end of training and by ``python -m darom export-policy``.
+
+    :param run_dir: a training run folder with its ``config.json`` and an SB3 model
+    :param out: where to write the policy folder instead
+    :raises FileNotFoundError: a run without an SB3 model
+    """
+    from darom.agents.policy_file import find_policy, read_spec
+    from darom.artifacts import load_checked, rerun_fix
+    from darom.experiments.runs import read_run_config
+
+    run_dir = Path(run_dir)
+    config = read_run_config(run_dir)
+    if config is None:
+        raise FileNotFoundError(f"{run_dir} is not a training run (no config.json)")
+    best = run_dir / "best_model.zip"
+    path = best if best.exists() else run_dir / "model.zip"
+    if not path.exists():
+        raise FileNotFoundError(f"no SB3 model in {run_dir} (best_model.zip or model.zip): nothing to export")
+    target = Path(out) if out is not None else run_dir / "policy"
+    steps = int(json.loads((run_dir / "best_model.json").read_text())["env_steps"]) if path == best else None
+    if steps is not None and find_policy(target) == target and read_spec(target).get("env_steps") == steps:
+        return target
+    model = load_checked(path, lambda p: SAC.load(p, device="cpu"), fix=rerun_fix(run_dir))
+    return _export(model, target, config, run_dir, int(model.num_timesteps) if steps is None else steps)
 
 
 def selection_key(evaluation: dict[str, Any]) -> tuple[float, float, int]:
@@ -327,4 +379,8 @@ def run_training(config: dict[str, Any], run_dir: Path, progress_bar: bool = Tru
         env.close()
     atomic_write(run_dir / "curves.csv", lambda tmp: curves.frame().to_csv(tmp, index=False))
     _save_model(model, run_dir / "model.zip")
+    if not (run_dir / "best_model.zip").exists():  # no in-training evaluation: the final model is played
+        _export(model, run_dir / "policy", config, run_dir, int(model.num_timesteps))
+    else:  # the best's policy/ was written with it; a kill in between left an older one: rewritten
+        ship_policy(run_dir)
     return {"resumed_from": resumed_from, "num_timesteps": int(model.num_timesteps)}

@@ -1,0 +1,157 @@
+"""The archive verified, not trusted: ``python -m darom archive verify [--sample K] [--seed S] [--archive DIR]``.
+
+An archived evaluation chunk (:mod:`darom.experiments.archive`) is the episodes a table row's
+training run played, kept so that a fresh machine need not train. :func:`verify_archive` plays
+``K`` of them again (chosen with ``random.Random(seed)`` among the chunks that can be replayed) with
+today's code and compares every field of every episode with the archived one:
+
+- a learned method's chunk plays the policy its run record ships (``runs/<run>/policy/``,
+  :mod:`darom.agents.policy_file`: the same float32 actor, so the same actions bit for bit); a chunk
+  whose run record has no policy is *unverifiable* (counted, never replayed: the archive written
+  before policies were shipped has only those);
+- an MPC (controller) chunk needs no policy and is always replayable;
+- fields are compared exactly: integers and outcomes, and floats too (NaN equal to NaN). Episodes
+  on one machine are deterministic, the archive stores floats as JSON (``repr``, which reads back
+  the same double) and a policy file keeps the weights as they were; so any difference is a
+  change of what the code computes (a reward constant, the safety controller, the env), not noise.
+  A machine with another CPU (another BLAS kernel) or another SUMO build can differ in the last bit
+  of a float and then diverge; that, too, is a difference a reviewer should see.
+
+A mismatch names the chunk (its archive file), the episode (its env seed) and the first field that
+differs with both values; the CLI prints one ``error:`` line per failed chunk and exits non-zero.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from darom.agents.policy_file import find_policy
+
+
+@dataclass
+class Verification:
+    """The result of :func:`verify_archive`.
+
+    :param archive: the archive folder
+    :param chunks: archived chunks found
+    :param replayable: of which can be replayed (a controller's, or a run record with a policy)
+    :param unverifiable: archive files of chunks whose run record ships no policy
+    :param verified: archive files of the sampled chunks that replayed equal
+    :param failures: (archive file, what differs) of the sampled chunks that did not
+    """
+
+    archive: Path
+    chunks: int = 0
+    replayable: int = 0
+    unverifiable: list[str] = field(default_factory=list)
+    verified: list[str] = field(default_factory=list)
+    failures: list[tuple[str, str]] = field(default_factory=list)
+
+    def summary(self) -> dict[str, Any]:
+        """The counts as the CLI prints them."""
+        return {"archive": str(self.archive), "chunks": self.chunks, "replayable": self.replayable,
+                "sampled": len(self.verified) + len(self.failures), "verified": len(self.verified),
+                "failed": len(self.failures), "unverifiable (no shipped policy)": len(self.unverifiable)}
+
+
+def first_difference(archived: list[dict[str, Any]], replayed: list[dict[str, Any]]) -> str | None:
+    """The first difference between two chunks' episodes (``None``: equal), compared field by field
+    in the archived episode's order, exactly (floats too; NaN equals NaN).
+
+    :param archived: the archived episodes
+    :param replayed: the episodes played again, as the archive would store them (JSON round trip)
+    """
+    if len(archived) != len(replayed):
+        return f"{len(replayed)} episodes replayed, {len(archived)} archived"
+    for i, (old, new) in enumerate(zip(archived, replayed)):
+        where = f"episode {i} (env seed {old.get('seed')})"
+        for key in list(old) + [k for k in new if k not in old]:
+            if key not in new or key not in old:
+                return f"{where}: field {key!r} is {'not replayed' if key not in new else 'not archived'}"
+            if not _same(old[key], new[key]):
+                return f"{where}: field {key!r} archived {old[key]!r}, replayed {new[key]!r}"
+    return None
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Exactly equal: the same JSON type and value (NaN equals NaN)."""
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return type(a) is type(b) and a == b
+
+
+def replay_job(ident: dict[str, Any], archive: str | os.PathLike) -> dict[str, Any] | None:
+    """The chunk job that plays an archived chunk again (:func:`darom.experiments.episodes.play_chunk`),
+    or ``None`` when its run record ships no policy.
+
+    :param ident: the chunk's identity (:func:`darom.experiments.archive.identity`)
+    """
+    run = None
+    if ident.get("run"):
+        record = Path(archive) / "runs" / ident["run"]
+        if find_policy(record) is None:
+            return None
+        run = str(record)
+    return {"method": ident["method"], "difficulty": ident["difficulty"], "profile": ident["profile"],
+            "env_config": ident["env_config"], "run": run, "eval_seed": ident["eval_seed"],
+            "a": ident["a"], "b": ident["b"]}
+
+
+def verify_archive(archive: str | os.PathLike, sample: int | None = 5, seed: int = 0,
+                   on_chunk: Any = None) -> Verification:
+    """Replay a seeded random sample of an archive's chunks and compare them (module docstring).
+
+    :param archive: the archive folder (``figures/<preset>-episodes``)
+    :param sample: chunks to replay (``None``: every replayable one)
+    :param seed: the seed of the sample's ``random.Random``
+    :param on_chunk: called with (archive file, difference or ``None``) after each replay
+    :raises ValueError: a bad ``sample`` or ``seed``, an archive that is not a folder of chunks, or
+        one with no replayable chunk, before anything is played
+    """
+    from darom.experiments.archive import _read_entry, entry_path
+    from darom.experiments.episodes import play_chunk
+    from darom.experiments.evaluation import EVALUATION_FORMAT
+    from darom.validation import check_number
+
+    if sample is not None:
+        sample = check_number("--sample", sample, integer=True, low=1)
+    seed = check_number("--seed", seed, integer=True, low=0)
+    archive = Path(archive)
+    if not archive.is_dir():
+        raise ValueError(f"--archive {archive}: no such folder of archived chunks")
+    result = Verification(archive)
+    candidates: list[tuple[Path, dict[str, Any], dict[str, Any]]] = []
+    for path in sorted(archive.glob("*.json")):
+        entry = _read_entry(path)
+        if entry is None:
+            continue
+        result.chunks += 1
+        job = replay_job(entry["identity"], archive)
+        if job is None:
+            result.unverifiable.append(path.name)
+        else:
+            candidates.append((path, entry, job))
+    result.replayable = len(candidates)
+    if not candidates:
+        raise ValueError(f"--archive {archive}: none of its {result.chunks} chunks can be replayed "
+                         f"({len(result.unverifiable)} without a shipped policy)")
+    chosen = candidates if sample is None or sample >= len(candidates) else \
+        sorted(random.Random(seed).sample(candidates, sample), key=lambda c: c[0].name)
+    for path, entry, job in chosen:
+        ident = entry["identity"]
+        if ident.get("format") != EVALUATION_FORMAT:
+            problem: str | None = f"evaluation format {ident.get('format')!r}, today's is {EVALUATION_FORMAT}"
+        elif entry_path(archive, ident).name != path.name:
+            problem = "its file name is not the one its identity gives (an edited entry)"
+        else:
+            replayed = json.loads(json.dumps(play_chunk(job)))  # as the archive stores it
+            problem = first_difference(entry["episodes"], replayed)
+        (result.verified.append(path.name) if problem is None else result.failures.append((path.name, problem)))
+        if on_chunk is not None:
+            on_chunk(path.name, problem)
+    return result
