@@ -41,6 +41,9 @@ def test_smoke_training_saves_a_reloadable_model_and_curves(method, runs):
     assert len(curves) >= 1 and curves["env_steps"].is_monotonic_increasing
     assert (_sac.latest_checkpoint(run_dir) / "replay_buffer.pkl").exists()
     assert (run_dir / "logs" / "log.txt").exists()
+    shipped = darom.load_policy(run_dir)  # no in-training evaluation: the final model is the played one
+    assert shipped.env_steps == 300 and shipped.spec["run"]["config"] == config
+    assert np.array_equal(shipped.predict(obs)[0], model.predict(obs, deterministic=True)[0])
 
 
 def test_smoke_training_uses_the_fast_trainer_one_update_per_env_step(runs):
@@ -391,6 +394,39 @@ def test_in_training_evaluation_keeps_the_best_model(runs):
     pd.testing.assert_frame_equal(load_evals(run_dir), evals)
     plain = train("darom-mlp", "easy", seed=5, preset="smoke", out=runs, progress_bar=False)
     assert len(load_evals(plain)) == 0 and "success_rate" in load_evals(plain).columns  # eval_episodes 0
+
+
+def test_every_evaluated_checkpoint_keeps_its_actor_and_the_played_one_is_shipped(runs, tmp_path, capsys):
+    from darom.agents.policy_file import WEIGHTS_FILE, read_spec
+    from darom.cli import main as darom_main
+
+    run_dir = train("darom-mlp", "easy", seed=5, preset="smoke", out=runs, progress_bar=False,
+                    overrides={"eval_freq": 150, "eval_episodes": 1})  # the run of the test above
+    steps = sorted(p.name for p in (run_dir / "policies").iterdir())
+    assert steps == ["step-000000000150", "step-000000000300"]  # one per evaluation, to re-select from
+    best = json.loads((run_dir / "best_model.json").read_text())
+    played = _sac.policy_dir(run_dir, best["env_steps"])
+    assert read_spec(run_dir / "policy")["env_steps"] == best["env_steps"]
+    assert (run_dir / "policy" / WEIGHTS_FILE).read_bytes() == (played / WEIGHTS_FILE).read_bytes()
+    final = darom.load_policy(_sac.policy_dir(run_dir, 300))  # the last evaluation's actor: the one it played
+    sb3 = SAC.load(run_dir / "checkpoint" / "eval_model.zip", device="cpu")
+    obs = np.random.default_rng(3).normal(size=(8, *sb3.observation_space.shape)).astype(np.float32)
+    assert np.array_equal(final.predict(obs)[0], sb3.predict(obs, deterministic=True)[0])
+    # the evaluation plays the shipped policy folder as it plays the run: the same episodes, the same step
+    from_run = evaluate("darom-mlp", "easy", episodes=1, seeds=[0], run=run_dir)
+    assert darom_main(["evaluate", "--method", "darom-mlp", "--difficulty", "easy", "--episodes", "1", "--seeds",
+                       "0", "--run", str(run_dir / "policy"), "--json"]) == 0
+    from_policy = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for key in ("success_rate", "collision_rate", "avg_return", "avg_velocity", "avg_jerk", "model_env_steps"):
+        assert from_policy[key] == from_run[key], key
+    # a run trained before policies were kept: export-policy writes the same policy from its model zip
+    old = tmp_path / "old"
+    shutil.copytree(run_dir, old / run_dir.name)
+    shutil.rmtree(old / run_dir.name / "policy")
+    assert darom_main(["export-policy", "--run", str(old / run_dir.name), "--json"]) == 0
+    assert (old / run_dir.name / "policy" / WEIGHTS_FILE).read_bytes() == (played / WEIGHTS_FILE).read_bytes()
+    assert darom_main(["export-policy", "--run", str(tmp_path)]) == 2  # not a run: one error line
+    assert capsys.readouterr().err.strip().splitlines()[-1].startswith("error: --run")
 
 
 def test_train_env_reaches_the_training_env_only(tmp_path):

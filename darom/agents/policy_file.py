@@ -184,7 +184,7 @@ def export_policy(model: Any, folder: str | os.PathLike, method: str, run: dict[
             "versions": versions()}
 
     def write_weights(path: str) -> None:
-        save_file(tensors, path, metadata={"format": str(POLICY_FORMAT), "method": method})
+        save_file(tensors, path)  # no metadata: its keys come out in a random order (the bytes would change)
 
     def write_spec(path: str) -> None:
         weights = Path(path).with_name(WEIGHTS_FILE)

@@ -238,7 +238,8 @@ def archive(args: argparse.Namespace) -> dict[str, Any]:
     def say(name: str, problem: str | None) -> None:
         if not args.json:
             print(f"{'ok' if problem is None else 'FAILED'} {name}", file=sys.stderr)
-    result = verify_archive(args.archive, None if args.sample == 0 else args.sample, args.seed, on_chunk=say)
+    result = verify_archive(args.archive, None if args.sample == 0 else args.sample, args.seed, args.exact,
+                            on_chunk=say)
     summary = result.summary()
     if result.failures:
         raise Failures([f"chunk {name}: {problem}" for name, problem in result.failures], summary)

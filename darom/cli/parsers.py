@@ -161,6 +161,7 @@ def _archive(s: argparse.ArgumentParser) -> None:
                    help="the archive of chunks and run records (default: figures/laptop-episodes)")
     s.add_argument("--sample", type=int, default=5, help="chunks to replay, chosen at random (0: all)")
     s.add_argument("--seed", type=int, default=0, help="seed of the random sample")
+    s.add_argument("--exact", action="store_true", help="floats bit for bit too (default: within 1e-6 relative)")
     _json(s, "the counts")
 
 

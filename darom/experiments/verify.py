@@ -10,12 +10,14 @@ today's code and compares every field of every episode with the archived one:
   whose run record has no policy is *unverifiable* (counted, never replayed: the archive written
   before policies were shipped has only those);
 - an MPC (controller) chunk needs no policy and is always replayable;
-- fields are compared exactly: integers and outcomes, and floats too (NaN equal to NaN). Episodes
-  on one machine are deterministic, the archive stores floats as JSON (``repr``, which reads back
-  the same double) and a policy file keeps the weights as they were; so any difference is a
-  change of what the code computes (a reward constant, the safety controller, the env), not noise.
-  A machine with another CPU (another BLAS kernel) or another SUMO build can differ in the last bit
-  of a float and then diverge; that, too, is a difference a reviewer should see.
+- integers, outcomes and every other non-float field are compared exactly; floats within a
+  relative 1e-6 (:data:`FLOAT_RTOL`, the measurement behind it there), or bit for bit with
+  ``--exact``. The archive stores floats as JSON (``repr``, which reads back the same double), a
+  policy file keeps the weights as they were and an episode is deterministic, so on the machine
+  and code that wrote a chunk its replay is equal bit for bit (the tests check it exactly); a
+  refactor that reorders float operations (the MPC's L-BFGS-B solutions) or another CPU moves
+  floats in their last digits, a change of what the code computes (a reward constant, the safety
+  controller, the env) by far more. The summary says the largest float difference it let pass.
 
 A mismatch names the chunk (its archive file), the episode (its env seed) and the first field that
 differs with both values; the CLI prints one ``error:`` line per failed chunk and exits non-zero.
@@ -43,6 +45,7 @@ class Verification:
     :param unverifiable: archive files of chunks whose run record ships no policy
     :param verified: archive files of the sampled chunks that replayed equal
     :param failures: (archive file, what differs) of the sampled chunks that did not
+    :param deviation: the largest relative float difference in the chunks that replayed equal
     """
 
     archive: Path
@@ -51,20 +54,37 @@ class Verification:
     unverifiable: list[str] = field(default_factory=list)
     verified: list[str] = field(default_factory=list)
     failures: list[tuple[str, str]] = field(default_factory=list)
+    deviation: float = 0.0
 
     def summary(self) -> dict[str, Any]:
         """The counts as the CLI prints them."""
         return {"archive": str(self.archive), "chunks": self.chunks, "replayable": self.replayable,
                 "sampled": len(self.verified) + len(self.failures), "verified": len(self.verified),
-                "failed": len(self.failures), "unverifiable (no shipped policy)": len(self.unverifiable)}
+                "failed": len(self.failures), "unverifiable (no shipped policy)": len(self.unverifiable),
+                "largest float difference (relative)": self.deviation}
 
 
-def first_difference(archived: list[dict[str, Any]], replayed: list[dict[str, Any]]) -> str | None:
-    """The first difference between two chunks' episodes (``None``: equal), compared field by field
-    in the archived episode's order, exactly (floats too; NaN equals NaN).
+FLOAT_RTOL: float = 1e-6
+"""The relative tolerance of a float field (``--exact``: none). Integers, outcomes and every other
+non-float field are compared exactly. Measured: the committed laptop archive's MPC chunks (played on
+2026-12-17, before the layout move reordered some of the MPC's float operations), replayed on this
+machine with today's code, have the same outcomes, steps and overrides in all 68 episodes checked, and
+floats within 4.4e-7 relative (abs_jerk; return 2.9e-8, velocity 2.3e-8): the L-BFGS-B solutions
+move in their last digits. A one-line change of the reward (c_exist 0.3 -> 0.31) moves a return
+by about 1e-3 relative, 2,000 times more."""
+FLOAT_ATOL: float = 1e-9  # a float near zero (a mean jerk) is compared absolutely
+
+
+def first_difference(archived: list[dict[str, Any]], replayed: list[dict[str, Any]], rtol: float = FLOAT_RTOL,
+                     atol: float = FLOAT_ATOL) -> str | None:
+    """The first difference between two chunks' episodes (``None``: equal), field by field in the
+    archived episode's order: non-float fields exactly (same JSON type and value), floats within
+    ``rtol`` / ``atol`` (``0, 0``: bit for bit; NaN equals NaN).
 
     :param archived: the archived episodes
     :param replayed: the episodes played again, as the archive would store them (JSON round trip)
+    :param rtol: relative tolerance of a float
+    :param atol: absolute tolerance of a float
     """
     if len(archived) != len(replayed):
         return f"{len(replayed)} episodes replayed, {len(archived)} archived"
@@ -73,15 +93,28 @@ def first_difference(archived: list[dict[str, Any]], replayed: list[dict[str, An
         for key in list(old) + [k for k in new if k not in old]:
             if key not in new or key not in old:
                 return f"{where}: field {key!r} is {'not replayed' if key not in new else 'not archived'}"
-            if not _same(old[key], new[key]):
+            if not _same(old[key], new[key], rtol, atol):
                 return f"{where}: field {key!r} archived {old[key]!r}, replayed {new[key]!r}"
     return None
 
 
-def _same(a: Any, b: Any) -> bool:
-    """Exactly equal: the same JSON type and value (NaN equals NaN)."""
-    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
-        return True
+def float_deviation(archived: list[dict[str, Any]], replayed: list[dict[str, Any]]) -> float:
+    """The largest relative difference of a float field between two equal-length chunks (0: bit for bit)."""
+    worst = 0.0
+    for old, new in zip(archived, replayed):
+        for key, a in old.items():
+            b = new.get(key)
+            if isinstance(a, float) and isinstance(b, float) and not (math.isnan(a) and math.isnan(b)) and a != b:
+                worst = max(worst, abs(a - b) / max(abs(a), abs(b)))
+    return worst
+
+
+def _same(a: Any, b: Any, rtol: float, atol: float) -> bool:
+    """Equal: the same JSON type and value; floats within the tolerances (NaN equals NaN)."""
+    if isinstance(a, float) and isinstance(b, float):
+        if math.isnan(a) or math.isnan(b):
+            return math.isnan(a) and math.isnan(b)
+        return a == b or math.isclose(a, b, rel_tol=rtol, abs_tol=atol)
     return type(a) is type(b) and a == b
 
 
@@ -102,13 +135,14 @@ def replay_job(ident: dict[str, Any], archive: str | os.PathLike) -> dict[str, A
             "a": ident["a"], "b": ident["b"]}
 
 
-def verify_archive(archive: str | os.PathLike, sample: int | None = 5, seed: int = 0,
+def verify_archive(archive: str | os.PathLike, sample: int | None = 5, seed: int = 0, exact: bool = False,
                    on_chunk: Any = None) -> Verification:
     """Replay a seeded random sample of an archive's chunks and compare them (module docstring).
 
     :param archive: the archive folder (``figures/<preset>-episodes``)
     :param sample: chunks to replay (``None``: every replayable one)
     :param seed: the seed of the sample's ``random.Random``
+    :param exact: floats bit for bit too (else within :data:`FLOAT_RTOL`)
     :param on_chunk: called with (archive file, difference or ``None``) after each replay
     :raises ValueError: a bad ``sample`` or ``seed``, an archive that is not a folder of chunks, or
         one with no replayable chunk, before anything is played
@@ -150,7 +184,9 @@ def verify_archive(archive: str | os.PathLike, sample: int | None = 5, seed: int
             problem = "its file name is not the one its identity gives (an edited entry)"
         else:
             replayed = json.loads(json.dumps(play_chunk(job)))  # as the archive stores it
-            problem = first_difference(entry["episodes"], replayed)
+            problem = first_difference(entry["episodes"], replayed, *((0.0, 0.0) if exact else ()))
+            if problem is None:
+                result.deviation = max(result.deviation, float_deviation(entry["episodes"], replayed))
         (result.verified.append(path.name) if problem is None else result.failures.append((path.name, problem)))
         if on_chunk is not None:
             on_chunk(path.name, problem)

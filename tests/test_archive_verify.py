@@ -1,0 +1,105 @@
+"""``python -m darom archive verify`` (darom.experiments.verify) on a smoke grid archived into a tmp
+folder, with real SUMO and real SB3: the archived chunks replay equal from the shipped policy (and the
+MPC's without one), and a one-line change of the reward in a copy of the package makes it fail,
+naming the chunk and the field."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from darom.experiments.grid import run_grid
+from darom.experiments.verify import first_difference, verify_archive
+
+pytestmark = [pytest.mark.sumo, pytest.mark.slow]
+ROOT = Path(__file__).resolve().parents[1]
+CUT = {"timesteps": 150, "checkpoint_freq": 50, "env.ego_time_limit_s": 10.0}
+
+
+def _darom(*args, pythonpath=ROOT, timeout=600):
+    """``python -m darom`` with the package at ``pythonpath`` (also its cwd: ``-m`` puts the cwd first on sys.path)."""
+    env = {**os.environ, "PYTHONPATH": str(pythonpath)}
+    return subprocess.run([sys.executable, "-m", "darom", *args], capture_output=True, text=True, env=env,
+                          cwd=pythonpath, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def archive(tmp_path_factory):
+    """DAROM-GRU Hard (one training seed, its uniform row) and the MPC's three main rows, archived."""
+    base = tmp_path_factory.mktemp("verify")
+    archive = base / "archive"
+    run_grid("profiles", "smoke", [0], out=base / "runs", overrides=CUT, jobs=1,
+             profiles={"delay_profiles": ["uniform"]}, archive=archive)
+    run_grid("main", "smoke", [0], out=base / "runs", overrides=CUT, jobs=1, methods="mpc", archive=archive)
+    return archive
+
+
+def test_the_archive_ships_the_played_policy_and_no_model(archive):
+    (record,) = archive.glob("runs/darom-gru/hard/s0-*")
+    assert sorted(p.name for p in (record / "policy").iterdir()) == ["actor.safetensors", "policy.json"]
+    assert not list(archive.rglob("*.zip")) and not (record / "policies").exists()  # the played one only
+    assert len(list(archive.glob("*.json"))) == 4
+
+
+def test_archive_verify_replays_equal_from_the_shipped_policies(archive):
+    proc = _darom("archive", "verify", "--sample", "2", "--archive", str(archive), "--json")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert result["sampled"] == 2 and result["verified"] == 2 and result["failed"] == 0
+    assert result["chunks"] == 4 and result["replayable"] == 4
+    full = verify_archive(archive, sample=None, exact=True)  # every chunk, bit for bit, on this machine
+    assert len(full.verified) == 4 and not full.failures and full.deviation == 0.0
+    assert any(name.startswith("darom-gru_") for name in full.verified)  # the learned chunk from its policy
+
+
+def test_a_chunk_without_a_shipped_policy_is_unverifiable_and_said(archive, tmp_path):
+    bare = tmp_path / "bare"
+    shutil.copytree(archive, bare)
+    shutil.rmtree(next(bare.glob("runs/darom-gru/hard/s0-*")) / "policy")
+    result = verify_archive(bare, sample=None)
+    assert len(result.unverifiable) == 1 and result.unverifiable[0].startswith("darom-gru_")
+    assert result.summary()["unverifiable (no shipped policy)"] == 1 and len(result.verified) == 3
+    for f in bare.glob("mpc_*.json"):
+        f.unlink()
+    proc = _darom("archive", "verify", "--archive", str(bare))
+    assert proc.returncode == 2 and proc.stderr.strip().splitlines()[-1].startswith("error: --archive")
+    assert "1 without a shipped policy" in proc.stderr
+
+
+def test_archive_verify_fails_naming_the_chunk_after_a_one_line_reward_change(archive, tmp_path):
+    pkg = tmp_path / "pkg"
+    shutil.copytree(ROOT / "darom", pkg / "darom", ignore=shutil.ignore_patterns("__pycache__"))
+    reward = pkg / "darom" / "scenario" / "reward.py"
+    text = reward.read_text()
+    assert '"step_cost": 0.3,' in text
+    reward.write_text(text.replace('"step_cost": 0.3,', '"step_cost": 0.31,'))  # c_exist 0.3 -> 0.31
+    check = subprocess.run([sys.executable, "-c", "import darom; print(darom.__file__)"], capture_output=True,
+                           text=True, env={**os.environ, "PYTHONPATH": str(pkg)}, cwd=pkg)
+    assert check.stdout.strip() == str(pkg / "darom" / "__init__.py")  # the copy is what runs
+    proc = _darom("archive", "verify", "--sample", "0", "--archive", str(archive), "--json", pythonpath=pkg)
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    names = sorted(p.name for p in archive.glob("*.json"))
+    assert len(errors) == 4  # one line per chunk: each names it and the first field that differs
+    for line, name in zip(sorted(errors), names):
+        assert line.startswith(f"error: chunk {name}: episode 0 ") and "field 'return' archived" in line
+    assert json.loads(proc.stdout.strip().splitlines()[-1])["failed"] == 4
+
+
+def test_first_difference_compares_every_field():
+    row = {"seed": 1, "outcome": "success", "return": 12.5, "velocity": 20.0, "jerk": float("nan"),
+           "safety_overrides": 3, "steps": 40}
+    assert first_difference([row], [dict(row)]) is None
+    assert "field 'safety_overrides'" in first_difference([row], [{**row, "safety_overrides": 4}])
+    assert "field 'outcome'" in first_difference([row], [{**row, "outcome": "collision"}])
+    assert "field 'steps'" in first_difference([row], [{**row, "steps": 40.0}])  # an int is not a float
+    assert "field 'velocity'" in first_difference([row], [{**row, "velocity": 20.0 + 1e-3}])
+    assert first_difference([row], [{**row, "velocity": 20.0 + 1e-12}]) is None  # within 1e-6 relative
+    assert "field 'velocity'" in first_difference([row], [{**row, "velocity": 20.0 + 1e-12}], 0.0, 0.0)
+    assert "field 'jerk'" in first_difference([row], [{**row, "jerk": 0.0}])
+    assert "not replayed" in first_difference([row], [{k: v for k, v in row.items() if k != "steps"}])
+    assert "not archived" in first_difference([row], [{**row, "extra": 1}])
+    assert "1 episodes replayed, 2 archived" in first_difference([row, row], [row])
