@@ -417,8 +417,9 @@ def test_every_evaluated_checkpoint_keeps_its_actor_and_the_played_one_is_shippe
     assert darom_main(["evaluate", "--method", "darom-mlp", "--difficulty", "easy", "--episodes", "1", "--seeds",
                        "0", "--run", str(run_dir / "policy"), "--json"]) == 0
     from_policy = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    for key in ("success_rate", "collision_rate", "avg_return", "avg_velocity", "avg_jerk", "model_env_steps"):
-        assert from_policy[key] == from_run[key], key
+    for key in ("success_rate", "collision_rate", "avg_return", "avg_velocity", "avg_jerk"):
+        assert from_policy[key]["mean"] == from_run[key]["mean"], key  # (its one-seed ci95 is NaN: null in JSON)
+    assert from_policy["model_env_steps"] == from_run["model_env_steps"] == str(best["env_steps"])
     # a run trained before policies were kept: export-policy writes the same policy from its model zip
     old = tmp_path / "old"
     shutil.copytree(run_dir, old / run_dir.name)

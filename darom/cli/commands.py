@@ -232,8 +232,11 @@ def archive(args: argparse.Namespace) -> dict[str, Any]:
 
     from darom.experiments.verify import verify_archive
 
+    from darom.validation import check_number
+
     if args.action != "verify":
         raise ValueError(f"archive {args.action!r}: unknown action; allowed: verify")
+    check_number("--sample (0: every replayable chunk)", args.sample, integer=True, low=0)
 
     def say(name: str, problem: str | None) -> None:
         if not args.json:

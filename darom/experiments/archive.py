@@ -1,7 +1,8 @@
 """Evaluation episodes that outlive their machine: ``python -m darom grid --archive DIR``.
 
 A long grid (the ``laptop`` preset: 66 training runs, several sittings) keeps its work in
-its run folder, and the models there are too large to commit. A sitting on a fresh machine
+its run folder, and the SB3 models there are too large to commit (11.6 MB each; the played actor
+alone, which the archive ships, is 0.83 MB). A sitting on a fresh machine
 therefore starts without the runs of the last one, and a table row needs *all* its training
 seeds trained on one machine before it can be evaluated. Evaluation episodes are small:
 with ``--archive DIR`` the grid copies every evaluation chunk it finds or plays (the
