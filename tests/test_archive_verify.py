@@ -37,11 +37,19 @@ def archive(tmp_path_factory):
     return archive
 
 
-def test_the_archive_ships_the_played_policy_and_no_model(archive):
+def test_the_archive_ships_the_played_policy_and_no_model(archive, tmp_path):
+    from darom.experiments.archive import store_run
+
     (record,) = archive.glob("runs/darom-gru/hard/s0-*")
     assert sorted(p.name for p in (record / "policy").iterdir()) == ["actor.safetensors", "policy.json"]
     assert not list(archive.rglob("*.zip")) and not (record / "policies").exists()  # the played one only
     assert len(list(archive.glob("*.json"))) == 4
+    # a run trained before policies were kept: archiving it writes its policy from its model zip first
+    run = archive.parent / "runs" / "darom-gru" / "hard" / record.name
+    old = tmp_path / "runs" / "darom-gru" / "hard" / record.name
+    shutil.copytree(run, old, ignore=shutil.ignore_patterns("policy", "policies", "checkpoint"))
+    entry = store_run(old, tmp_path / "runs", tmp_path / "archive")
+    assert (entry / "policy" / "actor.safetensors").read_bytes() == (record / "policy" / "actor.safetensors").read_bytes()
 
 
 def test_archive_verify_replays_equal_from_the_shipped_policies(archive):

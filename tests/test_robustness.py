@@ -122,6 +122,14 @@ def cli_cases(tmp: Path) -> list[tuple[list[str], str]]:
         ([*train, "--set", "table_protocol=bogus"], "unknown table_protocol 'bogus'"),
         ([*train, "--set", 'timesteps={"hard": -1}'], "timesteps['hard'] must be an integer >= 1"),
         ([*train, "--set", 'timesteps_by_method={"darom-lstm": 5}'], "unknown method 'darom-lstm'"),
+        # export-policy, archive verify
+        (["export-policy", "--run", str(tmp)], "not a training run folder"),
+        (["export-policy"], "the following arguments are required: --run"),
+        (["archive", "verify", "--archive", str(tmp / "missing")], "no such folder of archived chunks"),
+        (["archive", "verify", "--sample", "-1"], "--sample (0: every replayable chunk) must be an integer >= 0"),
+        (["archive", "verify", "--seed", "-2", "--archive", str(tmp)], "--seed must be an integer >= 0"),
+        (["archive", "verify", "--archive", str(tmp)], "none of its 0 chunks can be replayed"),
+        (["archive", "check"], "invalid choice: 'check'"),
         # no or unknown command
         ([], "the following arguments are required: command"),
         (["frobnicate"], "invalid choice: 'frobnicate'"),

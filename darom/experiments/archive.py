@@ -148,8 +148,9 @@ def run_entry(archive: str | os.PathLike, run_dir: str | os.PathLike, out: str |
 
 def store_run(run_dir: str | os.PathLike, out: str | os.PathLike, archive: str | os.PathLike) -> Path | None:
     """Copy a finished run's record (:data:`RUN_RECORD`) and its played policy (``policy/``) into the
-    archive; returns the entry, or ``None`` when the run has not finished. An entry already there is
-    left as it is, but for a policy it lacks (added when the run has one)."""
+    archive; returns the entry, or ``None`` when the run has not finished. A run trained before
+    policies were kept gets its ``policy/`` from its model zip first (:func:`darom.experiments.sac_run.ship_policy`).
+    An entry already there is left as it is, but for a policy it lacks (added when the run has one)."""
     from darom.experiments.runs import is_done
 
     run_dir = Path(run_dir)
@@ -159,6 +160,10 @@ def store_run(run_dir: str | os.PathLike, out: str | os.PathLike, archive: str |
     complete = archived_run(dst) is not None
     if not complete or find_policy(dst) is None:  # the played policy first (an entry stored before it had none)
         policy = find_policy(run_dir)
+        if policy is None and ((run_dir / "best_model.zip").exists() or (run_dir / "model.zip").exists()):
+            from darom.experiments.sac_run import ship_policy
+
+            policy = ship_policy(run_dir)  # a run trained before policies were kept: from its model zip
         if policy is not None:
             write_folder(dst / "policy", {f.name: functools.partial(shutil.copyfile, f)
                                           for f in (policy / WEIGHTS_FILE, policy / SPEC_FILE)})
