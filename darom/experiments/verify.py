@@ -71,7 +71,8 @@ non-float field are compared exactly. Measured: the committed laptop archive's M
 machine with today's code, have the same outcomes, steps and overrides in all 68 episodes checked, and
 floats within 4.4e-7 relative (abs_jerk; return 2.9e-8, velocity 2.3e-8): the L-BFGS-B solutions
 move in their last digits. A one-line change of the reward (c_exist 0.3 -> 0.31) moves a return
-by about 1e-3 relative, 2,000 times more."""
+by about 1e-3 relative, 2,000 times more. Five other committed MPC chunks moved more (returns up to
+4.5e-4, mean |jerk| up to 4e-3) and fail: docs/decisions.md, row 4."""
 FLOAT_ATOL: float = 1e-9  # a float near zero (a mean jerk) is compared absolutely
 
 
