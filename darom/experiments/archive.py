@@ -1,7 +1,8 @@
 """Evaluation episodes that outlive their machine: ``python -m darom grid --archive DIR``.
 
 A long grid (the ``laptop`` preset: 66 training runs, several sittings) keeps its work in
-its run folder, and the models there are too large to commit. A sitting on a fresh machine
+its run folder, and the SB3 models there are too large to commit (11.6 MB each; the played actor
+alone, which the archive ships, is 0.83 MB). A sitting on a fresh machine
 therefore starts without the runs of the last one, and a table row needs *all* its training
 seeds trained on one machine before it can be evaluated. Evaluation episodes are small:
 with ``--archive DIR`` the grid copies every evaluation chunk it finds or plays (the
@@ -26,18 +27,24 @@ refused by default ("archived before complete keys") and found only for ``--acce
 
 A finished training run's *record* goes there too, under ``runs/`` by the same folder name
 (:func:`store_run`): its config, ``done.json``, learning curves, held-out evaluations and what
-training took (:data:`RUN_RECORD`, a few kB), never its models. The learning-curve figures read
+training took (:data:`RUN_RECORD`, a few kB), and the policy its table rows play (``policy/``, the
+deterministic actor as float32 weights and a JSON that rebuilds it, :mod:`darom.agents.policy_file`;
+0.83 MB for DAROM-GRU), never its SB3 models. With the policy, ``python -m darom archive verify``
+replays archived chunks with today's code and compares them (:mod:`darom.experiments.verify`). The learning-curve figures read
 it where the run is not on this machine (:func:`run_record`), and :func:`darom.experiments.plan.plan` leaves
 out a training run whose record is archived and whose chunks are all there: a fresh machine then
 trains nothing to arrive at the committed tables and figures.
 """
 from __future__ import annotations
 
+import functools
 import json
 import os
+import shutil
 from pathlib import Path
 from typing import Any
 
+from darom.agents.policy_file import SPEC_FILE, WEIGHTS_FILE, find_policy, write_folder
 from darom.experiments.evaluation import EVALUATION_FORMAT
 from darom.utils import atomic_write_json, atomic_write_text, config_hash
 
@@ -226,16 +233,29 @@ def run_entry(archive: str | os.PathLike, run_dir: str | os.PathLike, out: str |
 
 def store_run(run_dir: str | os.PathLike, out: str | os.PathLike, archive: str | os.PathLike) -> Path | None:
     """Copy a finished run's record (:data:`RUN_RECORD`, its ``done.json`` with the run's key and commit)
-    into the archive; returns the entry, or ``None`` when the run has not finished. An entry already
-    there under the same key is left as it is; one of another key is replaced."""
+    and its played policy (``policy/``) into the archive; returns the entry, or ``None`` when the run has
+    not finished. A run trained before policies were kept gets its ``policy/`` from its model zip first
+    (:func:`darom.experiments.sac_run.ship_policy`). An entry already there under the same key is left as
+    it is, but for a policy it lacks (added when the run has one); one of another key is replaced."""
     from darom.experiments.runs import is_done, read_done
 
     run_dir = Path(run_dir)
     if not is_done(run_dir):
         return None
     dst = run_entry(archive, run_dir, out)
-    if archived_run(dst) is None or (read_done(dst) or {}).get("key") != (read_done(run_dir) or {}).get("key"):
-        for name in RUN_RECORD:  # missing, torn (no done.json) or of another key: written again, done.json last
+    complete = archived_run(dst) is not None and \
+        (read_done(dst) or {}).get("key") == (read_done(run_dir) or {}).get("key")
+    if not complete or find_policy(dst) is None:  # the played policy first (an entry stored before it had none)
+        policy = find_policy(run_dir)
+        if policy is None and ((run_dir / "best_model.zip").exists() or (run_dir / "model.zip").exists()):
+            from darom.experiments.sac_run import ship_policy
+
+            policy = ship_policy(run_dir)  # a run trained before policies were kept: from its model zip
+        if policy is not None:
+            write_folder(dst / "policy", {f.name: functools.partial(shutil.copyfile, f)
+                                          for f in (policy / WEIGHTS_FILE, policy / SPEC_FILE)})
+    if not complete:  # missing, torn (no done.json) or of another key: written again, done.json last
+        for name in RUN_RECORD:
             if (run_dir / name).exists():
                 text = (run_dir / name).read_text()
                 if name.endswith(".json"):  # another run it names (extended_from, reused_from): by its folder
@@ -297,8 +317,8 @@ def run_record(run_dir: str | os.PathLike, out: str | os.PathLike,
 def record_or_train(method: str, difficulty: str, seed: int, timesteps: int | None = None, preset: str = "quick",
                     out: str | os.PathLike = "runs", overrides: dict[str, Any] | None = None,
                     archive: str | os.PathLike | None = None) -> Path:
-    """A run's folder when it finished here; else its archived record (curves and evaluations, no
-    model), saying so; else the run, trained here (:func:`darom.experiments.training.train`, resumable).
+    """A run's folder when it finished here; else its archived record (curves, evaluations and the
+    played ``policy/`` when shipped; no SB3 model), saying so; else the run, trained here (:func:`darom.experiments.training.train`, resumable).
 
     :param archive: the folder of :func:`store_run` (``None``: train what is not here)
     """
@@ -315,8 +335,9 @@ def record_or_train(method: str, difficulty: str, seed: int, timesteps: int | No
     if not is_done(run_dir) and archive is not None:
         entry, difference = archived_record(archive, config, out, resolved)
         if entry is not None and (difference is None or accepting(None)):
-            print(f"{run_dir} is not on this machine: its record from the archive ({entry}; curves and "
-                  f"evaluations, no model{'; ' + difference + ', used with --accept-archived' if difference else ''}"
+            print(f"{run_dir} is not on this machine: its record from the archive ({entry}; curves, evaluations "
+                  f"and its played policy when shipped, no SB3 model"
+                  f"{'; ' + difference + ', used with --accept-archived' if difference else ''}"
                   f"). Without an archive it is trained here.")
             return entry
         if difference is not None:
