@@ -26,7 +26,7 @@ def _chunk(method="mpc", env=None):
     from darom.experiments.runs import resolved_env
 
     job = {"method": method, "difficulty": "hard", "profile": "uniform", "env_config": resolved_env(env or {})[0],
-           "run": None, "eval_seed": 0, "a": 0, "b": 2}
+           "run": None, "eval_seed": 0, "a": 0, "b": 2, "episode_seeds": [1_000_003, 1_000_004]}
     return chunk_key(identity(job, "runs"))
 
 

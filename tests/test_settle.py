@@ -82,11 +82,20 @@ def test_laptop_dry_run_over_the_committed_figures_lists_the_first_interim_and_w
     monkeypatch.setenv("DAROM_OUTPUTS", str(tmp_path / "outputs"))
     before = _snapshot(ROOT / "figures")
     readme = (ROOT / "README.md").stat().st_mtime_ns
-    assert cli.main(["settle", "--preset", "laptop", "--dry-run", "--runs", str(tmp_path / "runs"), "--json"]) == 0
-    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     scores = C.read_scores(ROOT / "figures")
     rows = {side for claim in C.STATEMENTS for s in C.claim_specs(claim)
             for side in [s.x] + ([s.y] if s.y is not None else [])}
+
+    def dry_run() -> dict:
+        assert cli.main(["settle", "--preset", "laptop", "--dry-run", "--runs", str(tmp_path / "runs"), "--json"]) == 0
+        return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+    # the committed archive predates complete keys: refused, so seeds 0-4 of every row are to be trained
+    monkeypatch.delenv("DAROM_ACCEPT_ARCHIVED", raising=False)
+    got = {(t["method"], t["seed"]) for t in dry_run()["training_runs"]}
+    assert got == {(method, seed) for method, _ in rows for seed in range(5)}
+    monkeypatch.setenv("DAROM_ACCEPT_ARCHIVED", "1")  # accepted: only the seeds no record holds
+    result = dry_run()
     want = set()
     for method, profile in rows:
         held = campaign.seeds_held(scores, (method, profile))
