@@ -16,6 +16,7 @@ import json
 import hashlib
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -70,12 +71,12 @@ def committed_table(name: str, preset: str) -> pd.DataFrame:
     raise LookupError(f"no committed {name}.csv of preset {preset!r} in figures/ or figures/{preset}/")
 
 
-@pytest.mark.parametrize("preset, rows", [("quick", 21), ("laptop", 21)])
-def test_the_committed_results_of_each_run_preset_are_found(preset, rows):
+@pytest.mark.parametrize("preset, rows, ablation_rows", [("quick", 21, 5), ("laptop", 21, 6)])
+def test_the_committed_results_of_each_run_preset_are_found(preset, rows, ablation_rows):
     """Tier 2 has something to compare with for the presets this package ran (read from git)."""
     main = committed_table("table_main_results", preset)
     assert len(main) == rows and set(main["difficulty"]) == {"easy", "medium", "hard"}
-    assert len(committed_table("table_ablation", preset)) == 5
+    assert len(committed_table("table_ablation", preset)) == ablation_rows  # laptop's adds DAROM-GRU w/o SC
     with pytest.raises(LookupError, match="preset 'paper'"):
         committed_table("table_main_results", "paper")
 
@@ -89,6 +90,7 @@ def test_tier_2_trains_everything_itself(tmp_path):
     (fake / ".darom-stamp").write_text(hashlib.sha256((ROOT / "environment.txt").read_bytes()
                                                       + (ROOT / "pyproject.toml").read_bytes()).hexdigest() + "\n")
     (fake / "bin" / "python").write_text(f"""#!/usr/bin/env bash
+if [ "$1" = -m ] && [ "$2" = darom.results.folders ]; then PYTHONPATH="{ROOT}" exec "{sys.executable}" "$@"; fi
 echo "$@" >> "{fake}/calls.txt"
 if [ "$2" = darom ] && [ "$3" = grid ]; then echo '{{"failed": 0, "failed_runs": []}}'; fi
 if [ "$2" = papermill ]; then touch "$4"; fi
