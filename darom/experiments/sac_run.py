@@ -12,7 +12,6 @@ what the config says.
 from __future__ import annotations
 
 import functools
-import math
 import os
 import shutil
 import time
@@ -139,18 +138,16 @@ class CheckpointAndEval(BaseCallback):
             atomic_write_json(self.run_dir / "best_model.json", self.best)  # its env step: model_env_steps
 
 
-def selection_key(evaluation: dict[str, Any]) -> tuple[float, float, int]:
-    """The order of in-training evaluations by which a run keeps its best model (what the tables play).
+def selection_key(evaluation: dict[str, Any]) -> tuple[float, ...]:
+    """The order of in-training evaluations by which a run keeps its best model (what the tables play):
+    the key of :data:`darom.experiments.selection.DEFAULT_RULE` (the rules, and the study that chose
+    among them: :mod:`darom.experiments.selection`, ``docs/selection_study.md``).
 
-    Highest held-out success rate first (the release's rule); ties, such as a run that never merged
-    (0 % at every evaluation), go to the higher held-out return, the objective SAC maximises, and then
-    to the later checkpoint. The release's first-of-equals rule kept the 5,000-step model of every run
-    that never merged, to be compared with 50,000-step models of runs that did.
-
-    :param evaluation: a row of ``evals.csv`` (``success_rate``, ``avg_return``, ``env_steps``)
+    :param evaluation: a row of ``evals.csv`` (``success_rate``, ``collision_rate``, ``avg_return``, ``env_steps``)
     """
-    ret = float(evaluation["avg_return"])
-    return float(evaluation["success_rate"]), (ret if math.isfinite(ret) else -math.inf), int(evaluation["env_steps"])
+    from darom.experiments.selection import DEFAULT_RULE, rule_key
+
+    return rule_key(evaluation, DEFAULT_RULE)
 
 
 def _crossed(n: int, step: int, freq: int) -> bool:
