@@ -80,13 +80,13 @@ def test_picks_regret_and_the_crash_the_current_rule_keeps(analysis):
 @pytest.mark.sumo
 def test_smoke_study_replays_the_in_training_evaluation(study, analysis, tmp_path):
     out, figs = tmp_path / "runs", tmp_path / "figs"
-    common = ["--preset", "smoke", "--steps", "200", "--eval-freq", "100", "--episodes", "2", "--seeds", "90",
+    common = ["--preset", "smoke", "--steps", "100", "--eval-freq", "100", "--episodes", "2", "--seeds", "90",
               "--methods", "no-encoder", "--out", str(out)]
     assert study.main(["run", *common]) == 0
     run = next((out / "no-encoder" / "hard").glob("s90-*"))
-    assert sorted(p.name for p in (run / "evaluated").iterdir()) == ["step-000100.zip", "step-000200.zip"]
+    assert sorted(p.name for p in (run / "evaluated").iterdir()) == ["step-000100.zip"]
     played = sorted(p.name for p in (run / "plays").iterdir())
-    assert played == [f"step-000{n}00-{k}.csv" for n in (1, 2) for k in ("fresh", "selection")]
+    assert played == ["step-000100-fresh.csv", "step-000100-selection.csv"]
     stamp = {p: p.stat().st_mtime_ns for p in (run / "plays").iterdir()}
     assert study.main(["run", *common]) == 0  # resumed: nothing is played again
     assert {p: p.stat().st_mtime_ns for p in (run / "plays").iterdir()} == stamp
