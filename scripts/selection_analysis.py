@@ -49,33 +49,69 @@ def run_dirs(out: Path, methods: list[str], seeds: list[int]) -> list[tuple[str,
     for seed in seeds:
         for method in methods:
             for run in sorted((out / method / "hard").glob(f"s{seed}-*")):
-                if (run / "plays").is_dir():
+                if (run / "evaluated").is_dir():
                     found.append((method, seed, run))
     return found
 
 
-def checkpoint_rows(method: str, seed: int, run: Path) -> list[dict[str, Any]]:
-    """One row per (checkpoint, episode set) of a run that has both sets played."""
+def _contiguous(plays: Path, stem: str, kind: str, first: int = 0) -> pd.DataFrame | None:
+    """The cached chunks of one checkpoint and set, in order, as long as they run on from episode
+    ``first`` (``None`` when that chunk is missing); chunks after a gap are not used."""
+    frames = []
+    while (plays / f"{stem}-{kind}-{first:03d}.csv").exists():
+        frames.append(pd.read_csv(plays / f"{stem}-{kind}-{first:03d}.csv"))
+        first += len(frames[-1])
+    return pd.concat(frames, ignore_index=True) if frames else None
+
+
+def _from_evals(e: pd.Series, n: int) -> pd.DataFrame:
+    """``n`` stand-in episode rows with an in-training evaluation's rates and means (outcome counts exact;
+    return and speed carried as means; no per-episode overrides): S[:10] before its replay is played."""
+    counts = {o: int(round(float(e[f"{o}_rate"]) * n / 100)) for o in ("success", "collision")}
+    outcomes = ["success"] * counts["success"] + ["collision"] * counts["collision"]
+    outcomes += ["no_merge"] * (n - len(outcomes))
+    return pd.DataFrame({"outcome": outcomes, "return": float(e["avg_return"]), "velocity": float(e["avg_velocity"]),
+                         "jerk": float("nan"), "abs_jerk": float("nan"), "merge_time": float("nan"),
+                         "safety_overrides": float("nan")})
+
+
+def checkpoint_rows(method: str, seed: int, run: Path, episodes: int) -> list[dict[str, Any]]:
+    """One row per (checkpoint, episode set) of a run: S[:N] for each N of :data:`NS` that every
+    checkpoint of the run has played (``min(N, episodes)``), and F on the episodes every checkpoint has.
+
+    :param episodes: episodes per set of the study (S[:10] is the in-training evaluation's first
+        ``min(10, episodes)``; before its replay is played, ``evals.csv`` stands in for it)
+    """
     evals = pd.read_csv(run / "evals.csv").set_index("env_steps") if (run / "evals.csv").exists() else None
+    first = min(10, episodes)
+    sets = {}
+    for model in sorted((run / "evaluated").glob("step-*.zip")):
+        step = int(model.stem.split("-")[1])
+        f = _contiguous(run / "plays", model.stem, "fresh")
+        s = _contiguous(run / "plays", model.stem, "selection")
+        replayed = s is not None
+        if s is None and evals is not None and step in evals.index:  # S[:10] = the run's own evaluation
+            rest = _contiguous(run / "plays", model.stem, "selection", first)
+            s = pd.concat([_from_evals(evals.loc[step], first), *([rest] if rest is not None else [])],
+                          ignore_index=True)
+        if f is not None and s is not None:
+            sets[step] = (s, f, replayed)
+    if not sets:
+        return []
+    n_s, n_f = min(len(v[0]) for v in sets.values()), min(len(v[1]) for v in sets.values())
     rows = []
-    for sel in sorted((run / "plays").glob("step-*-selection.csv")):
-        step = int(sel.name.split("-")[1])
-        fresh = sel.with_name(sel.name.replace("-selection", "-fresh"))
-        if not fresh.exists():
-            continue
-        s, f = pd.read_csv(sel), pd.read_csv(fresh)
+    for step, (s, f, replayed) in sets.items():
         replay = float("nan")
-        for n in NS:  # S[:n] (a smoke study with fewer episodes has them all in each)
-            m = _metrics(s.iloc[:n])
-            if n == 10 and evals is not None and step in evals.index:
-                e = evals.loc[step]
-                replay = float(all(math.isclose(m[k], float(e[k]), rel_tol=1e-9, abs_tol=1e-9)
-                                   for k in ("success_rate", "collision_rate", "avg_return")))
-            rows.append({"method": method, "seed": seed, "env_steps": step, "set": f"S{n}",
-                         "episodes": min(n, len(s)), **m})
-        rows.append({"method": method, "seed": seed, "env_steps": step, "set": "F", "episodes": len(f), **_metrics(f)})
-        for r in rows[-len(NS) - 1:]:
-            r["replay_matches_evals"] = replay
+        if replayed and evals is not None and step in evals.index:
+            m = _metrics(s.iloc[:first])
+            replay = float(all(math.isclose(m[k], float(evals.loc[step, k]), rel_tol=1e-9, abs_tol=1e-9)
+                               for k in ("success_rate", "collision_rate", "avg_return")))
+        base = {"method": method, "seed": seed, "env_steps": step, "s0_replayed": replayed,
+                "replay_matches_evals": replay}
+        for n in NS:
+            if n_s >= min(n, episodes):
+                rows.append({**base, "set": f"S{n}", "episodes": min(n, episodes), **_metrics(s.iloc[:n])})
+        rows.append({**base, "set": "F", "episodes": n_f, **_metrics(f.iloc[:n_f])})
     return rows
 
 
@@ -89,9 +125,12 @@ def picks(ckpts: pd.DataFrame, expected_steps: list[int]) -> pd.DataFrame:
         best = float(fresh["success_rate"].max())
         for name, (rule, n) in CANDIDATES.items():
             rows = g[g["set"] == f"S{n}"].to_dict("records")
+            if len(rows) != len(expected_steps):
+                continue  # S[:n] not played yet
             step = int(select(rows, rule)["env_steps"])
             f = fresh.loc[step]
             out.append({"method": method, "seed": seed, "rule": name, "admissible": rule in ADMISSIBLE,
+                        "selection_episodes": int(rows[0]["episodes"]), "fresh_episodes": int(f["episodes"]),
                         "picked_steps": step, **{f"fresh_{k}": float(f[k]) for k in METRICS},
                         "best_fresh_success": best, "best_steps": ",".join(
                             str(s) for s in fresh.index[fresh["success_rate"] == best]),
@@ -103,6 +142,7 @@ def picks(ckpts: pd.DataFrame, expected_steps: list[int]) -> pd.DataFrame:
 def summary(p: pd.DataFrame) -> pd.DataFrame:
     g = p.groupby("rule", sort=False)
     return pd.DataFrame({"admissible": g["admissible"].first(), "runs": g.size(),
+                         "selection_episodes": g["selection_episodes"].min(), "fresh_episodes": g["fresh_episodes"].min(),
                          "mean_fresh_success": g["fresh_success_rate"].mean(),
                          "mean_regret": g["regret"].mean(), "max_regret": g["regret"].max(),
                          "mean_fresh_collision": g["fresh_collision_rate"].mean(),
@@ -158,7 +198,7 @@ def plot(ckpts: pd.DataFrame, p: pd.DataFrame, path: Path) -> None:
 def analyse(args: argparse.Namespace) -> None:
     out, figures = Path(args.out), Path(args.figures)
     found = run_dirs(out, args.methods, args.seeds)
-    rows = [r for method, seed, run in found for r in checkpoint_rows(method, seed, run)]
+    rows = [r for method, seed, run in found for r in checkpoint_rows(method, seed, run, args.episodes)]
     if not rows:
         raise ValueError(f"no played checkpoints under {out}: run scripts/selection_study.py run first")
     ckpts = pd.DataFrame(rows)

@@ -4,9 +4,11 @@ Trains each (method, training seed) on Hard with the library (:func:`darom.exper
 the preset's config unchanged) while a callback keeps the model of every in-training evaluation step
 (``<run>/evaluated/step-<n>.zip``); then plays every kept checkpoint, deterministically, with the tables'
 evaluation (:func:`darom.experiments.episodes.run_episodes`) on the selection episodes S and the fresh
-episodes F of the design. Every (run, checkpoint, set) is cached as one small CSV of per-episode rows
-(atomic write), so a rerun of the same command skips what is done and resumes an interrupted training
-from its checkpoint. ``analyse`` applies the candidate rules (:mod:`darom.experiments.selection`) and
+episodes F of the design, in chunks of 10 episodes, every checkpoint of a run one chunk before any the
+next (:func:`stages`: fresh episodes first). Every (run, checkpoint, set, chunk) is cached as one small CSV
+of per-episode rows (atomic write), so a rerun of the same command skips what is done and resumes an
+interrupted training from its checkpoint, and an interrupted study has every checkpoint of a run on the
+same episodes. ``analyse`` applies the candidate rules (:mod:`darom.experiments.selection`) and
 writes ``figures/selection_study/`` (CSV, MD, PNG).
 
 Usage (one core, in the background; rerun the same line to resume)::
@@ -35,6 +37,7 @@ sys.path.insert(0, str(ROOT))
 METHODS = ("no-encoder", "delayed-only", "darom-gru", "darom-gru-nosc")  # the design's order
 DIFFICULTY, PROFILE, MAX_DELAY = "hard", "uniform", 20
 EPISODES = 50  # per set (S and F)
+CHUNK = 10  # episodes per cached chunk
 SETS = ("selection", "fresh")
 
 
@@ -110,24 +113,44 @@ def train_one(config: dict[str, Any], run_dir: Path) -> None:
                                                   "wall_s": round(time.time() - t0, 1), **info})
 
 
-def play(config: dict[str, Any], model: Path, n: int, plays: Path) -> dict[str, pd.DataFrame]:
-    """Play one checkpoint on both episode sets in one worker process (which holds libsumo); each set
-    cached as ``plays/<step>-<set>.csv`` (atomic), a set already there is not played again."""
+def stages(n: int) -> list[list[tuple[str, int, int]]]:
+    """The order in which a run's checkpoints are played, in chunks of :data:`CHUNK` episodes, every
+    checkpoint one stage before any the next: fresh chunk 0 (with the in-training evaluation, S[:10] is
+    then known for every checkpoint: the rules of N = 10 can be read), then fresh and selection chunk k
+    for k = 1, 2, ..., then selection chunk 0 last (the replay of the run's own evaluation, a check).
+    So an interrupted study has every checkpoint of a run on the same episodes.
+
+    :param n: episodes per set
+    :return: per stage, the (set, first, end) episode ranges
+    """
+    parts = [(lo, min(lo + CHUNK, n)) for lo in range(0, n, CHUNK)]
+    return [[("fresh", *parts[0])], *[[("fresh", *p), ("selection", *p)] for p in parts[1:]],
+            [("selection", *parts[0])]]
+
+
+def chunk_file(plays: Path, model: Path, kind: str, first: int) -> Path:
+    """The cache of one chunk of episodes of one checkpoint: ``plays/<step>-<set>-<first>.csv``."""
+    return plays / f"{model.stem}-{kind}-{first:03d}.csv"
+
+
+def play(config: dict[str, Any], model: Path, parts: list[tuple[str, int, int]], plays: Path) -> pd.DataFrame:
+    """Play one checkpoint on the chunks ``parts`` not yet cached, in one worker process (which holds
+    libsumo); each chunk is written as its own CSV (atomic). Returns the rows played now."""
     from darom.experiments.episodes import run_episodes
     from darom.utils import atomic_write
 
-    dest = {kind: plays / f"{model.stem}-{kind}.csv" for kind in SETS}
-    todo = [kind for kind in SETS if not dest[kind].exists()]
-    if todo:
-        seeds = {kind: episode_seeds(kind, config["seed"], n) for kind in todo}
-        rows = run_episodes(None, config["method"]["name"], DIFFICULTY, config["delay_profile"],
-                            seeds=[s for kind in todo for s in seeds[kind]], max_delay=config["max_delay"],
-                            env_config=config["env"], run=str(model), in_subprocess=True)
-        by_seed = {r["seed"]: r for r in rows}
-        for kind in todo:
-            df = pd.DataFrame([by_seed[s] for s in seeds[kind]])
-            atomic_write(dest[kind], lambda tmp, df=df: df.to_csv(tmp, index=False))
-    return {kind: pd.read_csv(dest[kind]) for kind in SETS}
+    todo = [(kind, lo, hi) for kind, lo, hi in parts if not chunk_file(plays, model, kind, lo).exists()]
+    if not todo:
+        return pd.DataFrame()
+    seeds = {(kind, lo): episode_seeds(kind, config["seed"], hi)[lo:] for kind, lo, hi in todo}
+    rows = run_episodes(None, config["method"]["name"], DIFFICULTY, config["delay_profile"],
+                        seeds=[s for part in seeds.values() for s in part], max_delay=config["max_delay"],
+                        env_config=config["env"], run=str(model), in_subprocess=True)
+    by_seed = {r["seed"]: r for r in rows}
+    for (kind, lo), part in seeds.items():
+        df = pd.DataFrame([by_seed[s] for s in part])
+        atomic_write(chunk_file(plays, model, kind, lo), lambda tmp, df=df: df.to_csv(tmp, index=False))
+    return pd.DataFrame(rows)
 
 
 def cmd_run(args: argparse.Namespace) -> None:
@@ -154,15 +177,14 @@ def cmd_run(args: argparse.Namespace) -> None:
             missing = sorted(set(expected) - {m.name for m in models})
             if missing:
                 log(f"warning: {tag} lacks the evaluated models {missing} (an older run?)")
-            for model in models:
-                if all((run_dir / "plays" / f"{model.stem}-{kind}.csv").exists() for kind in SETS):
-                    continue
-                t0 = time.time()
-                played = play(config, model, args.episodes, run_dir / "plays")
-                rates = {kind: df["outcome"].value_counts(normalize=True).mul(100).round(0).to_dict()
-                         for kind, df in played.items()}
-                log(f"played {tag} {model.stem} on {args.episodes} + {args.episodes} episodes in "
-                    f"{time.time() - t0:.0f} s: {rates}")
+            for stage in stages(args.episodes):
+                for model in models:
+                    t0 = time.time()
+                    rows = play(config, model, stage, run_dir / "plays")
+                    if len(rows):
+                        counts = rows["outcome"].value_counts().to_dict()
+                        log(f"played {tag} {model.stem} on {' + '.join(f'{k}[{lo}:{hi}]' for k, lo, hi in stage)} "
+                            f"in {time.time() - t0:.0f} s: {counts}")
     log("all done")
 
 

@@ -51,10 +51,12 @@ def _ckpts(method, seed, s_rates, f_rates):
     rows = []
     for step, (succ, coll) in s_rates.items():
         for n in (10, 20, 50):
-            rows.append({"method": method, "seed": seed, "env_steps": step, "set": f"S{n}", "success_rate": succ,
+            rows.append({"method": method, "seed": seed, "env_steps": step, "set": f"S{n}", "episodes": n,
+                         "success_rate": succ,
                          "collision_rate": coll, "avg_return": -1000.0 - 5 * (100 - coll)})
     for step, (succ, coll) in f_rates.items():
-        rows.append({"method": method, "seed": seed, "env_steps": step, "set": "F", "success_rate": succ,
+        rows.append({"method": method, "seed": seed, "env_steps": step, "set": "F", "episodes": 50,
+                     "success_rate": succ,
                      "collision_rate": coll, "no_merge_rate": 100 - succ - coll, "avg_return": 0.0,
                      "avg_velocity": 20.0, "safety_overrides": 0.0})
     return rows
@@ -76,6 +78,38 @@ def test_picks_regret_and_the_crash_the_current_rule_keeps(analysis):
     assert s.loc["current", "mean_regret"] == 20.0 and s.loc["current", "misses"] == 1
 
 
+def _episodes(seeds, outcomes, ret=-1000.0):
+    return pd.DataFrame({"seed": seeds, "outcome": outcomes, "return": ret, "velocity": 20.0, "jerk": 0.0,
+                         "abs_jerk": 0.0, "merge_time": float("nan"), "safety_overrides": 3})
+
+
+def test_an_interrupted_study_is_read_on_the_episodes_every_checkpoint_has(analysis, tmp_path):
+    run = tmp_path / "run"
+    (run / "evaluated").mkdir(parents=True)
+    (run / "plays").mkdir()
+    evals = pd.DataFrame({"env_steps": [5000, 10000], "success_rate": [30.0, 0.0], "collision_rate": [70.0, 0.0],
+                          "no_merge_rate": [0.0, 100.0], "avg_return": [-900.0, -1400.0], "avg_velocity": [9.0, 3.0]})
+    evals.to_csv(run / "evals.csv", index=False)
+    for step in (5000, 10000):
+        (run / "evaluated" / f"step-{step:06d}.zip").write_bytes(b"")
+        _episodes(range(10), ["success"] * 5 + ["no_merge"] * 5).to_csv(
+            run / "plays" / f"step-{step:06d}-fresh-000.csv", index=False)
+    _episodes(range(10, 20), ["collision"] * 10).to_csv(run / "plays" / "step-005000-selection-010.csv", index=False)
+    _episodes(range(10, 20), ["success"] * 10).to_csv(run / "plays" / "step-010000-fresh-010.csv", index=False)
+    rows = pd.DataFrame(analysis.checkpoint_rows("m", 90, run, 50)).set_index(["env_steps", "set"])
+    assert rows.loc[(5000, "S10"), "success_rate"] == 30.0 and rows.loc[(10000, "S10"), "collision_rate"] == 0.0
+    assert rows.loc[(5000, "S10"), "avg_return"] == -900.0 and not rows["s0_replayed"].any()
+    assert (10000, "S20") not in rows.index  # checkpoint 10k has no selection chunk 1: no S20 for any
+    assert (rows.xs("F", level="set")["episodes"] == 10).all()  # F on the 10 episodes both have
+    assert rows.loc[(10000, "F"), "success_rate"] == 50.0
+    _episodes(range(10, 20), ["no_merge"] * 10).to_csv(run / "plays" / "step-010000-selection-010.csv", index=False)
+    replay = _episodes(range(10), ["success"] * 3 + ["collision"] * 7, ret=-900.0)
+    replay.to_csv(run / "plays" / "step-005000-selection-000.csv", index=False)
+    rows = pd.DataFrame(analysis.checkpoint_rows("m", 90, run, 50)).set_index(["env_steps", "set"])
+    assert rows.loc[(5000, "S20"), "collision_rate"] == 85.0 and rows.loc[(10000, "S20"), "no_merge_rate"] == 100.0
+    assert rows.loc[(5000, "S20"), "replay_matches_evals"] == 1.0 and rows.loc[(5000, "S20"), "s0_replayed"]
+
+
 @pytest.mark.slow
 @pytest.mark.sumo
 def test_smoke_study_replays_the_in_training_evaluation(study, analysis, tmp_path):
@@ -86,7 +120,7 @@ def test_smoke_study_replays_the_in_training_evaluation(study, analysis, tmp_pat
     run = next((out / "no-encoder" / "hard").glob("s90-*"))
     assert sorted(p.name for p in (run / "evaluated").iterdir()) == ["step-000100.zip"]
     played = sorted(p.name for p in (run / "plays").iterdir())
-    assert played == ["step-000100-fresh.csv", "step-000100-selection.csv"]
+    assert played == ["step-000100-fresh-000.csv", "step-000100-selection-000.csv"]
     stamp = {p: p.stat().st_mtime_ns for p in (run / "plays").iterdir()}
     assert study.main(["run", *common]) == 0  # resumed: nothing is played again
     assert {p: p.stat().st_mtime_ns for p in (run / "plays").iterdir()} == stamp
