@@ -169,13 +169,16 @@ def plot(ckpts: pd.DataFrame, p: pd.DataFrame, path: Path) -> None:
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), squeeze=False, sharey=True)
     for ax, (method, seed) in zip(axes.flat, runs):
         g = ckpts[(ckpts["method"] == method) & (ckpts["seed"] == seed)]
-        for set_, colour in (("S50", "tab:blue"), ("F", "tab:orange")):
+        s_set = max((x for x in g["set"].unique() if x.startswith("S")), key=lambda x: int(x[1:]))
+        for set_, colour in ((s_set, "tab:blue"), ("F", "tab:orange")):
             d = g[g["set"] == set_].sort_values("env_steps")
-            label = "selection S (50)" if set_ == "S50" else "fresh F (50)"
+            n = int(d["episodes"].min())
+            label = f"selection S[:{n}]" if set_ != "F" else f"fresh F[:{n}]"
             ax.plot(d["env_steps"], d["success_rate"], "-o", color=colour, label=f"success, {label}")
             ax.plot(d["env_steps"], d["collision_rate"], "--x", color=colour, label=f"collision, {label}")
-        for rule, marker in (("current", "v"), ("succ-coll-later-50", "^"), ("final", "s")):
-            q = p[(p["method"] == method) & (p["seed"] == seed) & (p["rule"] == rule)]
+        later = f"succ-coll-later-{s_set[1:]}"
+        for rule, marker in (("current", "v"), (later, "^"), ("final", "s")):
+            q = p[(p["method"] == method) & (p["seed"] == seed) & (p["rule"] == rule)] if len(p) else p
             if len(q):
                 ax.plot(q["picked_steps"], q["fresh_success_rate"] + 4, marker, color="k", ms=7,
                         fillstyle="none", label=f"pick: {rule}")
@@ -223,7 +226,7 @@ def analyse(args: argparse.Namespace) -> None:
               "## Picks per run", "",
               p.pivot_table(index=["method", "seed"], columns="rule", values="picked_steps", sort=False)
               .astype(int).reset_index().to_markdown(index=False), "",
-              "## Checkpoint scores (success / collision %, S50 and F)", "",
+              "## Checkpoint scores (success / collision %, on S[:10], S[:50] where played, and F)", "",
               _scores(ckpts).to_markdown(index=False), ""]
         atomic_write_text(figures / "rules.md", "\n".join(md))
         print(s.round(1).to_string(index=False))
