@@ -77,6 +77,17 @@ def test_main_results_cover_every_method_and_difficulty(executed):
     _check_rates(rows)
 
 
+def test_main_results_show_two_trained_agents_on_one_episode(executed):
+    show = _numbers(executed, "03_main_results")["showcase"]
+    assert show["source"].startswith("no archive given: playing the smoke preset's runs trained here")
+    assert set(show["agents"]) == {"DAROM-GRU", "No Encoder"} and show["episode_seed"] == 1_000_003  # E_0
+    assert show["omega_equal"] and show["common_steps"] > 0  # the same delay draws
+    for agent in show["agents"].values():
+        assert agent["marked"] == agent["overrides"] and agent["steps"] >= show["common_steps"]
+    assert (executed["figures"] / "fig_showcase_hard.png").stat().st_size > 10_000
+    assert (executed["figures"] / "episode_showcase_hard.gif").read_bytes()[:6] == b"GIF89a"
+
+
 def test_claims_verdicts_are_printed_and_written(executed):
     from darom.results.claims import preset_interims
 

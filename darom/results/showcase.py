@@ -76,6 +76,48 @@ def local_policy(method: str, difficulty: str, preset: str, runs_dir: str | os.P
     return find_policy(run_dir_for(resolve_config(method, difficulty, seed, preset), runs_dir))
 
 
+SHOWCASE_METHODS = ("darom-gru", "no-encoder")  # the paper's method and its no-encoder baseline
+
+
+def showcase_policies(preset: str, runs_dir: str | os.PathLike, archive: str | os.PathLike | None = None,
+                      difficulty: str = "hard", methods: Sequence[str] = SHOWCASE_METHODS
+                      ) -> tuple[dict[str, Path], str]:
+    """The policies a showcase plays, and where they come from (one line to print).
+
+    The archive's shipped policies (:func:`shipped_policy`) when it ships one for every method; else the
+    runs ``preset`` trained here under ``runs_dir`` (:func:`local_policy`, training seed 0) when they all
+    have one; else none (``{}``, and the line says why: a notebook then skips its showcase).
+
+    :param preset: the preset whose runs are looked for here
+    :param runs_dir: the training runs' folder
+    :param archive: the preset's archive (``figures/<preset>-episodes``; ``None``: none)
+    :param difficulty: the difficulty played
+    :param methods: the methods, one column each (labels from :data:`darom.agents.methods.METHODS`)
+    """
+    from darom.agents.methods import METHODS
+
+    labels = {m: METHODS[m].label for m in methods}
+    if archive is not None:
+        found = {labels[m]: shipped_policy(m, difficulty, archive) for m in methods}
+        if all(found.values()):
+            return found, f"the policies the archive {archive} ships ({', '.join(map(str, found.values()))})"
+    found = {labels[m]: local_policy(m, difficulty, preset, runs_dir) for m in methods}
+    shipped = "no archive given" if archive is None else f"the archive {archive} ships no {difficulty} policy of " + \
+        " / ".join(m for m in methods if shipped_policy(m, difficulty, archive) is None)
+    if all(found.values()):
+        return found, (f"{shipped}: playing the {preset} preset's runs trained here instead "
+                       f"({', '.join(map(str, found.values()))})")
+    missing = " / ".join(labels[m] for m, p in zip(methods, found.values()) if p is None)
+    return {}, f"{shipped}, and no {preset} run of {missing} ({difficulty}) was trained here: nothing to show"
+
+
+def table_episode(j: int) -> int:
+    """The environment seed of the tables' episode E_j (:func:`darom.experiments.episodes.table_episode_seeds`)."""
+    from darom.experiments.episodes import table_episode_seeds
+
+    return table_episode_seeds(1, int(j) + 1, independent=True)[0][int(j)]
+
+
 def _setting(specs: Sequence[dict[str, Any]], key: str, given: Any, default: Any) -> Any:
     """The run setting ``key`` both policies were trained with (or ``given``); they must agree."""
     if given is not None:
@@ -242,3 +284,16 @@ def gif_showcase(played: Mapping[str, Played], path: str | os.PathLike, fps: int
             parts += [_label_bar(p.frames[k].shape[1], text, over), p.frames[k]]
         frames.append(np.concatenate(parts, axis=0))
     return save_gif(frames, path, fps)
+
+
+def showcase_summary(played: Mapping[str, Played], marked: Mapping[str, int] | None = None) -> dict[str, Any]:
+    """The key numbers of a showcase: whether ω_t is equal on the agents' common steps, and per agent
+    its method, outcome, steps, safety overrides (and those the figure shades, ``marked``) and policy."""
+    n = min(len(p.steps) for p in played.values())
+    omegas = [p.steps["omega"].to_numpy()[:n] for p in played.values()]
+    return {"common_steps": int(n), "omega_equal": bool(all(np.array_equal(o, omegas[0]) for o in omegas)),
+            "agents": {label: {"method": p.method, "outcome": p.outcome, "steps": int(len(p.steps)),
+                               "overrides": int(p.steps["safety_override"].sum()),
+                               **({"marked": int(marked[label])} if marked is not None else {}),
+                               "mean_speed": float(p.steps["speed"].mean()) if len(p.steps) else float("nan"),
+                               "policy": str(p.policy)} for label, p in played.items()}}
