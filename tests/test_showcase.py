@@ -13,7 +13,7 @@ from darom.experiments.episodes import table_episode_seeds
 from darom.experiments.runs import resolve_config, run_dir_for
 from darom.experiments.sac_run import _build_model
 from darom.results.showcase import (fig_showcase, gif_showcase, local_policy, override_spans, play_showcase,
-                                    shipped_policy)
+                                    shipped_policy, showcase_policies, table_episode)
 
 pytestmark = [pytest.mark.sumo, pytest.mark.slow]
 METHODS = {"DAROM-GRU": "darom-gru", "No Encoder": "no-encoder"}
@@ -43,6 +43,7 @@ def policies(tmp_path_factory):
 @pytest.fixture(scope="module")
 def played(policies):
     seed = table_episode_seeds(1, 2, independent=True)[0][0]  # E_0, the first table episode
+    assert table_episode(0) == seed == 1_000_003 and table_episode(1) == seed + 1
     return seed, play_showcase(policies, seed, render_every=10, max_steps=STEPS)
 
 
@@ -117,3 +118,21 @@ def test_bad_input_is_refused_before_playing(policies, tmp_path):
     (odd / "policy.json").write_text(json.dumps(spec))
     with pytest.raises(ValueError, match="different env"):
         play_showcase({"a": policies["DAROM-GRU"], "b": odd}, 1)
+
+
+def test_the_showcase_plays_the_archives_policies_else_the_runs_here_else_none(policies, tmp_path):
+    import shutil
+
+    archive, runs = tmp_path / "archive", tmp_path / "runs"
+    shown, line = showcase_policies("smoke", runs, archive)
+    assert shown == {} and "ships no hard policy of darom-gru / no-encoder" in line and "nothing to show" in line
+    for label, method in METHODS.items():  # the runs the smoke grid trains here
+        shutil.copytree(policies[label], run_dir_for(resolve_config(method, "hard", 0, "smoke"), runs) / "policy")
+    shown, line = showcase_policies("smoke", runs, archive)
+    assert set(shown) == set(METHODS) and "playing the smoke preset's runs trained here" in line
+    assert showcase_policies("smoke", runs, None)[1].startswith("no archive given: playing")
+    shutil.copytree(policies["DAROM-GRU"], archive / "runs" / "darom-gru" / "hard" / "s0-x" / "policy")
+    assert "ships no hard policy of no-encoder:" in showcase_policies("smoke", runs, archive)[1]  # one is not enough
+    shutil.copytree(policies["No Encoder"], archive / "runs" / "no-encoder" / "hard" / "s0-y" / "policy")
+    shown, line = showcase_policies("smoke", runs, archive)
+    assert shown["No Encoder"] == archive / "runs/no-encoder/hard/s0-y/policy" and "ships" in line
