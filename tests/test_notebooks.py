@@ -163,6 +163,8 @@ def test_tables_exist_in_three_formats(executed, stem):
     ("01_environment", {"DIFFICULTY": "extreme"}, "parameter DIFFICULTY='extreme' is not allowed"),
     ("03_main_results", {"JOBS": -1}, "parameter JOBS must be positive, got -1"),
     ("03_main_results", {"JOSB": 2}, "unknown parameter JOSB"),
+    ("03_main_results", {"PRESET": "smoke", "SHOWCASE_EPISODE": 2, "RUNS_DIR": "/tmp"},
+     "SHOWCASE_EPISODE must be a table episode of preset 'smoke': 0...1, got 2"),
     ("04_ablations", {"RUNS_DIR": "/dev/null/runs"}, "parameter RUNS_DIR '/dev/null/runs' cannot be created"),
 ])
 def test_bad_parameter_stops_with_its_validation_message(tmp_path, name, params, message):
