@@ -68,7 +68,9 @@ def identity(job: dict[str, Any], out: str | os.PathLike) -> dict[str, Any]:
 
     :param job: ``method``, ``difficulty``, ``profile``, ``env_config`` (resolved), ``run``, ``eval_seed``, ``a``, ``b``,
         ``episode_seeds`` (the environment seeds it plays: a chunk of the tables' common random numbers,
-        :func:`darom.experiments.episodes.table_episode_seeds`, is never one of an older protocol's)
+        :func:`darom.experiments.episodes.table_episode_seeds`, is never one of an older protocol's);
+        a learned chunk's ``selection_rule`` (default :func:`darom.experiments.played.table_rule`), the rule
+        that picks the kept checkpoint of its run it plays (:mod:`darom.experiments.played`)
     :param out: the grid's run folder (a learned method's ``run`` lies under it)
     """
     from darom.experiments.evaluation import controller_settings
@@ -79,6 +81,10 @@ def identity(job: dict[str, Any], out: str | os.PathLike) -> dict[str, Any]:
              "env_config": job["env_config"] or {}, "run": run or None, "eval_seed": int(job["eval_seed"]),
              "a": int(job["a"]), "b": int(job["b"]), "episode_seeds": [int(e) for e in job["episode_seeds"]],
              "settings": controller_settings(job["method"]), "format": EVALUATION_FORMAT}
+    if run:  # a learned chunk: the rule that picks which kept checkpoint of its run it plays
+        from darom.experiments.played import table_rule
+
+        ident["selection_rule"] = job.get("selection_rule") or table_rule()
     return keyed_config(ident)
 
 
@@ -231,12 +237,19 @@ def run_entry(archive: str | os.PathLike, run_dir: str | os.PathLike, out: str |
     return Path(archive) / "runs" / _run_name(run_dir, out)
 
 
-def store_run(run_dir: str | os.PathLike, out: str | os.PathLike, archive: str | os.PathLike) -> Path | None:
+def store_run(run_dir: str | os.PathLike, out: str | os.PathLike, archive: str | os.PathLike,
+              rule: str | None = None) -> Path | None:
     """Copy a finished run's record (:data:`RUN_RECORD`, its ``done.json`` with the run's key and commit)
-    and its played policy (``policy/``) into the archive; returns the entry, or ``None`` when the run has
-    not finished. A run trained before policies were kept gets its ``policy/`` from its model zip first
-    (:func:`darom.experiments.sac_run.ship_policy`). An entry already there under the same key is left as
-    it is, but for a policy it lacks (added when the run has one); one of another key is replaced."""
+    and its played policy (``policy/``: the kept checkpoint the selection rule picks, the run's ``policy/``
+    re-selected to it first, :func:`darom.experiments.played.reselect`) into the archive; returns the entry,
+    or ``None`` when the run has not finished. A run trained before policies were kept gets its ``policy/``
+    from its model zip first (:func:`darom.experiments.sac_run.ship_policy`). An entry already there under
+    the same key is left as it is, but for a policy it lacks or one of another step than the pick
+    (written again); one of another key is replaced.
+
+    :param rule: the selection rule (default :func:`darom.experiments.played.table_rule`)
+    """
+    from darom.experiments.played import reselect
     from darom.experiments.runs import is_done, read_done
 
     run_dir = Path(run_dir)
@@ -245,8 +258,9 @@ def store_run(run_dir: str | os.PathLike, out: str | os.PathLike, archive: str |
     dst = run_entry(archive, run_dir, out)
     complete = archived_run(dst) is not None and \
         (read_done(dst) or {}).get("key") == (read_done(run_dir) or {}).get("key")
-    if not complete or find_policy(dst) is None:  # the played policy first (an entry stored before it had none)
-        policy = find_policy(run_dir)
+    picked = reselect(run_dir, rule)  # the run's policy/ is the rule's pick (None: it keeps no such checkpoint)
+    if not complete or find_policy(dst) is None or (picked is not None and _steps(dst) != _steps(picked)):
+        policy = picked or find_policy(run_dir)
         if policy is None and ((run_dir / "best_model.zip").exists() or (run_dir / "model.zip").exists()):
             from darom.experiments.sac_run import ship_policy
 
@@ -265,6 +279,13 @@ def store_run(run_dir: str | os.PathLike, out: str | os.PathLike, archive: str |
                                           indent=2)
                 atomic_write_text(dst / name, text)
     return dst
+
+
+def _steps(folder: Path) -> Any:
+    """The ``env_steps`` of the policy of a folder (``None``: it has none)."""
+    from darom.agents.policy_file import read_spec
+
+    return read_spec(folder).get("env_steps") if find_policy(folder) is not None else None
 
 
 def archived_record(archive: str | os.PathLike, config: dict[str, Any], out: str | os.PathLike,

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -82,7 +83,7 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
              seeds: Sequence[int] = (0, 1, 2), run: str | os.PathLike | Sequence[str | os.PathLike] | None = None,
              workers: int = 1, max_delay: int | None = None, env_config: dict[str, Any] | None = None,
              out: str | os.PathLike | None = None, interval: str = "t",
-             episode_seeds: Sequence[Sequence[int]] | None = None) -> dict[str, Any]:
+             episode_seeds: Sequence[Sequence[int]] | None = None, selection_rule: str | None = None) -> dict[str, Any]:
     """Evaluate a method and return the summary (see module docstring).
 
     A learned method's run supplies what is not given: its delay profile, its Ω_max
@@ -102,6 +103,9 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
     :param interval: the ± of the summary, a key of :data:`INTERVALS` (Student-t by default)
     :param episode_seeds: the environment seeds of each evaluation seed's ``episodes`` episodes (a
         table's: :func:`darom.experiments.episodes.table_episode_seeds`); ``None``: :func:`episode_seed` ``(s, i)``
+    :param selection_rule: which kept checkpoint of a training run is played (:mod:`darom.experiments.played`,
+        a name of :data:`darom.experiments.selection.RULES`; ``None``: :func:`darom.experiments.played.table_rule`);
+        part of the key
     :param out: folder for ``episodes.csv`` and ``summary.json``; an existing
         complete result there for the same inputs is reused, and an interrupted
         evaluation keeps its finished episodes (``episodes.partial.json``) and plays only the rest
@@ -125,14 +129,21 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
     runs = list(run) if isinstance(run, (list, tuple)) else [run] * len(seeds)
     if len(runs) != len(seeds):
         raise ValueError(f"got {len(runs)} runs for {len(seeds)} seeds: pass one run, or one per seed")
-    trained = None
+    trained, plays = None, list(runs)
     if m.learned:
+        from darom.experiments.played import played, table_rule
+
+        selection_rule = table_rule(selection_rule)
         for r in runs:
             if r is None:
                 raise ValueError(f"method {method!r} is learned: pass a training run directory (--run DIR)")
             check_run(method, r)
         from darom.experiments.episodes import run_config
 
+        picks = {str(r): played(r, selection_rule) for r in runs}  # MissingCheckpoint: one line, nothing played
+        for note in {p.note for p in picks.values() if p.note}:
+            print(note, file=sys.stderr, flush=True)
+        plays = [str(picks[str(r)].path) for r in runs]
         configs = [run_config(r) for r in runs]  # a run folder's config.json, or a shipped policy's
         trained = configs[0]
         if len({c["max_delay"] for c in configs}) > 1:
@@ -152,7 +163,7 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
 
     env_config = resolved_env(env_config)[0]  # every default, as the grid's chunks key it
     key = evaluation_key(method, difficulty, delay_profile, episodes, seeds, runs, max_delay, env_config, interval,
-                         episode_seeds)
+                         episode_seeds, selection_rule)
     with writer(out) if out is not None else contextlib.nullcontext():  # one writer per evaluation folder
         cached = cached_summary(out, key)
         if cached is not None:
@@ -171,11 +182,11 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
                 atomic_write_json(partial_file, {"key": key, "rows": list(done.values())})
 
         order = []
-        for s, r, ep_seeds in zip(seeds, runs, key["episode_seeds"]):
+        for s, r, play, ep_seeds in zip(seeds, runs, plays, key["episode_seeds"]):
             order += [(s, e) for e in ep_seeds]
             todo = [e for e in ep_seeds if (s, e) not in done]
             if todo:
-                run_episodes(None, method, difficulty, delay_profile, todo, max_delay, env_config, run=r,
+                run_episodes(None, method, difficulty, delay_profile, todo, max_delay, env_config, run=play,
                              workers=workers, on_rows=lambda rows, s=s, r=r: keep(rows, s, r))
         summary = write_summary(key, pd.DataFrame([done[k] for k in order]), out, resumed=resumed)
         if partial_file is not None:
@@ -185,23 +196,31 @@ def evaluate(method: str, difficulty: str = "hard", delay_profile: Any = None, e
 
 def evaluation_key(method: str, difficulty: str, delay_profile: Any, episodes: int, seeds: Sequence[int],
                    runs: Sequence[Any], max_delay: int = 20, env_config: dict[str, Any] | None = None,
-                   interval: str = "t", episode_seeds: Sequence[Sequence[int]] | None = None) -> dict[str, Any]:
+                   interval: str = "t", episode_seeds: Sequence[Sequence[int]] | None = None,
+                   selection_rule: str | None = None) -> dict[str, Any]:
     """What names an evaluation's result (an ``out`` folder holding it is reused). Its runs are absolute
     paths (:func:`_run_name`), so ``--out runs`` and ``--out /abs/path/runs`` name the same evaluation;
     ``episode_seeds`` (default :func:`episode_seed` ``(s, i)``) are the environment seeds each seed plays.
     It holds the whole key: the env config (pass the resolved one, :func:`darom.experiments.runs.resolved_env`),
-    the controllers' settings (:func:`controller_settings`) and data, code and versions (:func:`provenance`)."""
+    the controllers' settings (:func:`controller_settings`) and data, code and versions (:func:`provenance`);
+    a learned method's ``selection_rule`` (default :func:`darom.experiments.played.table_rule`), the rule that
+    picks which kept checkpoint of each run is played."""
     if episode_seeds is None:
         episode_seeds = [[episode_seed(s, i) for i in range(int(episodes))] for s in seeds]
     episode_seeds = [[int(e) for e in row] for row in episode_seeds]
     if len(episode_seeds) != len(seeds) or any(len(row) != int(episodes) for row in episode_seeds):
         raise ValueError(f"episode_seeds must hold {int(episodes)} seeds for each of the {len(seeds)} evaluation "
                          f"seeds, got {[len(row) for row in episode_seeds]}")
-    return {"method": method, "difficulty": difficulty, "delay_profile": delay_profile, "episodes": int(episodes),
-            "seeds": [int(s) for s in seeds], "runs": [_run_name(r) for r in runs],
-            "episode_seeds": episode_seeds, "max_delay": max_delay, "env_config": heldout_config(env_config),
-            "interval": interval, "settings": controller_settings(method), "provenance": provenance(method, env_config),
-            "format": EVALUATION_FORMAT}
+    key = {"method": method, "difficulty": difficulty, "delay_profile": delay_profile, "episodes": int(episodes),
+           "seeds": [int(s) for s in seeds], "runs": [_run_name(r) for r in runs],
+           "episode_seeds": episode_seeds, "max_delay": max_delay, "env_config": heldout_config(env_config),
+           "interval": interval, "settings": controller_settings(method), "provenance": provenance(method, env_config),
+           "format": EVALUATION_FORMAT}
+    if get_method(method).learned:
+        from darom.experiments.played import table_rule
+
+        key["selection_rule"] = table_rule(selection_rule)
+    return key
 
 
 def _run_name(run: Any) -> str | None:

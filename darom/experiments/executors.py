@@ -24,13 +24,16 @@ def run_task(kind: str, job: dict[str, Any], threads: int) -> str | dict[str, st
         from darom.locks import Busy, describe
         from darom.experiments.training import train_config
 
+        if job.get("retrain"):  # finished, but it keeps no checkpoint its selection rule picks: moved aside
+            _set_aside(Path(job["run_dir"]))
+
         try:  # the config the plan resolved (once), as it is
             return str(train_config(job["config"], out=job["out"], progress_bar=False, announce=False,
                                     progress_file=Path(job["run_dir"]) / "progress.json", wait=False))
         except Busy as busy:
             return {"elsewhere": describe(busy.holder)}
     from darom.experiments.archive import read_chunk
-    from darom.experiments.episodes import play_chunk
+    from darom.experiments.played import play_chunk  # the kept checkpoint its selection rule picks
     from darom.utils import atomic_write_text
 
     if read_chunk(job["path"]) is None:  # else a retried chunk that had finished
@@ -43,6 +46,19 @@ def run_task(kind: str, job: dict[str, Any], threads: int) -> str | dict[str, st
         atomic_write_json(chunk_compute_path(job["path"]), stamp(time.time() - start, cpu_seconds() - cpu))
         atomic_write_text(job["path"], json.dumps(rows))  # keeps the column order of play_episode
     return job["path"]
+
+
+def _set_aside(run_dir: Path) -> None:
+    """Move a finished run that must be trained again (:class:`darom.experiments.played.MissingCheckpoint`)
+    to ``<run>.missing-checkpoint`` (an older one there is replaced), so that training starts afresh."""
+    import shutil
+
+    from darom.experiments.runs import is_done
+
+    if is_done(run_dir):
+        aside = run_dir.with_name(run_dir.name + ".missing-checkpoint")
+        shutil.rmtree(aside, ignore_errors=True)
+        run_dir.rename(aside)
 
 
 class LocalExecutor:

@@ -14,12 +14,24 @@ matches the key the same work would have today (:func:`make_key`):
 - ``code``: the sha256 of each module that decides the result (:func:`code_fingerprint`);
 - ``versions``: Stable-Baselines3, torch, gymnasium and SUMO (libsumo, eclipse-sumo).
 
-Which modules decide a result (:data:`CORE_CODE`, :data:`TRAINING_CODE`, :data:`EVALUATION_CODE`):
+Which modules decide a result (:data:`CORE_CODE`, :data:`TRAINING_CODE`, :data:`EVALUATION_CODE`,
+:data:`SELECTION_CODE`):
 the ground floor's constants (``spec.py``) and SUMO loader (``_sumo.py``), the delay layer, the
 scenario (road, demand, drivers, warm states, reward, env), the agents (encoders, SAC trainers,
 safety controller, MPC, policies), and of ``experiments/`` the modules that train (``sac_run``,
 ``training``), play (``episodes``) and score (``evaluation``, ``metrics``). A chunk of a learned
-method also depends on its run's training code. The others do not decide a number: ``results/``,
+method also depends on its run's training code, and on which of the run's kept checkpoints it plays
+(:data:`SELECTION_CODE`: ``selection``, the rules, and ``played``, which applies one).
+
+Why the model-selection rule is an *evaluation's*, never a training run's: training keeps every
+in-training evaluation (``evals.csv``) and that checkpoint's actor (``policies/step-<n>/``), and none of
+what it learns depends on which checkpoint is played; the played one is chosen when a chunk is played
+(:mod:`darom.experiments.played`), by the rule its identity names (``selection_rule``). Keyed in the
+training run instead (the rule read by ``sac_run`` at training time, as it was), deciding the rule would
+mark every finished run stale and retrain it (about 15 min a Hard run at laptop settings, ~95 runs of
+the campaign) to arrive at the same weights; keyed here, it re-plays the chunks of the new pick only.
+``best_model.zip`` (what SB3 users load) and a run's ``policy/`` as training left it follow the rule of
+training time and feed no table. The others do not decide a number: ``results/``,
 ``cli/`` and ``bench/`` read finished results; ``progress``, ``locks``, ``executors``, ``workers``,
 ``artifacts``, ``utils`` and ``validation`` keep files, processes and checks; ``presets``,
 ``runs``, ``plan``, ``grid``, ``jobs``, ``archive`` and this module decide *which* work is done and
@@ -51,6 +63,8 @@ TRAINING_CODE: tuple[str, ...] = CORE_CODE + ("darom/experiments/sac_run.py", "d
                                               "darom/experiments/episodes.py")
 EVALUATION_CODE: tuple[str, ...] = CORE_CODE + ("darom/experiments/episodes.py", "darom/experiments/evaluation.py",
                                                 "darom/experiments/metrics.py")
+# which kept checkpoint a learned chunk plays: decided at evaluation time, so in no training key
+SELECTION_CODE: tuple[str, ...] = ("darom/experiments/selection.py", "darom/experiments/played.py")
 _NOT_TRAINING = ("darom/agents/mpc.py", "darom/agents/mpc_config.py")  # only the MPC baseline runs them
 DATA_FILES: tuple[str, ...] = ("darom/scenario/network/*.xml", "darom/data/ngsim_us101_demand.json")
 PACKAGES: dict[str, tuple[str, ...]] = {"stable-baselines3": ("stable-baselines3",), "torch": ("torch",),
@@ -86,7 +100,7 @@ def code_fingerprint(kind: str = "train", learned: bool = True) -> dict[str, str
     if kind == "train":
         return dict(_hashes(TRAINING_CODE, _NOT_TRAINING))
     out = dict(_hashes(EVALUATION_CODE))
-    return {**out, **dict(_hashes(TRAINING_CODE, _NOT_TRAINING))} if learned else out
+    return {**out, **dict(_hashes(TRAINING_CODE + SELECTION_CODE, _NOT_TRAINING))} if learned else out
 
 
 def data_hashes(env: Mapping[str, Any] | None = None) -> dict[str, str]:

@@ -139,9 +139,11 @@ def plan(tables: str | Sequence[str], preset: str | dict[str, Any], seeds: Seque
     from darom.utils import config_hash
 
     from darom.experiments.keys import accepting
+    from darom.experiments.played import MissingCheckpoint, played, table_rule
 
     accept_archived = accepting(accept_archived)
     resolved = resolve_preset(preset, overrides, seeds)
+    rule = table_rule()  # which kept checkpoint each learned chunk plays: part of the chunk's key
     kinds = parse_tables(tables)
     keep = parse_methods(methods)
     if difficulties is not None:
@@ -163,10 +165,15 @@ def plan(tables: str | Sequence[str], preset: str | dict[str, Any], seeds: Seque
         by_dir[str(run_dir)], configs[str(run_dir)] = tid, config
         legacy[str(run_dir)] = legacy_run_name(config, resolved)
         difference = stale(run_dir, config) if is_done(run_dir) else None
+        retrain = False
         if is_done(run_dir) and difference is None:
-            cached.append(tid)
-            records.append(str(run_dir))
-            continue
+            try:
+                played(run_dir, rule)  # finished, and it keeps the checkpoint the rule picks (or policy/ is it)
+                cached.append(tid)
+                records.append(str(run_dir))
+                continue
+            except MissingCheckpoint as missing:  # finished under today's key, but the pick is gone: stale
+                difference, retrain = missing.reason, True
         if difference is None and read_done(run_dir) is None and equivalent_run(config, out) is None:
             difference = sibling_difference(config, out)  # a run of another config made before: what changed
             if archive is not None and difference is None:
@@ -178,8 +185,29 @@ def plan(tables: str | Sequence[str], preset: str | dict[str, Any], seeds: Seque
         if trained_only and equivalent_run(config, out) is None:
             skipped.append(tid)
         else:
-            trainings.append(Task(tid, "train", {**j, "out": str(out), "run_dir": str(run_dir)}))
+            trainings.append(Task(tid, "train", {**j, "out": str(out), "run_dir": str(run_dir),
+                                                 **({"retrain": True} if retrain else {})}))
     rows: dict[str, Row] = {}
+    from_records: dict[str, str | None] = {}
+
+    def from_record(run: str) -> str | None:
+        """The archived record of a run not finished here when it keeps the checkpoint ``rule`` picks
+        (one note when its ``policy/`` stands in, one stale line when it keeps neither: the run is trained)."""
+        if run not in from_records:
+            from_records[run] = None
+            entry, difference = archived_record(archive, configs[run], out, resolved)
+            if entry is not None and (difference is None or accept_archived):
+                try:
+                    pick = played(entry, rule)
+                    from_records[run] = str(entry)
+                    if pick.note:
+                        notes.append(pick.note)
+                except MissingCheckpoint as missing:
+                    tid = by_dir[run]
+                    run_notes[tid] = stale_line(Path(run), configs[run], f"archived record: {missing.reason}",
+                                                "retraining")
+        return from_records[run]
+
     for kind in kinds:
         for e in evaluation_jobs(kind, resolved, out, (profiles or {}).get(kind) or _default_profiles(kind)):
             if e["out"] in rows or (keep is not None and e["method"] not in keep) or \
@@ -187,7 +215,8 @@ def plan(tables: str | Sequence[str], preset: str | dict[str, Any], seeds: Seque
                 continue
             runs = e["run"] if isinstance(e["run"], list) else [e["run"]] * len(e["seeds"])
             key = evaluation_key(e["method"], e["difficulty"], e["profile"], e["episodes"], e["seeds"], runs,
-                                 env_config=e["env_config"], interval=e["interval"], episode_seeds=e["episode_seeds"])
+                                 env_config=e["env_config"], interval=e["interval"], episode_seeds=e["episode_seeds"],
+                                 selection_rule=rule)
             rid = row_id(e["method"], e["difficulty"], e["profile"])
 
             def chunk_jobs(key: dict[str, Any]) -> list[list[dict[str, Any]]]:
@@ -197,7 +226,8 @@ def plan(tables: str | Sequence[str], preset: str | dict[str, Any], seeds: Seque
                           "legacy_run": legacy.get(str(r)) if r else None, "eval_seed": s, "a": a,
                           "b": min(a + chunk_episodes, e["episodes"]),
                           "episode_seeds": seeds_of[a:min(a + chunk_episodes, e["episodes"])],
-                          "path": str(folder / f"s{s}_{a:05d}-{min(a + chunk_episodes, e['episodes']):05d}.json")}
+                          "path": str(folder / f"s{s}_{a:05d}-{min(a + chunk_episodes, e['episodes']):05d}.json"),
+                          **({"selection_rule": rule} if r else {})}
                          for a in range(0, e["episodes"], chunk_episodes)]
                         for s, r, seeds_of in zip(e["seeds"], runs, key["episode_seeds"])]
             by_seed = chunk_jobs(key)
@@ -228,6 +258,10 @@ def plan(tables: str | Sequence[str], preset: str | dict[str, Any], seeds: Seque
                 if row.cached:
                     continue
                 dep = by_dir.get(str(r))
+                if not have and dep and dep not in cached and archive is not None:
+                    record = from_record(str(r))  # its archived record keeps the pick: played from there
+                    if record is not None:
+                        jobs, have = [{**j, "play": record} for j in jobs], True
                 if dep in skipped and not have:  # not trained here, not archived: the row waits for it
                     row.partial = True
                     continue

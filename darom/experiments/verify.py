@@ -127,13 +127,20 @@ def replay_job(ident: dict[str, Any], archive: str | os.PathLike) -> dict[str, A
     """
     run = None
     if ident.get("run"):
+        from darom.experiments.played import MissingCheckpoint, played
+
         record = Path(archive) / "runs" / ident["run"]
         if find_policy(record) is None:
+            return None
+        try:  # the checkpoint the chunk's selection rule picks: the record's policy/ when it is that one
+            played(record, ident.get("selection_rule"))
+        except MissingCheckpoint:
             return None
         run = str(record)
     return {"method": ident["method"], "difficulty": ident["difficulty"], "profile": ident["profile"],
             "env_config": ident["env_config"], "run": run, "eval_seed": ident["eval_seed"],
-            "a": ident["a"], "b": ident["b"], "episode_seeds": ident.get("episode_seeds")}
+            "a": ident["a"], "b": ident["b"], "episode_seeds": ident.get("episode_seeds"),
+            **({"selection_rule": ident["selection_rule"]} if ident.get("selection_rule") else {})}
 
 
 def verify_archive(archive: str | os.PathLike, sample: int | None = 5, seed: int = 0, exact: bool = False,
@@ -149,8 +156,8 @@ def verify_archive(archive: str | os.PathLike, sample: int | None = 5, seed: int
         one with no replayable chunk, before anything is played
     """
     from darom.experiments.archive import _read_entry, entry_path
-    from darom.experiments.episodes import play_chunk
     from darom.experiments.evaluation import EVALUATION_FORMAT
+    from darom.experiments.played import play_chunk
     from darom.validation import check_number
 
     if sample is not None:
