@@ -22,12 +22,16 @@ def _run(overrides=None, preset="smoke"):
     return config, run_key(config), run_dir_for(config, "runs")
 
 
-def _chunk(method="mpc", env=None):
+def _identity(method="mpc", env=None, run=None):
     from darom.experiments.runs import resolved_env
 
     job = {"method": method, "difficulty": "hard", "profile": "uniform", "env_config": resolved_env(env or {})[0],
-           "run": None, "eval_seed": 0, "a": 0, "b": 2, "episode_seeds": [1_000_003, 1_000_004]}
-    return chunk_key(identity(job, "runs"))
+           "run": run, "eval_seed": 0, "a": 0, "b": 2, "episode_seeds": [1_000_003, 1_000_004]}
+    return identity(job, "runs")
+
+
+def _chunk(method="mpc", env=None, run=None):
+    return chunk_key(_identity(method, env, run))
 
 
 @pytest.fixture
@@ -229,3 +233,28 @@ def test_one_grid_resolves_its_preset_once(tmp_path, monkeypatch):
     p = plan("main,ablation,profiles", "smoke", out=tmp_path, overrides={"timesteps": 120})
     assert len(calls) == 1 and len(p.trainings) > 20
     assert {t.job["config"]["timesteps"] for t in p.trainings} == {120}
+
+
+def test_the_selection_rule_keys_a_learned_chunk_and_no_training_run(copy_of_package, monkeypatch):
+    """Issue 35 item 2: the rule that picks the played checkpoint (``selection.py``, applied by ``played.py``)
+    is an evaluation's: editing it changes a learned chunk's key (code and identity), never a run's nor an
+    MPC chunk's (:data:`darom.experiments.keys.SELECTION_CODE`)."""
+    from darom.experiments import selection
+
+    config, key, run = _run()
+    learned, mpc = _chunk("darom-gru", run=str(run)), _chunk()
+    for module in ("experiments/selection.py", "experiments/played.py"):
+        path = copy_of_package / module
+        path.write_text(path.read_text() + "\n# edited\n")
+        keys._hashes.cache_clear()
+        assert keys.differs(key, run_key(config)) is None, module  # the training run is not stale
+        assert keys.differs(mpc, _chunk()) is None, module
+        assert keys.differs(learned, _chunk("darom-gru", run=str(run))) == f"code differs in darom/{module}"
+        shutil.copy2(ROOT / "darom" / module, path)
+    keys._hashes.cache_clear()
+    other = next(r for r in selection.RULES if r != selection.DEFAULT_RULE)
+    ident = _identity("darom-gru", run=str(run))
+    assert ident["selection_rule"] == selection.DEFAULT_RULE
+    monkeypatch.setattr(selection, "DEFAULT_RULE", other)  # a new rule: another chunk, the same run key
+    assert _identity("darom-gru", run=str(run))["selection_rule"] == other and run_key(config) == key
+    assert "selection_rule" not in _identity("mpc")

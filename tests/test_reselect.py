@@ -34,11 +34,8 @@ def _files(run_dir: Path) -> dict[str, int]:
             if p.is_file() and p.relative_to(run_dir).parts[0] not in ("policy", "logs")}
 
 
-def _summary(out: Path) -> dict:
-    from darom.experiments.grid import grid_summaries
-
-    (summary,) = [s for s in grid_summaries("ablation", "smoke", out) if s["method"] == "darom-gru"]
-    return summary
+def _summary(p) -> dict:
+    return json.loads((p.rows[0].out / "summary.json").read_text())
 
 
 def test_a_new_rule_reselects_the_played_checkpoint_without_retraining(tmp_path, monkeypatch):
@@ -53,14 +50,13 @@ def test_a_new_rule_reselects_the_played_checkpoint_without_retraining(tmp_path,
     first = run_grid(out=out, archive=archive, **GRID)
     assert first["training"]["done"] == 1 and first["failed"] == 0
     p0 = _plan(out, archive)
-    (task,) = [t for t in p0.rows[0].chunks][:1]
-    run_dir = Path(task.job["run"])
+    run_dir = Path(p0.rows[0].key["runs"][0])
     config = json.loads((run_dir / "config.json").read_text())
     evals = load_evals(run_dir).to_dict("records")
     assert len(evals) == 5 and len(list((run_dir / "policies").glob("step-*"))) == 5  # every checkpoint kept
     old_rule = selection.DEFAULT_RULE
     old_pick = int(selection.select(evals, old_rule)["env_steps"])
-    assert _summary(out)["model_env_steps"] == str(old_pick)
+    assert _summary(p0)["model_env_steps"] == str(old_pick)
     assert read_spec(run_entry(archive, run_dir, out) / "policy")["env_steps"] == old_pick  # the record ships it
     others = [r for r in selection.RULES if int(selection.select(evals, r)["env_steps"]) != old_pick]
     assert others, f"every rule picks step {old_pick} of {evals}: the run cannot show a re-selection"
@@ -72,12 +68,13 @@ def test_a_new_rule_reselects_the_played_checkpoint_without_retraining(tmp_path,
     monkeypatch.setattr(selection, "DEFAULT_RULE", new_rule)
     p1 = _plan(out, archive)
     assert run_key(config) == old_key  # the training key does not hold the rule
-    assert p1.trainings == [] and len(p1.cached_trainings) == 1 and p1.notes == []
+    assert p1.trainings == [] and len(p1.cached_trainings) == 1
+    assert not [n for n in p1.notes if n.startswith("run ")], p1.notes  # no run is stale
     assert p1.rows[0].key != old_row and p1.rows[0].key["selection_rule"] == new_rule and not p1.rows[0].cached
     assert {c.job["selection_rule"] for c in p1.rows[0].chunks} == {new_rule}
     again = run_grid(out=out, archive=archive, **GRID)
     assert again["training"] == {"total": 1, "done": 0, "cached": 1, "failed": 0, "archived": 0}
-    assert _summary(out)["model_env_steps"] == str(new_pick)  # the row plays the new rule's pick
+    assert _summary(p1)["model_env_steps"] == str(new_pick)  # the row plays the new rule's pick
     assert _files(run_dir) == trained  # nothing trained, nothing of training rewritten
     assert read_spec(run_dir / "policy")["env_steps"] == new_pick  # the run re-selected
     record = run_entry(archive, run_dir, out)
@@ -96,7 +93,7 @@ def test_a_new_rule_reselects_the_played_checkpoint_without_retraining(tmp_path,
     with pytest.raises(MissingCheckpoint, match=f"picks step {old_pick}"):
         played(record)
     p3 = _plan(fresh, archive)
-    assert len(p3.trainings) == 1 and p3.trainings[0].id in str(p3.notes)
+    assert len(p3.trainings) == 1 and not p3.archived
     assert any(f"picks step {old_pick}) and its policy/ is step {new_pick}; retraining" in n for n in p3.notes), \
         p3.notes
 

@@ -34,6 +34,11 @@ from darom.experiments import selection
 from darom.validation import check_choice
 
 
+LEGACY_RULE = "return"
+"""The rule of a chunk keyed before its identity named one: every chunk until then played the checkpoint
+training kept by ``"return"`` (``best_model.zip``), the only rule there was."""
+
+
 class MissingCheckpoint(LookupError):
     """A run lacks the kept checkpoint policy its selection rule picks (the message is one line).
 

@@ -7,7 +7,8 @@ today's code and compares every field of every episode with the archived one:
 
 - a learned method's chunk plays the policy its run record ships (``runs/<run>/policy/``,
   :mod:`darom.agents.policy_file`: the same float32 actor, so the same actions bit for bit); a chunk
-  whose run record has no policy is *unverifiable* (counted, never replayed: the archive written
+  whose run record has no policy, or none of the checkpoint its ``selection_rule`` picks
+  (:mod:`darom.experiments.played`), is *unverifiable* (counted, never replayed: the archive written
   before policies were shipped has only those);
 - an MPC (controller) chunk needs no policy and is always replayable;
 - integers, outcomes and every other non-float field are compared exactly; floats within a
@@ -121,26 +122,27 @@ def _same(a: Any, b: Any, rtol: float, atol: float) -> bool:
 
 def replay_job(ident: dict[str, Any], archive: str | os.PathLike) -> dict[str, Any] | None:
     """The chunk job that plays an archived chunk again (:func:`darom.experiments.episodes.play_chunk`),
-    or ``None`` when its run record ships no policy.
+    or ``None`` when its run record ships no policy of the checkpoint the chunk's ``selection_rule`` picks
+    (:data:`darom.experiments.played.LEGACY_RULE` for a chunk keyed before it named one).
 
     :param ident: the chunk's identity (:func:`darom.experiments.archive.identity`)
     """
     run = None
     if ident.get("run"):
-        from darom.experiments.played import MissingCheckpoint, played
+        from darom.experiments.played import LEGACY_RULE, MissingCheckpoint, played
 
         record = Path(archive) / "runs" / ident["run"]
         if find_policy(record) is None:
             return None
         try:  # the checkpoint the chunk's selection rule picks: the record's policy/ when it is that one
-            played(record, ident.get("selection_rule"))
+            played(record, ident.get("selection_rule") or LEGACY_RULE)
         except MissingCheckpoint:
             return None
         run = str(record)
     return {"method": ident["method"], "difficulty": ident["difficulty"], "profile": ident["profile"],
             "env_config": ident["env_config"], "run": run, "eval_seed": ident["eval_seed"],
             "a": ident["a"], "b": ident["b"], "episode_seeds": ident.get("episode_seeds"),
-            **({"selection_rule": ident["selection_rule"]} if ident.get("selection_rule") else {})}
+            **({"selection_rule": ident.get("selection_rule") or LEGACY_RULE} if run else {})}
 
 
 def verify_archive(archive: str | os.PathLike, sample: int | None = 5, seed: int = 0, exact: bool = False,
