@@ -3,6 +3,7 @@ with real SUMO and real SB3 at a cut-down smoke preset; worker thread pools."""
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -262,7 +263,12 @@ def test_an_archive_brings_a_grids_rows_to_a_machine_that_lacks_its_runs(local_g
         f.unlink()
     other = tmp_path / "other"
     needs = plan("profiles", "smoke", [0, 1], other, CUT, profiles=profiles, archive=archive)
-    assert [t.id for t in needs.trainings] == ["train darom-gru/hard/s1"]  # its chunks are gone: it trains
+    (record1,) = archive.glob("runs/darom-gru/hard/s1-*")  # its chunks are gone, its record ships its policy:
+    assert needs.trainings == [] and sorted(needs.archived) == ["train darom-gru/hard/s0", "train darom-gru/hard/s1"]
+    assert {c.job.get("play") for r in needs.rows for c in r.chunks if "/s1-" in str(c.job["run"])} == {str(record1)}
+    shutil.rmtree(record1 / "policy")  # ... played from there (darom.experiments.played); without it, it trains
+    needs = plan("profiles", "smoke", [0, 1], other, CUT, profiles=profiles, archive=archive)
+    assert [t.id for t in needs.trainings] == ["train darom-gru/hard/s1"]
     assert needs.archived == ["train darom-gru/hard/s0"]
     part = run_grid("profiles", "smoke", [0, 1], out=other, overrides=CUT, jobs=1, trained_only=True,
                     profiles=profiles, archive=archive)

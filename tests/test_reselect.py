@@ -12,6 +12,7 @@ record's ``policy/`` when it is the pick (one note), and retrains the run when i
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -96,9 +97,17 @@ def test_a_new_rule_reselects_the_played_checkpoint_without_retraining(tmp_path,
     assert len(p3.trainings) == 1 and not p3.archived
     assert any(f"picks step {old_pick}) and its policy/ is step {new_pick}; retraining" in n for n in p3.notes), \
         p3.notes
+    # a finished run here that lost the pick's policies/step-<n>/ is stale too: trained again (set aside first)
+    from darom.experiments.sac_run import policy_dir
+
+    shutil.rmtree(policy_dir(run_dir, old_pick))
+    p4 = _plan(out, archive)
+    assert [t.job.get("retrain") for t in p4.trainings] == [True] and p4.cached_trainings == []
+    assert any(n.startswith("run darom-gru/hard/") and n.endswith("; retraining") and "keeps no policies/step-" in n
+               for n in p4.notes), p4.notes
 
 
-def test_a_finished_run_without_the_picked_checkpoint_is_stale(tmp_path):
+def test_a_run_without_the_picked_checkpoint_cannot_be_played(tmp_path):
     """A run that kept no ``policies/step-<n>/`` of the pick (nor a ``policy/`` of it) cannot be played:
     one line naming the missing checkpoint, the pick and what the run ships."""
     from darom.experiments.played import MissingCheckpoint, played

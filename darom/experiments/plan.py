@@ -139,7 +139,7 @@ def plan(tables: str | Sequence[str], preset: str | dict[str, Any], seeds: Seque
     from darom.utils import config_hash
 
     from darom.experiments.keys import accepting
-    from darom.experiments.played import MissingCheckpoint, played, table_rule
+    from darom.experiments.played import MissingCheckpoint, played, played_record, table_rule
 
     accept_archived = accepting(accept_archived)
     resolved = resolve_preset(preset, overrides, seeds)
@@ -198,7 +198,7 @@ def plan(tables: str | Sequence[str], preset: str | dict[str, Any], seeds: Seque
             entry, difference = archived_record(archive, configs[run], out, resolved)
             if entry is not None and (difference is None or accept_archived):
                 try:
-                    pick = played(entry, rule)
+                    pick = played_record(entry, rule)
                     from_records[run] = str(entry)
                     if pick.note:
                         notes.append(pick.note)

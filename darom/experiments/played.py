@@ -118,6 +118,16 @@ def played(run: str | os.PathLike, rule: str | None = None) -> Played:
                             f"picks step {n}) and {what}")
 
 
+def played_record(record: str | os.PathLike, rule: str | None = None) -> Played:
+    """:func:`played` of an archived run record (no SB3 model): a record without in-training evaluations
+    plays its ``policy/`` (its final model), and one without that is :class:`MissingCheckpoint` too."""
+    pick = played(record, rule)
+    if pick.env_steps is None and find_policy(record) is None:
+        raise MissingCheckpoint(f"run {_name(Path(record))} has no in-training evaluations and its record ships "
+                                f"no policy/")
+    return pick
+
+
 def play_chunk(job: dict[str, Any]) -> list[dict[str, Any]]:
     """Play an evaluation chunk (:func:`darom.experiments.episodes.play_chunk`) from the checkpoint its
     ``selection_rule`` picks of its run (``job["play"]``, an archived record standing in, else ``job["run"]``)."""
