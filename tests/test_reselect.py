@@ -101,6 +101,7 @@ def test_a_new_rule_reselects_the_played_checkpoint_without_retraining(tmp_path,
     from darom.experiments.sac_run import policy_dir
 
     shutil.rmtree(policy_dir(run_dir, old_pick))
+    shutil.rmtree(out / "eval")  # (else the old rule's chunks played at first are here: nothing needs the run)
     p4 = _plan(out, archive)
     assert [t.job.get("retrain") for t in p4.trainings] == [True] and p4.cached_trainings == []
     assert any(n.startswith("run darom-gru/hard/") and n.endswith("; retraining") and "keeps no policies/step-" in n
