@@ -179,7 +179,9 @@ def store(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathLik
         from darom.experiments.compute import chunk_compute_path
 
         spent = read_json(chunk_compute_path(job["path"]), fix=None, check=has_keys("wall_s", "cpu_s"))
+        override = job.get("env_override")  # the preset's env keys: archive verify resolves them with its own code
         atomic_write_json(dst, {"identity": ident, "key": key, "commit": git_commit(), "episodes": episodes,
+                                **({"env_override": override} if override is not None else {}),
                                 **({"compute": spent} if spent else {})})
     return dst
 

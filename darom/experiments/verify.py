@@ -120,12 +120,18 @@ def _same(a: Any, b: Any, rtol: float, atol: float) -> bool:
     return type(a) is type(b) and a == b
 
 
-def replay_job(ident: dict[str, Any], archive: str | os.PathLike) -> dict[str, Any] | None:
+def replay_job(ident: dict[str, Any], archive: str | os.PathLike,
+               env_override: dict[str, Any] | None = None) -> dict[str, Any] | None:
     """The chunk job that plays an archived chunk again (:func:`darom.experiments.episodes.play_chunk`),
     or ``None`` when its run record ships no policy of the checkpoint the chunk's ``selection_rule`` picks
     (:data:`darom.experiments.played.LEGACY_RULE` for a chunk keyed before it named one).
 
+    The env config is the one today's code resolves from the preset's env keys the entry stores
+    (``env_override``): a changed default (a reward constant, say) is today's code and must show in the
+    replay. An entry without them replays its stored resolved config.
+
     :param ident: the chunk's identity (:func:`darom.experiments.archive.identity`)
+    :param env_override: the preset's env keys the chunk was played with (the entry's ``env_override``)
     """
     run = None
     if ident.get("run"):
@@ -139,8 +145,13 @@ def replay_job(ident: dict[str, Any], archive: str | os.PathLike) -> dict[str, A
         except MissingCheckpoint:
             return None
         run = str(record)
+    env_config = ident["env_config"]
+    if env_override is not None:
+        from darom.experiments.runs import resolved_env
+
+        env_config = resolved_env(env_override)[0]
     return {"method": ident["method"], "difficulty": ident["difficulty"], "profile": ident["profile"],
-            "env_config": ident["env_config"], "run": run, "eval_seed": ident["eval_seed"],
+            "env_config": env_config, "run": run, "eval_seed": ident["eval_seed"],
             "a": ident["a"], "b": ident["b"], "episode_seeds": ident.get("episode_seeds"),
             **({"selection_rule": ident.get("selection_rule") or LEGACY_RULE} if run else {})}
 
@@ -175,7 +186,7 @@ def verify_archive(archive: str | os.PathLike, sample: int | None = 5, seed: int
         if entry is None:
             continue
         result.chunks += 1
-        job = replay_job(entry["identity"], archive)
+        job = replay_job(entry["identity"], archive, entry.get("env_override"))
         if job is None:
             result.unverifiable.append(path.name)
         else:
