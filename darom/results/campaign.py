@@ -160,9 +160,9 @@ def plan_work(gs: Sequence[Group], preset: str, runs: str | os.PathLike, overrid
               archive: str | os.PathLike | None, compute: pd.DataFrame | None) -> Work:
     """The training runs and evaluation chunks of the grid calls ``gs`` that are not done (reads only)."""
     from darom.experiments.grid import plan
-    from darom.experiments.presets import apply_overrides, get_preset, steps_for
+    from darom.experiments.presets import resolve_preset, steps_for
 
-    cfg = apply_overrides(get_preset(preset), overrides)
+    cfg = resolve_preset(preset, overrides)  # the same resolution the grid's plan makes
     seen: dict[str, dict[str, Any]] = {}
     chunks, rows = 0, []
     for g in gs:

@@ -59,10 +59,10 @@ def table_summaries(kind: str, preset: str, runs: str | os.PathLike = "runs", jo
     from darom.agents.methods import get_method
     from darom.experiments.evaluation import cached_summary
     from darom.experiments.grid import TABLES, evaluate_grid, plan, run_grid
-    from darom.experiments.presets import apply_overrides, get_preset, table_seeds
+    from darom.experiments.presets import resolve_preset, table_seeds
 
     summaries = evaluate_grid(kind, preset, runs, jobs, profiles, overrides, **grid_options)
-    default = sorted(table_seeds(apply_overrides(get_preset(preset), overrides))[0])
+    default = sorted(table_seeds(resolve_preset(preset, overrides))[0])
     table = next(k for k, v in TABLES.items() if v == kind)
     archive = grid_options.get("archive")
     options = {k: v for k, v in grid_options.items() if k not in ("seeds", "trained_only", "methods", "profiles")}
