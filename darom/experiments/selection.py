@@ -49,7 +49,7 @@ RULES: dict[str, tuple[Callable[[dict[str, Any]], tuple[float, ...]], str]] = {
     "final": (lambda e: (float(int(e["env_steps"])),), "the last evaluated checkpoint (rliable's protocol)"),
 }
 ADMISSIBLE = ("collisions-later", "collisions-earlier", "final")
-DEFAULT_RULE = "return"  # today's rule; the study decides its replacement (docs/selection_study.md)
+DEFAULT_RULE = "collisions-later"  # the study's pick (docs/selection_study.md section 5, applied in section 6)
 
 
 def rule_key(evaluation: dict[str, Any], rule: str = DEFAULT_RULE) -> tuple[float, ...]:
