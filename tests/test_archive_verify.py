@@ -77,6 +77,20 @@ def test_a_chunk_without_a_shipped_policy_is_unverifiable_and_said(archive, tmp_
     assert "1 without a shipped policy" in proc.stderr
 
 
+def test_a_chunk_of_an_older_format_is_superseded_never_sampled(archive, tmp_path):
+    """A chunk keyed before complete keys (format 2) is no table's, so no sample may draw it (and fail)."""
+    old = tmp_path / "old"
+    shutil.copytree(archive, old)
+    mpc = sorted(old.glob("mpc_*.json"))[0]
+    entry = json.loads(mpc.read_text())
+    entry["identity"]["format"] = 2
+    mpc.write_text(json.dumps(entry))
+    result = verify_archive(old, sample=None)
+    assert result.superseded == [mpc.name] and mpc.name not in result.verified
+    assert not result.failures and len(result.verified) == 3
+    assert result.summary()["superseded (older format, not sampled)"] == 1
+
+
 def test_archive_verify_fails_naming_the_chunk_after_a_one_line_reward_change(archive, tmp_path):
     pkg = tmp_path / "pkg"
     shutil.copytree(ROOT / "darom", pkg / "darom", ignore=shutil.ignore_patterns("__pycache__"))

@@ -128,11 +128,12 @@ PRESETS: dict[str, dict[str, Any]] = {
         "train_env": {},
     },
 }
-# Every table with 3 training seeds and >= 100 evaluation episodes per row (3 x 34), resumable (runs and
-# evaluations are cached, checkpoints every 5k steps), meant to finish in one night on 2 cores. Its SAC
-# settings and in-training evaluations are quick's, so equal runs are shared (docs/reproducing.md).
+# Every table with 3 training seeds and >= 100 evaluation episodes per row (3 x 34), 20,000 steps on every
+# difficulty so that a column compares difficulties, not budgets (issue 37), resumable (runs and
+# evaluations are cached, checkpoints every 5k steps); `python -m darom settle --preset laptop --dry-run`
+# estimates what is left. Its SAC settings and in-training evaluations are quick's (docs/reproducing.md).
 PRESETS["laptop"] = {**copy.deepcopy(PRESETS["quick"]),
-                     "timesteps": {"easy": 5_000, "medium": 5_000, "hard": 20_000},
+                     "timesteps": {"easy": 20_000, "medium": 20_000, "hard": 20_000},
                      "train_seeds": [0, 1, 2], "table_episodes": 34, "table_protocol": "training_seeds"}
 PROTOCOLS = ("training_seeds", "paper")
 

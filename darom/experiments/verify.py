@@ -2,7 +2,7 @@
 
 An archived evaluation chunk (:mod:`darom.experiments.archive`) is the episodes a table row's
 training run played, kept so that a fresh machine need not train. :func:`verify_archive` plays
-``K`` of them again (chosen with ``random.Random(seed)`` among the chunks that can be replayed) with
+``K`` of them again (chosen with ``random.Random(seed)`` among the chunks of today's format that can be replayed) with
 today's code and compares every field of every episode with the archived one:
 
 - a learned method's chunk plays the policy its run record ships (``runs/<run>/policy/``,
@@ -44,6 +44,9 @@ class Verification:
     :param chunks: archived chunks found
     :param replayable: of which can be replayed (a controller's, or a run record with a policy)
     :param unverifiable: archive files of chunks whose run record ships no policy
+    :param superseded: archive files of chunks of an older evaluation format (keyed before complete keys:
+        no table reads them unless ``--accept-archived`` says so, and today's code cannot stand in for
+        theirs), never sampled
     :param verified: archive files of the sampled chunks that replayed equal
     :param failures: (archive file, what differs) of the sampled chunks that did not
     :param deviation: the largest relative float difference in the chunks that replayed equal
@@ -53,6 +56,7 @@ class Verification:
     chunks: int = 0
     replayable: int = 0
     unverifiable: list[str] = field(default_factory=list)
+    superseded: list[str] = field(default_factory=list)
     verified: list[str] = field(default_factory=list)
     failures: list[tuple[str, str]] = field(default_factory=list)
     deviation: float = 0.0
@@ -62,6 +66,7 @@ class Verification:
         return {"archive": str(self.archive), "chunks": self.chunks, "replayable": self.replayable,
                 "sampled": len(self.verified) + len(self.failures), "verified": len(self.verified),
                 "failed": len(self.failures), "unverifiable (no shipped policy)": len(self.unverifiable),
+                "superseded (older format, not sampled)": len(self.superseded),
                 "largest float difference (relative)": self.deviation}
 
 
@@ -186,6 +191,9 @@ def verify_archive(archive: str | os.PathLike, sample: int | None = 5, seed: int
         if entry is None:
             continue
         result.chunks += 1
+        if entry["identity"].get("format") != EVALUATION_FORMAT:
+            result.superseded.append(path.name)
+            continue
         job = replay_job(entry["identity"], archive, entry.get("env_override"))
         if job is None:
             result.unverifiable.append(path.name)
@@ -194,14 +202,14 @@ def verify_archive(archive: str | os.PathLike, sample: int | None = 5, seed: int
     result.replayable = len(candidates)
     if not candidates:
         raise ValueError(f"--archive {archive}: none of its {result.chunks} chunks can be replayed "
-                         f"({len(result.unverifiable)} without a shipped policy)")
+                         f"({len(result.unverifiable)} without a shipped policy, {len(result.superseded)} of an older "
+                         f"format)")
     chosen = candidates if sample is None or sample >= len(candidates) else \
         sorted(random.Random(seed).sample(candidates, sample), key=lambda c: c[0].name)
     for path, entry, job in chosen:
         ident = entry["identity"]
-        if ident.get("format") != EVALUATION_FORMAT:
-            problem: str | None = f"evaluation format {ident.get('format')!r}, today's is {EVALUATION_FORMAT}"
-        elif entry_path(archive, ident).name != path.name:
+        problem: str | None = None
+        if entry_path(archive, ident).name != path.name:
             problem = "its file name is not the one its identity gives (an edited entry)"
         else:
             replayed = json.loads(json.dumps(play_chunk(job)))  # as the archive stores it
