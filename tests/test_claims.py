@@ -41,7 +41,26 @@ def test_every_claim_is_pending_below_the_first_interim():
     for c in claims.STATEMENTS:
         v = claims.check_claim(c, scores)
         assert v.verdict == PENDING_FIRST and v.n == 3 and v.interim == "–", v
-        assert "--seeds 0 1 2 3 4" in v.settle
+        assert v.settle.startswith("`python -m darom settle --preset laptop` (to n = 5, trains ")
+        assert set(v.trains) == {side[0] for s in claims.claim_specs(c) for side in (s.x, s.y) if side}
+        assert set(v.trains.values()) == {(3, 4)}  # seeds 0-2 held: the next interim trains 3 and 4
+
+
+def test_to_settle_names_the_settle_call_and_the_exact_seeds_a_row_lacks():
+    scores = _scores(n=5)
+    # DAROM-GRU w/o SC holds seeds 0, 1 and 3 of 5; DAROM-GRU all five: claim 3 trains seeds 2 and 4 of it
+    scores = scores[~((scores["method"] == "darom-gru-nosc") & scores["run"].isin([2, 4]))]
+    v = claims.check_claim(3, scores)
+    assert v.verdict == PENDING_FIRST and v.n == 3
+    assert v.settle == "`python -m darom settle --preset laptop` (to n = 5, trains darom-gru-nosc seeds 2, 4)"
+    assert v.trains == {"darom-gru-nosc": (2, 4)}
+    rerun = claims.check_claim(1, _scores(n=3, protocol="re-runs of one model"))  # re-runs are no training seeds
+    assert rerun.trains == {"darom-gru": (0, 1, 2, 3, 4)} and rerun.settle.endswith("darom-gru seeds 0, 1, 2, 3, 4)")
+    assert "settle --preset quick` (to n = 5" in claims.check_claim(3, _scores(n=3), "quick").settle  # its preset
+    # the delay profiles' rows are played with DAROM-GRU's runs: one entry that says where
+    v = claims.check_claim(5, _scores(n=3))
+    assert v.settle.endswith("trains darom-gru (played under uniform, bimodal, bursty, triangular, exponential "
+                             "delays) seeds 3, 4)"), v.settle
 
 
 def test_claim_4_reads_the_comparisons_with_the_controller_held_fixed():
@@ -63,7 +82,8 @@ def test_claim_4_reads_the_comparisons_with_the_controller_held_fixed():
     scores = _scores(n=5, success=success)
     v = claims.check_claim(4, scores[~scores["method"].str.endswith("-sc")])
     assert v.verdict == PENDING_FIRST and "rows missing: Delayed State Only + SC" in v.test
-    assert "--tables ablation_sc" in v.settle
+    assert "delayed-only-sc, delayed-delay-sc, delayed-actions-sc, linear-predictor-sc seeds 0, 1, 2, 3, 4" in v.settle
+    assert "darom-gru," not in v.settle  # the rows that hold their five seeds need nothing
 
 
 def test_claim_5_is_paired_and_independent_of_claim_1s_bar():

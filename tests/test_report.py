@@ -124,3 +124,51 @@ def test_cli_errors_are_one_line(copy, capsys):
     assert "error: figures folder" in capsys.readouterr().err
     assert cli.main(["claims", "--figures", str(copy / "figures"), "--json"]) == 0
     assert '"claim 1": "pending (first interim at n = 5)"' in capsys.readouterr().out  # n = 3 committed
+
+
+def _verdict_lines(text):  # a README's verdicts block, or the block itself
+    block = text.split("<!-- verdicts:start -->")[-1].split("<!-- verdicts:end -->")[0]
+    return [line for line in block.splitlines() if line[:1].isdigit()]
+
+
+def test_the_verdicts_block_is_one_line_per_claim_on_the_first_screen_and_rewriting_is_idempotent(copy):
+    _update(copy)
+    text = (copy / "README.md").read_text()
+    table = pd.read_csv(copy / "figures" / "table_claims.csv")
+    lines = _verdict_lines(text)
+    assert len(lines) == len(table) == 6  # the paper's five and claim 6
+    for line, (_, row) in zip(lines, table.iterrows()):
+        assert line.startswith(f"{row['claim']}. ") and f"**{row['verdict'].split(' (')[0]}**" in line
+        assert f"n = {row['n']}, " in line and row["settle"].split("` (")[1].rstrip(")") in line  # what it trains
+    head = text.split("<!-- verdicts:start -->")[1].splitlines()[1]
+    assert "20,000 SAC steps per Hard agent (0.29 % of the paper's 7M)" in head and "`laptop`" in head
+    end = [i for i, line in enumerate(text.splitlines(), 1) if line == "<!-- verdicts:end -->"]
+    assert end and end[0] <= 45, f"the verdicts end on line {end}: the README's first screen is 45 lines"
+    assert _update(copy) is False and (copy / "README.md").read_text() == text  # a second run changes nothing
+
+
+def test_the_verdicts_block_follows_the_claims_table(copy):
+    from darom.results.frontpage import verdicts_block
+
+    _update(copy)
+    path = copy / "figures" / "table_claims.csv"
+    table = pd.read_csv(path)
+    table.loc[table["claim"] == 3, ["verdict", "n", "interim", "settle"]] = ["not reproduced", 5, "1 of 2 (n = 5)", ""]
+    table.loc[table["claim"] == 5, ["verdict", "n", "interim", "settle"]] = \
+        ["inconclusive", 10, "2 of 2 (n = 10)", "a decision needs about n = 23 seeds per row at the observed effect"]
+    table.to_csv(path, index=False)
+    lines = _verdict_lines(verdicts_block(copy / "figures", "laptop", copy))
+    assert "**not reproduced** (permutation test; n = 5, first interim)." in lines[2] and "next:" not in lines[2]
+    assert "**inconclusive** (paired t-test; n = 10, second and last interim); a decision needs about n = 23" \
+        in lines[4]
+    assert "**pending**" in lines[0] and "next: to n = 5, trains darom-gru seeds 3, 4." in lines[0]
+    # from the per-seed scores through the claims table to the README: claim 1 decided at n = 5
+    scores = pd.read_csv(copy / "figures" / "run_scores_main.csv")
+    gru = (scores["method"] == "darom-gru") & (scores["difficulty"] == "hard")
+    scores.loc[gru, ["success_rate", "collision_rate"]] = [100.0, 0.0]
+    more = pd.concat([scores[gru].iloc[[0]].assign(run=s) for s in (3, 4)])
+    pd.concat([scores, more], ignore_index=True).to_csv(copy / "figures" / "run_scores_main.csv", index=False)
+    assert _update(copy) is True
+    line = _verdict_lines((copy / "README.md").read_text())[0]
+    assert line.endswith("**reproduced** (one-sample t-test; n = 5, first interim).")
+    assert pd.read_csv(path).set_index("claim").loc[1, "verdict"] == "reproduced"

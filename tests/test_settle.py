@@ -54,6 +54,10 @@ def test_a_decided_comparison_needs_no_more_seeds_only_the_open_ones_do():
     need = campaign.open_needs(scores, "laptop", [2])[0]
     assert need.verdict.startswith("open") and need.n == 10
     assert ("no-encoder", "uniform") not in need.rows  # stopped at the first look
+    v = C.check_claim(2, scores)  # and the claims table's "To settle" says the same: the open rows, seeds 5-9
+    assert v.verdict == need.verdict and set(v.trains) == {m for m, _ in need.rows}
+    assert set(v.trains.values()) == {(5, 6, 7, 8, 9)} and "no-encoder" not in v.settle
+    assert v.settle.startswith("`python -m darom settle --preset laptop` (to n = 10, trains darom-gru, ")
     assert set(need.rows) == {("darom-gru", "uniform"), ("drl-ormoc", "uniform"), ("darom-mlp", "uniform"),
                               ("darom-transformer", "uniform")}
     targets = campaign.row_targets([need], max_seeds=7)
@@ -64,6 +68,14 @@ def test_a_decided_comparison_needs_no_more_seeds_only_the_open_ones_do():
     assert campaign.open_needs(_scores({("darom-gru", "uniform"): [100] * 5}), "laptop", [1])[0].n is None
     pending = campaign.open_needs(scores, "smoke", [3])[0]
     assert pending.n == 2 and set(pending.rows) == {("darom-gru", "uniform"), ("darom-gru-nosc", "uniform")}
+
+
+def test_what_settle_prints_at_the_end_names_the_seeds_an_inconclusive_claim_would_need():
+    needs = [campaign.Need(1, "inconclusive", None, [], 14), campaign.Need(2, C.PENDING_FIRST, 5,
+                                                                          [("darom-gru", "uniform")])]
+    lines = campaign.describe(needs, campaign.Work([], [], 0, []), 2, "compute_training.csv")
+    assert lines[0] == "claim 1: inconclusive; a decision needs about n = 14 seeds per row (beyond the design)"
+    assert lines[1] == f"claim 2: {C.PENDING_FIRST}; needs n = 5 of darom-gru"
 
 
 def test_the_estimate_scales_the_measured_steps_per_second():
@@ -102,6 +114,8 @@ def test_laptop_dry_run_over_the_committed_figures_lists_the_first_interim_and_w
         want |= {(method, seed) for seed in range(5) if seed not in held}
     got = {(t["method"], t["seed"]) for t in result["training_runs"]}
     assert got == want  # seeds 3 and 4 of every row there is, seeds 0-4 of the *-sc ablations
+    column = {(m, seed) for v in C.check_claims(ROOT / "figures") for m, seeds in v.trains.items() for seed in seeds}
+    assert column == got  # the claims table's "To settle" column names exactly what settle would train
     assert {s for m, s in got if not m.endswith("-sc")} == {3, 4}
     assert {s for m, s in got if m.endswith("-sc")} == {0, 1, 2, 3, 4}
     assert len({m for m, _ in got if m.endswith("-sc")}) == 4 and result["estimated_wall_h"] > 1

@@ -33,7 +33,8 @@ from typing import Any, Sequence, TextIO
 import pandas as pd
 
 from darom.results import claims as C
-from darom.results.sequential import OPEN, decide
+from darom.results.sequential import decide
+from darom.results.settling import seeds_held
 
 Row = tuple[str, str]  # (method, delay profile) of a Hard table row
 KIND = {"main": "main", "ablation": "ablation", "ablation_sc": "ablation_sc", "profiles": "delay_profiles"}
@@ -50,14 +51,12 @@ class Need:
     verdict: str
     n: int | None
     rows: list[Row] = field(default_factory=list)
-
-
-def _sides(specs: Sequence[C.Spec]) -> list[Row]:
-    return list(dict.fromkeys(side for s in specs for side in [s.x] + ([s.y] if s.y is not None else [])))
+    seeds: int | None = None  # inconclusive: the seeds per row a decision would need (power 0.8)
 
 
 def open_needs(scores: pd.DataFrame, preset: str, claims: Sequence[int] = tuple(C.STATEMENTS)) -> list[Need]:
-    """Per claim, the rows its undecided comparisons read and the n of the next interim.
+    """Per claim, the rows its undecided comparisons read (:func:`darom.results.claims.open_rows`, the rule the
+    claims table's "To settle" column states) and the n of the next interim.
 
     :param scores: per-seed scores (:func:`darom.results.claims.read_scores`)
     :param preset: whose interims (:func:`darom.results.claims.preset_interims`)
@@ -66,19 +65,18 @@ def open_needs(scores: pd.DataFrame, preset: str, claims: Sequence[int] = tuple(
     interims = C.preset_interims(preset)
     out = []
     for claim in claims:
-        specs = C.claim_specs(claim)
-        made = [C.comparison(s, scores) for s in specs]
+        made = [C.comparison(s, scores) for s in C.claim_specs(claim)]
         if any(isinstance(m, str) for m in made):  # rows missing or not of independent seeds: all of them
-            out.append(Need(claim, f"pending (first interim at n = {interims[0]})", interims[0], _sides(specs)))
+            out.append(Need(claim, f"pending (first interim at n = {interims[0]})", interims[0],
+                            C.open_rows(claim, None)))
             continue
         d = decide(made, interims, C.ALPHA, C.POWER, C.EXACT_LIMIT, C.PERMUTATIONS)
         if d.look is None:
-            out.append(Need(claim, d.verdict, interims[0], _sides(specs)))
+            out.append(Need(claim, d.verdict, interims[0], C.open_rows(claim, d)))
         elif d.verdict.startswith(C.OPEN_):
-            undecided = [s for s, o in zip(specs, d.outcomes) if o.decision == OPEN]
-            out.append(Need(claim, d.verdict, interims[d.look], _sides(undecided)))
+            out.append(Need(claim, d.verdict, interims[d.look], C.open_rows(claim, d)))
         else:
-            out.append(Need(claim, d.verdict, None, []))
+            out.append(Need(claim, d.verdict, None, [], d.seeds))
     return out
 
 
@@ -90,12 +88,6 @@ def row_targets(needs: Sequence[Need], max_seeds: int | None = None) -> dict[Row
             n = need.n if max_seeds is None else min(need.n, max_seeds)
             targets[row] = max(targets.get(row, 0), n)
     return targets
-
-
-def seeds_held(scores: pd.DataFrame, row: Row) -> list[int]:
-    """The training seeds a Hard row holds in ``scores``, sorted."""
-    sel = scores[(scores["method"] == row[0]) & (scores["difficulty"] == "hard") & (scores["delay_profile"] == row[1])]
-    return sorted(int(r) for r in sel["run"].dropna().unique())
 
 
 @dataclass
@@ -191,7 +183,9 @@ def describe(needs: Sequence[Need], work: Work, jobs: int, compute_source: str) 
     lines = []
     for need in needs:
         rows = ", ".join(f"{m}{'' if p == 'uniform' else '/' + p}" for m, p in need.rows)
-        lines.append(f"claim {need.claim}: {need.verdict}" + (f"; needs n = {need.n} of {rows}" if need.n else ""))
+        lines.append(f"claim {need.claim}: {need.verdict}" + (f"; needs n = {need.n} of {rows}" if need.n else "")
+                     + (f"; a decision needs about n = {need.seeds} seeds per row (beyond the design)"
+                        if need.seeds else ""))
     by_method: dict[str, list[int]] = {}
     each: dict[str, float | None] = {}
     for t in work.trainings:

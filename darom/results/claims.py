@@ -6,7 +6,8 @@ the procedure is :func:`darom.results.sequential.decide`. Inputs: the per-traini
 ``run_scores_*.csv`` of a figures folder (:func:`darom.results.stats.run_scores`), Hard rows, seeds
 in order. Output: ``table_claims.md`` / ``.csv`` with, per claim, the verdict, n, the interim, the
 test and its p-values, the numbers (mean and percentile-bootstrap interval over seeds, which stays in
-[0, 100] for a rate; the safety controller's override share) and the run that would settle it.
+[0, 100] for a rate; the safety controller's override share) and what ``python -m darom settle`` would train to
+settle it (:mod:`darom.results.settling`).
 
 Verdicts: ``reproduced``, ``not reproduced`` (the opposite shown, or the difference shown inside the
 equivalence margin), ``pending (first interim at n = 5)`` (fewer seeds, or rows missing),
@@ -27,14 +28,15 @@ The comparisons (x claimed above y), with S success, C collision, V speed, O ove
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 import pandas as pd
 
-from darom.results.sequential import Comparison, Decision, decide
+from darom.results.sequential import OPEN as UNDECIDED, Comparison, Decision, decide
+from darom.results.settling import INDEPENDENT, settle_seeds, settle_text
 from darom.utils import atomic_write, atomic_write_text
 
 # The pre-registered design (docs/preregistration.md; tests/test_preregistration.py cross-checks the two)
@@ -54,7 +56,6 @@ DESIGN = {"ALPHA": ALPHA, "INTERIMS": INTERIMS, "FIRST_GROUP": FIRST_GROUP, "POW
           "NEARLY_NONE": NEARLY_NONE, "SPEED_MARGIN": SPEED_MARGIN, "HOLD_MARGIN": HOLD_MARGIN,
           **{f'EQUIVALENCE["{k}"]': v for k, v in EQUIVALENCE.items()}}
 
-INDEPENDENT = "independent training seeds"
 REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE = "reproduced", "not reproduced", "inconclusive"
 PENDING, OPEN_ = "pending", "open"
 PENDING_FIRST = f"pending (first interim at n = {INTERIMS[0]})"
@@ -133,7 +134,8 @@ class Verdict:
     numbers: str
     test: str
     source: str
-    settle: str = ""  # an undecided verdict: the run that would settle it
+    settle: str = ""  # an undecided verdict: the ``settle`` call and what it trains (settling.settle_text)
+    trains: dict[str, tuple[int, ...]] = field(default_factory=dict)  # those seeds per method (not in the CSV)
 
 
 def read_scores(folder: str | os.PathLike) -> pd.DataFrame:
@@ -246,19 +248,16 @@ def _table(method: str, profile: str) -> str:
     return {"ablation": "ablation", "ablation-sc": "ablation_sc"}.get(get_method(method).group, "main")
 
 
-def settle_run(claim: int, n: int, preset: str = "laptop") -> str:
-    """The grid call that brings every row of ``claim`` to ``n`` training seeds (seeds 0..n−1), then the claims.
-    (The ``*-sc`` rows are the ``ablation_sc`` table of :func:`darom.experiments.jobs.table_cells`.)"""
-    by_table: dict[str, list[str]] = {}
-    for spec in claim_specs(claim):
-        for side in [spec.x] + ([spec.y] if spec.y is not None else []):
-            methods = by_table.setdefault(_table(*side), [])
-            if side[0] not in methods:
-                methods.append(side[0])
-    seeds = " ".join(map(str, range(n)))
-    calls = [f"`python -m darom grid --preset {preset} --tables {t} --methods {','.join(m)} --seeds {seeds}`"
-             for t, m in by_table.items()]
-    return f"n = {n} training seeds per row: " + "; ".join(calls) + ", then `python -m darom claims`"
+def open_rows(claim: int, decision: Decision | None) -> list[tuple[str, str]]:
+    """The Hard rows (method, delay profile) whose seeds ``claim``'s next interim needs: every row it reads
+    while pending (``decision`` ``None``: rows missing; or below the first interim), the rows of its
+    undecided comparisons while open, none once decided or inconclusive. The one rule ``settle`` plans by
+    (:func:`darom.results.campaign.open_needs`) and the "To settle" column states."""
+    specs = claim_specs(claim)
+    if decision is not None and decision.look is not None:
+        specs = [s for s, o in zip(specs, decision.outcomes) if o.decision == UNDECIDED] \
+            if decision.verdict.startswith(OPEN_) else []
+    return list(dict.fromkeys(side for s in specs for side in [s.x] + ([s.y] if s.y is not None else [])))
 
 
 def _test_text(claim: int, decision: Decision | None, reason: str = "",
@@ -291,20 +290,21 @@ def check_claim(claim: int, scores: pd.DataFrame, preset: str = "laptop") -> Ver
         n = min([len(v) for v in present if v is not None], default=0)  # the seeds of the rows there are
         return Verdict(claim, STATEMENTS[claim], f"pending (first interim at n = {interims[0]})", n, "–",
                        numbers(claim, scores), _test_text(claim, None, "; ".join(dict.fromkeys(reasons)), interims),
-                       source, settle_run(claim, interims[0], preset))
+                       source, settle_text(open_rows(claim, None), scores, interims[0], preset),
+                       settle_seeds(open_rows(claim, None), scores, interims[0]))
     d = decide(made, interims, ALPHA, POWER, EXACT_LIMIT, PERMUTATIONS)
     interim = "–" if d.look is None else f"{d.look} of {len(interims)} (n = {interims[d.look - 1]})"
-    settle = ""
-    if d.verdict.startswith(PENDING):
-        settle = settle_run(claim, interims[0], preset)
-    elif d.verdict.startswith(OPEN_):
-        settle = settle_run(claim, interims[d.look], preset)
+    settle, trains = "", {}
+    if d.verdict.startswith((PENDING, OPEN_)):
+        n_next = interims[0] if d.look is None else interims[d.look]
+        settle = settle_text(open_rows(claim, d), scores, n_next, preset)
+        trains = settle_seeds(open_rows(claim, d), scores, n_next)
     elif d.verdict == INCONCLUSIVE:
         settle = (f"a decision needs about n = {d.seeds} seeds per row at the observed effect (power {POWER:g}, "
                   "normal approximation); beyond the pre-registered design" if d.seeds else
                   "no bound in reach at the observed effect (no spread)")
     return Verdict(claim, STATEMENTS[claim], d.verdict, d.n, interim, numbers(claim, scores),
-                   _test_text(claim, d, interims=interims), source, settle)
+                   _test_text(claim, d, interims=interims), source, settle, trains)
 
 
 def check_claims(folder: str | os.PathLike = "figures", claims: Sequence[int] = tuple(STATEMENTS),

@@ -11,7 +11,9 @@ from the files they name, never typed by hand. In ``README.md``:
   table and one line on the preset, budget and seeds behind them;
 - ``paper-gap``: per table, our success rate minus the paper's with its interval, the largest
   gaps first (``data/paper_results.csv``; a misprinted paper row is left out);
-- ``tutorials``: links to the published executed notebooks (:mod:`darom.results.tutorials`).
+- ``tutorials``: links to the published executed notebooks (:mod:`darom.results.tutorials`);
+- ``verdicts``: on the first screen, one line per claim from ``table_claims.csv`` (its verdict, test,
+  n and interim, and what would settle it) and the budget behind them (:mod:`darom.results.frontpage`).
 
 In the documentation pages of ``docs/`` (each updated only if the page exists, so a
 smoke run's scratch README touches no page; :data:`DOC_BLOCKS`):
@@ -39,10 +41,11 @@ from pathlib import Path
 from darom.results.blocks import (TABLES, paper_gap_block, replace_block, results_block, road_line,  # noqa: F401
                                   tables_preset, tutorials_block)
 from darom.results.folders import REPO_ROOT
+from darom.results.frontpage import verdicts_block
 from darom.results.pages import DOC_PAGES, update_docs  # noqa: F401 (the pages' blocks)
 from darom.utils import atomic_write_text
 
-BLOCKS = ("results", "paper-gap", "tutorials")
+BLOCKS = ("results", "paper-gap", "tutorials", "verdicts")
 
 
 def report_paths(readme: str | os.PathLike | None = None, figures: str | os.PathLike | None = None,
@@ -106,6 +109,7 @@ def update_readme(readme: str | os.PathLike | None = None, figures: str | os.Pat
     new = replace_block(text, "results", results_block(figures, preset, out.parent))
     new = replace_block(new, "paper-gap", paper_gap_block(figures, preset))
     new = replace_block(new, "tutorials", tutorials_block(tutorials, out.parent))
+    new = replace_block(new, "verdicts", verdicts_block(figures, preset, out.parent))  # after the claims table
     if out != readme or new != text:
         atomic_write_text(out, new)
     pages = update_docs(docs, figures, preset)
