@@ -70,14 +70,15 @@ def test_presets_scale_the_budget_and_paper_is_the_papers():
         get_preset("huge")
 
 
-def test_quick_and_laptop_spend_more_on_hard_and_laptop_has_three_seeds_and_100_episodes():
+def test_quick_spends_more_on_hard_laptop_the_same_on_every_difficulty_three_seeds_and_100_episodes():
     from darom.experiments.presets import steps_for, table_seeds
 
-    for name in ("quick", "laptop"):
-        cfg = get_preset(name)
-        assert steps_for(cfg, "darom-gru", "hard") > steps_for(cfg, "darom-gru", "easy")
+    quick = get_preset("quick")
+    assert steps_for(quick, "darom-gru", "hard") > steps_for(quick, "darom-gru", "easy")
+    laptop = get_preset("laptop")  # issue 37: a column compares difficulties, not budgets
+    assert {steps_for(laptop, "darom-gru", d) for d in ("easy", "medium", "hard")} == {20_000}
+    for cfg in (quick, laptop):
         assert steps_for(cfg, "no-encoder", "medium") == steps_for(cfg, "darom-gru", "medium")
-    laptop = get_preset("laptop")
     train, evals, protocol = table_seeds(laptop)
     assert train == evals == [0, 1, 2] and protocol == "training_seeds"
     assert laptop["table_episodes"] * len(evals) >= 100
