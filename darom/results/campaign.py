@@ -38,7 +38,7 @@ from darom.results.sequential import OPEN, decide
 Row = tuple[str, str]  # (method, delay profile) of a Hard table row
 KIND = {"main": "main", "ablation": "ablation", "ablation_sc": "ablation_sc", "profiles": "delay_profiles"}
 COMPUTE_FILE = Path("figures") / "compute_training.csv"  # the measured training runs (python -m darom compute)
-WRITTEN = ("table_*", "run_scores_*", "fig_reliable_*")  # what write_interim writes (interim.json, which names
+WRITTEN = ("table_*", "run_scores_*", "fig_reliable_*", "fig_run_scores_*")  # what write_interim writes (interim.json, which names
 # this machine's run folder, stays in the staging folder)
 
 
@@ -245,7 +245,10 @@ def write_results(preset: str, runs: str | os.PathLike, figures: str | os.PathLi
                   overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """Every table, the per-seed scores and the claims of the rows evaluated (each row over every seed it was
     evaluated on, :func:`darom.results.interim.write_interim`), written in ``staging`` and copied over
-    ``figures`` (its other files stay), then the README's blocks (:func:`darom.results.report.update_readme`)."""
+    ``figures`` (its other files stay), then the README's blocks (:func:`darom.results.report.update_readme`),
+    which for the headline preset also rewrite ``docs/results.md``'s blocks on what the campaign showed and
+    redraw the strip plot from the merged ``figures`` (:func:`darom.results.resultspage.update_results_page`,
+    through :func:`darom.results.pages.update_docs`)."""
     from darom.results.interim import write_interim
     from darom.results.report import update_readme
     from darom.utils import atomic_write

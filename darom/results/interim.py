@@ -10,7 +10,8 @@ says while the rest trains:
    the grid's own and are reused when the whole grid runs;
 2. :func:`write_interim` writes the rows evaluated so far as the usual tables
    (``table_main_results``, ``table_ablation``, ``table_delay_profiles``), the
-   rliable tables and figure over the Hard rows there are, and the claims'
+   rliable tables and figure over the Hard rows there are, the strip plot of
+   their per-seed scores (``fig_run_scores_hard.png``, :mod:`darom.results.strips`), and the claims'
    verdicts (:func:`darom.results.claims.write_claims`: a claim whose rows are missing
    is ``inconclusive``, "missing"), into a folder of their own (never the
    committed ``figures/`` of the quick run), with ``interim.json`` listing the
@@ -135,13 +136,14 @@ def write_interim(preset: str, runs: str | os.PathLike = "runs", folder: str | o
     from darom.results.claims import write_claims
     from darom.experiments.presets import get_preset
     from darom.results.stats import run_scores, write_reliable, write_scores
+    from darom.results.strips import write_run_scores_figure
     from darom.results.tables import label_ablation, summaries_frame, write_table
 
     get_preset(preset)
     carried = read_carry(carry, preset, overrides) if carry is not None else {}  # before stale files go
     folder = Path(folder) if folder is not None else Path("outputs") / preset / "interim"
     folder.mkdir(parents=True, exist_ok=True)
-    for pattern in ("table_*", "run_scores_*", "fig_reliable_*"):  # nothing of an earlier call outlives it
+    for pattern in ("table_*", "run_scores_*", "fig_reliable_*", "fig_run_scores_*"):  # nothing of an earlier call outlives it
         for stale in folder.glob(pattern):
             stale.unlink()
     result: dict[str, Any] = {"preset": preset, "runs": str(Path(runs).absolute()), "overrides": overrides or {},
@@ -180,6 +182,8 @@ def write_interim(preset: str, runs: str | os.PathLike = "runs", folder: str | o
         hard = scores[(scores["difficulty"] == "hard") & (scores["delay_profile"] == "uniform")]
         if kind == "main" and "darom-gru" in set(hard["method"]) and hard["method"].nunique() > 1:
             write_reliable(hard, folder)
+    if any(folder.glob("run_scores_*.csv")):  # every seed of every Hard row a claim reads (darom.results.strips)
+        write_run_scores_figure(folder)
     result["claims"] = {v.claim: v.verdict for v in write_claims(folder, preset=preset)}
     atomic_write_json(folder / "interim.json", result)
     return result

@@ -1,6 +1,7 @@
 """The generated blocks of the documentation pages in ``docs/`` (:data:`DOC_PAGES`, each updated only
 if the page exists): presets, scenario choices, the MPC's delay compensation, the measurements,
-the cluster's size, and the tables' blocks of ``results.md`` (:mod:`darom.results.blocks`).
+the cluster's size, the tables' blocks of ``results.md`` (:mod:`darom.results.blocks`) and its blocks on
+what the campaign showed (:mod:`darom.results.resultspage`, with the strip plot of the per-seed scores).
 """
 from __future__ import annotations
 
@@ -250,4 +251,10 @@ def update_docs(docs: str | os.PathLike, figures: str | os.PathLike = "figures",
         if new != text:
             atomic_write_text(path, new)
             changed.append(path)
+    results = docs / DOC_PAGES[0]
+    if results.exists():  # what the campaign showed (darom.results.resultspage): its blocks and the strip plot
+        from darom.results.resultspage import update_results_page
+
+        if update_results_page(results, figures, preset) and results not in changed:
+            changed.append(results)
     return changed
