@@ -123,8 +123,10 @@ def test_the_page_shows_the_claims_tables_verdicts_and_a_rewrite_changes_nothing
     assert text.startswith(HAND) and text.endswith("Hand-written closing line.\n")
     assert all(f"hand text above {b}." in text and "\nold\n" not in text for b in PAGE_BLOCKS)
     assert "![Per-seed scores of the Hard rows](../figures/fig_run_scores_hard.png)" in text
+    stamp = (figures / FIGURE).stat().st_mtime_ns
     assert update_results_page(page, figures, "laptop") is False  # twice: the same bytes, page and figure
     assert page.read_text() == text and (figures / FIGURE).read_bytes() == png
+    assert (figures / FIGURE).stat().st_mtime_ns == stamp  # not even rewritten
 
 
 def test_the_override_and_mpc_tables_per_row(site):

@@ -17,6 +17,7 @@ Inputs are the per-seed scores ``run_scores_*.csv`` (:func:`darom.results.claims
 """
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
 from typing import Iterable
@@ -25,6 +26,7 @@ import numpy as np
 import pandas as pd
 
 from darom.results.plots import plt, save_figure
+from darom.utils import atomic_write
 
 FIGURE = "fig_run_scores_hard.png"  # in the figures folder (darom.results.folders places it per preset)
 STRIP_METRICS = (("success_rate", "success (% of episodes)"), ("collision_rate", "collision (% of episodes)"),
@@ -171,7 +173,8 @@ def fig_run_scores(scores: pd.DataFrame, paths: Iterable[str | os.PathLike], tit
 
 
 def write_run_scores_figure(folder: str | os.PathLike, out: str | os.PathLike | None = None) -> Path:
-    """Draw the strip plot of ``folder``'s ``run_scores_*.csv`` into ``out`` (default ``folder``/:data:`FIGURE`).
+    """Draw the strip plot of ``folder``'s ``run_scores_*.csv`` into ``out`` (default ``folder``/:data:`FIGURE`),
+    atomically; a file that holds the same picture already is not touched (a second ``report`` writes nothing).
 
     :param folder: a figures folder (:mod:`darom.results.folders`)
     :param out: the file to write
@@ -183,4 +186,12 @@ def write_run_scores_figure(folder: str | os.PathLike, out: str | os.PathLike | 
     if not any((folder / f).is_file() for f in SCORE_FILES):
         raise FileNotFoundError(f"no per-seed scores in {folder} (none of {', '.join(SCORE_FILES)}): "
                                 "python -m darom settle or the notebooks 03-05 write them")
-    return fig_run_scores(read_scores(folder), [Path(out) if out is not None else folder / FIGURE])[0]
+    path = Path(out) if out is not None else folder / FIGURE
+    fig = draw_run_scores(read_scores(folder))
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=150, bbox_inches="tight")  # as save_figure does
+    plt.close(fig)
+    data = buf.getvalue()
+    if path.is_file() and path.read_bytes() == data:  # the same scores: the file is left as it is
+        return path
+    return atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
