@@ -190,6 +190,7 @@ def test_trained_only_evaluates_the_finished_rows_and_interim_tables_show_them(l
     assert "missing" not in claims.loc[1, "test"]  # DAROM-GRU's row is there: 2 seeds, smoke's first look
     assert claims.loc[1, "n"] == 2 and claims.loc[1, "interim"] == "1 of 2 (n = 2)"  # test-only interims 2, 3
     assert (folder / "fig_reliable_hard.png").exists()  # DAROM-GRU against the MPC on Hard
+    assert (folder / "fig_run_scores_hard.png").stat().st_size > 10_000  # every seed of every row (strips)
     assert set(pd.read_csv(folder / "run_scores_main.csv")["method"]) == {"darom-gru", "mpc"}  # evaluated rows only
     assert json.loads((folder / "interim.json").read_text())["claims"]["1"] == claims.loc[1, "verdict"]
 
