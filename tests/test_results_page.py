@@ -103,6 +103,11 @@ def test_every_panel_says_its_metric_and_unit():
     assert labels == ["success (% of episodes)", "collision (% of episodes)", "SC override share (% of steps)",
                       "mean ego speed (m/s)"]
     assert "training seeds" in fig.axes[0].get_ylabel()
+    reruns = _scores().drop(columns=["override_share"])  # the paper's protocol, before the override column (quick)
+    reruns.loc[reruns["method"] != "mpc", "protocol"] = "one training seed, its model re-run on different episodes"
+    fig = draw_run_scores(reruns)
+    assert fig.axes[0].get_ylabel() == "Hard row (n = runs)" and "Per-run scores" in fig.texts[0].get_text()
+    assert [t.get_text() for t in fig.axes[2].texts] == ["not recorded in these tables"] and not _dots(fig.axes[2]).size
 
 
 def test_the_page_shows_the_claims_tables_verdicts_and_a_rewrite_changes_nothing(site):

@@ -106,6 +106,11 @@ def draw_run_scores(scores: pd.DataFrame, title: str | None = None) -> plt.Figur
     """
     rows = strip_rows(scores)
     hard = scores[scores["difficulty"] == "hard"] if len(scores) else scores
+    learned = hard[hard["method"] != "mpc"] if len(hard) else hard
+    seeds = "protocol" not in learned or set(learned["protocol"].astype(str)) <= {"independent training seeds"}
+    unit = "seed" if seeds else "run"  # the paper's protocol (quick): the runs are re-runs of one model
+    what = ("each dot is one training seed (MPC: one re-run on other episodes)" if seeds else
+            "each dot is one run (a re-run of one model on other episodes: the table's protocol)")
     ys, ticks, y = [], [], 0.0  # a heading line above each group
     for g in sorted(set(rows["group"])):
         ticks.append((y, GROUPS[g], g, True))
@@ -113,7 +118,7 @@ def draw_run_scores(scores: pd.DataFrame, title: str | None = None) -> plt.Figur
         for i in rows.index[rows["group"] == g]:
             ys.append((i, y))
             n = rows.loc[i, "n_seeds"]
-            ticks.append((y, f"{rows.loc[i, 'label']} ({'no seeds yet' if n == 0 else f'n = {n}'})", g, False))
+            ticks.append((y, f"{rows.loc[i, 'label']} ({f'no {unit}s yet' if n == 0 else f'n = {n}'})", g, False))
             y += 1
     height = 1.2 + 0.26 * max(y, 1)
     fig, axes = plt.subplots(1, len(STRIP_METRICS), figsize=(3.0 * len(STRIP_METRICS) + 2.2, height), sharey=True)
@@ -139,6 +144,9 @@ def draw_run_scores(scores: pd.DataFrame, title: str | None = None) -> plt.Figur
         for yy, _, g, head in ticks:
             if head and yy > 0:
                 ax.axhline(yy - 0.5, color="0.6", lw=0.8)
+        if metric not in hard:
+            ax.text(0.5, 0.5, "not recorded in these tables", transform=ax.transAxes, ha="center", va="center",
+                    color="0.4", fontsize="small")
         ax.set_xlabel(xlabel)
         if metric != "avg_velocity":
             ax.set_xlim(-4, 104)
@@ -150,13 +158,13 @@ def draw_run_scores(scores: pd.DataFrame, title: str | None = None) -> plt.Figur
         if head:
             label.set_fontweight("bold")
     ax0.set_ylim(y - 0.5, -0.6)
-    ax0.set_ylabel("Hard row (n = training seeds)")
-    handles = [plt.Line2D([], [], ls="", marker=SEED_MARKERS[k % len(SEED_MARKERS)], color="0.3", label=f"seed {k}")
-               for k in sorted(seeds_seen)]
-    handles.append(plt.Line2D([], [], ls="", marker="|", markersize=12, mew=1.8, color="black", label="mean of seeds"))
+    ax0.set_ylabel(f"Hard row (n = {'training seeds' if seeds else 'runs'})")
+    handles = [plt.Line2D([], [], ls="", marker=SEED_MARKERS[k % len(SEED_MARKERS)], color="0.3",
+                          label=f"{'seed' if seeds else 'run'} {k}") for k in sorted(seeds_seen)]
+    handles.append(plt.Line2D([], [], ls="", marker="|", markersize=12, mew=1.8, color="black", label=f"mean of {unit}s"))
     fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 11), frameon=False, fontsize="small",
-               title="each dot is one training seed (MPC: one re-run on other episodes)", title_fontsize="small")
-    fig.suptitle(title or "Per-seed scores of the Hard rows the claims read (dots: seeds, tick: mean)",
+               title=what, title_fontsize="small")
+    fig.suptitle(title or f"Per-{unit} scores of the Hard rows the claims read (dots: {unit}s, tick: mean)",
                  fontsize="medium")
     fig.tight_layout(rect=(0, 0.55 / height, 1, 1))
     return fig
