@@ -165,4 +165,10 @@ def test_the_committed_archive_is_found_by_its_legacy_names(preset):
     resolved = resolve_preset(preset)
     jobs = training_jobs(["main", "ablation", "delay_profiles"], resolved)
     names = {legacy_run_name(j["config"], resolved) for j in jobs}
-    assert len(names) == len(jobs) > 20 and names == archived
+    assert len(names) == len(jobs) > 20
+    # records of the runs trained since (complete keys) sit beside them, so the legacy ones are a subset;
+    # laptop's Easy/Medium runs are 20,000-step runs since 2026-12-20, whose legacy names the 5,000-step
+    # records of 2026-12-17 must not answer
+    same = {n for n in names if preset == "quick" or "/hard/" in n}
+    assert same and same <= archived
+    assert not (names - same) & archived
