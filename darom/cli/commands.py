@@ -252,15 +252,20 @@ def export_policy(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def archive(args: argparse.Namespace) -> dict[str, Any]:
-    """``archive verify``: replay archived chunks and compare them (:func:`darom.experiments.verify.verify_archive`)."""
+    """``archive verify``: replay archived chunks and compare them (:func:`darom.experiments.verify.verify_archive`);
+    ``archive compare-legacy``: :func:`_compare_legacy`."""
     import sys
 
     from darom.experiments.verify import verify_archive
 
     from darom.validation import check_number
 
+    if args.action == "compare-legacy":
+        return _compare_legacy(args)
     if args.action != "verify":
-        raise ValueError(f"archive {args.action!r}: unknown action; allowed: verify")
+        raise ValueError(f"archive {args.action!r}: unknown action; allowed: verify, compare-legacy")
+    if args.runs is not None:
+        raise ValueError("--runs: an option of archive compare-legacy, not of archive verify")
     check_number("--sample (0: every replayable chunk)", args.sample, integer=True, low=0)
 
     def say(name: str, problem: str | None) -> None:
@@ -272,3 +277,14 @@ def archive(args: argparse.Namespace) -> dict[str, Any]:
     if result.failures:
         raise Failures([f"chunk {name}: {problem}" for name, problem in result.failures], summary)
     return summary
+
+
+def _compare_legacy(args: argparse.Namespace) -> dict[str, Any]:
+    """``archive compare-legacy``: the retrained runs against the records archived before complete keys
+    (:func:`darom.experiments.legacy.compare_legacy`): one line per record, then the counts. A difference
+    is a measurement (exit 0); only bad input is an ``error:``."""
+    from darom.experiments.legacy import compare_legacy
+
+    runs = args.runs if args.runs is not None else ("runs" if Path("runs").is_dir() else None)
+    result = compare_legacy(args.archive, runs, on_pair=None if args.json else print)
+    return result.summary(details=args.json)

@@ -187,9 +187,14 @@ def _export_policy(s: argparse.ArgumentParser) -> None:
 
 
 def _archive(s: argparse.ArgumentParser) -> None:
-    s.add_argument("action", choices=["verify"], help="verify: replay archived chunks and compare every field")
+    s.add_argument("action", choices=["verify", "compare-legacy"],
+                   help="verify: replay archived chunks and compare every field; compare-legacy: pair each run "
+                        "record made before complete keys with its retrained run and compare curves and evaluations")
     s.add_argument("--archive", default="figures/laptop-episodes", metavar="DIR",
                    help="the archive of chunks and run records (default: figures/laptop-episodes)")
+    s.add_argument("--runs", default=None, metavar="DIR",
+                   help="compare-legacy: also look for retrained runs in this run folder (default: ./runs when "
+                        "it exists)")
     s.add_argument("--sample", type=int, default=5, help="chunks to replay, chosen at random (0: all)")
     s.add_argument("--seed", type=int, default=0, help="seed of the random sample")
     s.add_argument("--exact", action="store_true", help="floats bit for bit too (default: within 1e-6 relative)")
@@ -234,7 +239,8 @@ COMMANDS = {
     "compute": ("the compute each finished training run took (wall and CPU seconds)", _compute, commands.compute),
     "export-policy": ("write a run's played SB3 model as a small policy folder (actor weights + JSON)",
                       _export_policy, commands.export_policy),
-    "archive": ("archive verify: replay archived evaluation chunks from their shipped policies and compare",
+    "archive": ("archive verify: replay archived evaluation chunks from their shipped policies and compare; "
+                "archive compare-legacy: did retraining reproduce the runs archived before complete keys",
                 _archive, commands.archive),
     "grid": ("train and evaluate the tables' grid (local processes or a Ray cluster)", _grid, commands.grid),
     "settle": ("train and evaluate what the open claims need at their next interim, then every table, the claims "
