@@ -45,11 +45,8 @@ from pathlib import Path
 from typing import Any
 
 FLOAT_RTOL: float = 1e-9
-"""Relative tolerance of a float cell. A deterministic retrain on the same machine writes the same
-doubles (``repr``: the same text), so any tolerance passes it; one on another CPU or after a
-refactor that reorders float operations moves them in their last digits (the MPC's replays:
-4.4e-7 relative, :data:`darom.experiments.verify.FLOAT_RTOL`); a training that diverged moves a return
-by whole units."""
+"""Relative tolerance of a float cell: a deterministic retrain on one machine writes the same doubles (the
+same text); float operations reordered move them in their last digits; a diverged training by whole units."""
 FLOAT_ATOL: float = 1e-12  # a float at zero (a loss, a rate) is compared absolutely
 IGNORED_KEYS: tuple[str, ...] = ("preset", "safety")
 """Config keys left out of the pairing (module docstring: why)."""
@@ -58,16 +55,12 @@ COMPARED_FILES: tuple[str, ...] = ("curves.csv", "evals.csv")
 
 def _cell(text: str) -> Any:
     """A CSV cell as the value it writes: ``None`` (empty), an int, a float, or the string."""
-    if text == "":
-        return None
-    try:
-        return int(text)
-    except ValueError:
-        pass
-    try:
-        return float(text)
-    except ValueError:
-        return text
+    for kind in (int, float):
+        try:
+            return kind(text) if text != "" else None
+        except ValueError:
+            pass
+    return text
 
 
 def _equal(a: Any, b: Any) -> bool:
@@ -296,7 +289,7 @@ def is_legacy(record: str | os.PathLike) -> bool:
 
 
 def _complete(done: Any) -> bool:
-    key = done.get("key") if isinstance(done, dict) else None
+    key = done.get("key") if isinstance(done, dict) else None  # the parts keys.differs asks for
     return isinstance(key, dict) and all(k in key for k in ("config", "data", "code", "versions"))
 
 
