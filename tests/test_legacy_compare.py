@@ -139,6 +139,8 @@ def test_unpaired_records_say_why(trained, tmp_path):
     result = compare_legacy(archive, tmp_path / "busy")
     assert result.lines == [f"{result.unpaired[0][0].relative_to(archive / 'runs')}: no retrained run, {busy} "
                             f"still training at 120/200 steps"]
+    (busy / "failed.json").write_text("{}")
+    assert compare_legacy(archive, tmp_path / "busy").unpaired[0][1] == f"{busy} failed (its failed.json)"
     copy = tmp_path / "archive"
     shutil.copytree(archive, copy)
     (legacy,) = copy.glob("runs/darom-gru/hard/s0-*")

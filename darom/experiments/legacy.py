@@ -148,13 +148,8 @@ def compare_csv(legacy: str | os.PathLike, retrained: str | os.PathLike, label: 
             if _equal(a, b):
                 continue
             result.differing[c] = result.differing.get(c, 0) + 1
-            numeric = all(isinstance(v, (int, float)) for v in (a, b))
-            if numeric and c not in result.largest:
-                result.largest[c] = 0.0
-            if numeric and result.largest[c] is not None:
-                result.largest[c] = max(result.largest[c], abs(float(a) - float(b)))
-            elif not numeric:
-                result.largest[c] = None
+            numeric = all(isinstance(v, (int, float)) for v in (a, b)) and result.largest.get(c, 0.0) is not None
+            result.largest[c] = max(result.largest.get(c, 0.0), abs(float(a) - float(b))) if numeric else None
             if result.first is None:
                 name = f" ({label} {a_row[at[label][0]]})" if label in at and c != label else ""
                 result.first = f"row {r}{name}, field {c!r}: legacy {a!r}, retrained {b!r}"
@@ -355,7 +350,8 @@ def find_retrained(legacy: Path, bases: list[Path]) -> tuple[Path | None, str | 
         if difference is None:
             progress = _json(run / "progress.json") or {}
             at = f" at {progress.get('steps')}/{progress.get('total')} steps" if "steps" in progress else ""
-            training.append(f"{run} still training{at}")
+            training.append(f"{run} failed (its failed.json)" if (run / "failed.json").exists() else
+                            f"{run} still training{at}")
         elif _complete(done):
             others.append(f"{_name(run)} differs in {difference}")
     if training:
