@@ -122,7 +122,8 @@ class TableComparison:
         worst = ", ".join(f"{c} {n} rows" + (f" (largest |diff| {self.largest[c]:.3g})"
                                              if self.largest.get(c) is not None else "")
                           for c, n in self.differing.items())
-        return f"{self.name} differs: {self.first}" + (f"; differing: {worst}" if worst else "")
+        rows = "" if self.rows[0] == self.rows[1] else f" ({self.rows[0]} rows legacy, {self.rows[1]} retrained)"
+        return f"{self.name} differs{rows}: {self.first}" + (f"; differing: {worst}" if worst else "")
 
 
 def compare_csv(legacy: str | os.PathLike, retrained: str | os.PathLike, label: str = "env_steps") -> TableComparison:
