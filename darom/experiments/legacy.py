@@ -6,7 +6,8 @@ preset's env keys only and no ``safety``, under the run's old folder name
 (:func:`darom.experiments.archive.legacy_run_name`), and no trained model. Training is deterministic,
 so where such a run is trained again under complete keys (same method, difficulty, seed and preset
 config), its learning curve and in-training evaluations should equal the archived ones, unless
-something that decides training (code, data, a default, a library) changed since. :func:`compare_legacy`
+something that decides training (code, data, a default, a library, the CPU's float kernels: on the laptop
+archive it is the last, docs/decisions.md section 11) changed since. :func:`compare_legacy`
 pairs each legacy record with its retrained run and measures that:
 
 - **Pairing** (:func:`config_difference`): a finished run (its ``done.json`` has a complete key) of the
