@@ -91,6 +91,45 @@ def test_a_chunk_of_an_older_format_is_superseded_never_sampled(archive, tmp_pat
     assert result.summary()["superseded (older format, not sampled)"] == 1
 
 
+def test_a_chunk_played_on_another_machine_kind_is_said_and_left_out_with_same_machine(archive, tmp_path):
+    """Float kernels differ across CPUs (docs/decisions.md section 12): each entry keeps where it was played,
+    ``--same-machine`` samples only this kind, and otherwise a difference names both machines."""
+    from darom.experiments.keys import machine
+
+    assert all(json.loads(f.read_text())["machine"] == machine() for f in archive.glob("*.json"))
+    moved = tmp_path / "moved"
+    shutil.copytree(archive, moved)
+    mpc = sorted(moved.glob("mpc_*.json"))[0]
+    entry = json.loads(mpc.read_text())
+    entry["machine"] = {"arch": "aarch64", "torch_cpu_capability": "NO AVX"}
+    entry["episodes"][0]["return"] += 1.0  # as another CPU's floats might have made it
+    mpc.write_text(json.dumps(entry))
+    here = verify_archive(moved, sample=None, same_machine=True)
+    assert here.elsewhere == [mpc.name] and mpc.name not in here.verified and not here.failures
+    assert here.summary()["not sampled: another machine kind (--same-machine)"] == 1
+    anywhere = verify_archive(moved, sample=None)
+    assert anywhere.other_machine == [mpc.name] and [n for n, _ in anywhere.failures] == [mpc.name]
+    assert "played on aarch64/NO AVX, replayed on " in anywhere.failures[0][1]
+
+
+@pytest.mark.parametrize("preset", ["laptop"])
+def test_a_sample_of_the_committed_archive_replays_equal_on_its_machine_kind(preset):
+    """Issue 34: every run of the suite replays a chunk of the committed archive with today's code, from its
+    shipped policy (or the MPC), on the machine kind that played it; a code change that moves a result fails
+    here. The chunk changes with the commit (seeded by its hash), so successive commits cover the archive."""
+    from darom.experiments.keys import git_commit
+
+    seed = int(git_commit() or "0", 16) % 10_000
+    try:
+        result = verify_archive(ROOT / "figures" / f"{preset}-episodes", sample=1, seed=seed, same_machine=True)
+    except ValueError as e:
+        if "none of its" not in str(e):
+            raise
+        pytest.skip(f"no chunk of the committed {preset} archive was played on this machine kind: {e}")
+    assert not result.failures, result.failures
+    assert len(result.verified) == 1
+
+
 def test_archive_verify_fails_naming_the_chunk_after_a_one_line_reward_change(archive, tmp_path):
     pkg = tmp_path / "pkg"
     shutil.copytree(ROOT / "darom", pkg / "darom", ignore=shutil.ignore_patterns("__pycache__"))

@@ -272,7 +272,7 @@ def archive(args: argparse.Namespace) -> dict[str, Any]:
         if not args.json:
             print(f"{'ok' if problem is None else 'FAILED'} {name}", file=sys.stderr)
     result = verify_archive(args.archive, None if args.sample == 0 else args.sample, args.seed, args.exact,
-                            on_chunk=say)
+                            on_chunk=say, same_machine=args.same_machine)
     summary = result.summary()
     if result.failures:
         raise Failures([f"chunk {name}: {problem}" for name, problem in result.failures], summary)

@@ -162,10 +162,11 @@ def entry_path(archive: str | os.PathLike, ident: dict[str, Any]) -> Path:
 
 
 def store(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathLike) -> Path | None:
-    """Copy a played chunk (``job["path"]``) into the archive with its key and commit; returns the entry,
+    """Copy a played chunk (``job["path"]``) into the archive with its key, commit and machine kind
+    (:func:`darom.experiments.keys.machine`: the chunk was played here); returns the entry,
     or ``None`` when the chunk has not been played (or was restored from an entry of another key: it is
     never archived again). An entry with today's key is left as it is; one of another key is replaced."""
-    from darom.experiments.keys import git_commit
+    from darom.experiments.keys import git_commit, machine
 
     episodes = read_chunk(job["path"])  # a damaged chunk is set aside (and played again), never archived
     if episodes is None or job.get("accepted"):
@@ -180,7 +181,8 @@ def store(job: dict[str, Any], out: str | os.PathLike, archive: str | os.PathLik
 
         spent = read_json(chunk_compute_path(job["path"]), fix=None, check=has_keys("wall_s", "cpu_s"))
         override = job.get("env_override")  # the preset's env keys: archive verify resolves them with its own code
-        atomic_write_json(dst, {"identity": ident, "key": key, "commit": git_commit(), "episodes": episodes,
+        atomic_write_json(dst, {"identity": ident, "key": key, "commit": git_commit(), "machine": machine(),
+                                "episodes": episodes,
                                 **({"env_override": override} if override is not None else {}),
                                 **({"compute": spent} if spent else {})})
     return dst

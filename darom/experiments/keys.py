@@ -142,6 +142,19 @@ def git_commit() -> str | None:
     return done.stdout.strip() or None if done.returncode == 0 else None
 
 
+@functools.lru_cache(maxsize=None)
+def machine() -> dict[str, str]:
+    """The kind of machine a result was made on, stored with each archived chunk and never part of a key
+    (docs/decisions.md section 12: a result from another CPU is a valid draw, but float kernels differ, so
+    bit-level replay is promised only on the same kind): the CPU architecture and the SIMD capability
+    torch's CPU kernels dispatch to (``torch.backends.cpu.get_cpu_capability()``)."""
+    import platform
+
+    import torch
+
+    return {"arch": platform.machine(), "torch_cpu_capability": str(torch.backends.cpu.get_cpu_capability())}
+
+
 def keyed_config(config: Mapping[str, Any], drop: Iterable[str] = ("preset",)) -> dict[str, Any]:
     """``config`` as its key sees it: without ``drop`` (the preset's name) and :data:`SPEED_ONLY_ENV`."""
     out = {k: v for k, v in config.items() if k not in set(drop)}

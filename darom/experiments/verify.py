@@ -44,6 +44,11 @@ class Verification:
     :param chunks: archived chunks found
     :param replayable: of which can be replayed (a controller's, or a run record with a policy)
     :param unverifiable: archive files of chunks whose run record ships no policy
+    :param other_machine: archive files of the sampled chunks played on another kind of machine (or on an
+        unrecorded one) than this (:func:`darom.experiments.keys.machine`): float kernels differ across CPUs,
+        so a difference there may be the machine's, not the code's (docs/decisions.md section 12)
+    :param elsewhere: with ``same_machine``, archive files of the replayable chunks played on another kind of
+        machine, never sampled
     :param superseded: archive files of chunks of an older evaluation format (keyed before complete keys:
         no table reads them unless ``--accept-archived`` says so, and today's code cannot stand in for
         theirs), never sampled
@@ -57,6 +62,8 @@ class Verification:
     replayable: int = 0
     unverifiable: list[str] = field(default_factory=list)
     superseded: list[str] = field(default_factory=list)
+    other_machine: list[str] = field(default_factory=list)
+    elsewhere: list[str] = field(default_factory=list)
     verified: list[str] = field(default_factory=list)
     failures: list[tuple[str, str]] = field(default_factory=list)
     deviation: float = 0.0
@@ -67,6 +74,8 @@ class Verification:
                 "sampled": len(self.verified) + len(self.failures), "verified": len(self.verified),
                 "failed": len(self.failures), "unverifiable (no shipped policy)": len(self.unverifiable),
                 "superseded (older format, not sampled)": len(self.superseded),
+                "sampled from another machine kind": len(self.other_machine),
+                "not sampled: another machine kind (--same-machine)": len(self.elsewhere),
                 "largest float difference (relative)": self.deviation}
 
 
@@ -125,6 +134,11 @@ def _same(a: Any, b: Any, rtol: float, atol: float) -> bool:
     return type(a) is type(b) and a == b
 
 
+def _kind(m: dict[str, str] | None) -> str:
+    """A machine kind in a few words (``an unrecorded machine`` for a chunk archived before it was kept)."""
+    return f"{m.get('arch')}/{m.get('torch_cpu_capability')}" if m else "an unrecorded machine"
+
+
 def replay_job(ident: dict[str, Any], archive: str | os.PathLike,
                env_override: dict[str, Any] | None = None) -> dict[str, Any] | None:
     """The chunk job that plays an archived chunk again (:func:`darom.experiments.episodes.play_chunk`),
@@ -162,7 +176,7 @@ def replay_job(ident: dict[str, Any], archive: str | os.PathLike,
 
 
 def verify_archive(archive: str | os.PathLike, sample: int | None = 5, seed: int = 0, exact: bool = False,
-                   on_chunk: Any = None) -> Verification:
+                   on_chunk: Any = None, same_machine: bool = False) -> Verification:
     """Replay a seeded random sample of an archive's chunks and compare them (module docstring).
 
     :param archive: the archive folder (``figures/<preset>-episodes``)
@@ -170,11 +184,14 @@ def verify_archive(archive: str | os.PathLike, sample: int | None = 5, seed: int
     :param seed: the seed of the sample's ``random.Random``
     :param exact: floats bit for bit too (else within :data:`FLOAT_RTOL`)
     :param on_chunk: called with (archive file, difference or ``None``) after each replay
+    :param same_machine: sample only chunks played on this kind of machine (the others count as unverifiable
+        here); without it a chunk of another kind is replayed and a difference says where each was played
     :raises ValueError: a bad ``sample`` or ``seed``, an archive that is not a folder of chunks, or
         one with no replayable chunk, before anything is played
     """
     from darom.experiments.archive import _read_entry, entry_path
     from darom.experiments.evaluation import EVALUATION_FORMAT
+    from darom.experiments.keys import machine
     from darom.experiments.played import play_chunk
     from darom.validation import check_number
 
@@ -197,13 +214,15 @@ def verify_archive(archive: str | os.PathLike, sample: int | None = 5, seed: int
         job = replay_job(entry["identity"], archive, entry.get("env_override"))
         if job is None:
             result.unverifiable.append(path.name)
+        elif same_machine and entry.get("machine") != machine():
+            result.elsewhere.append(path.name)
         else:
             candidates.append((path, entry, job))
     result.replayable = len(candidates)
     if not candidates:
         raise ValueError(f"--archive {archive}: none of its {result.chunks} chunks can be replayed "
                          f"({len(result.unverifiable)} without a shipped policy, {len(result.superseded)} of an older "
-                         f"format)")
+                         f"format, {len(result.elsewhere)} played on another machine kind)")
     chosen = candidates if sample is None or sample >= len(candidates) else \
         sorted(random.Random(seed).sample(candidates, sample), key=lambda c: c[0].name)
     for path, entry, job in chosen:
@@ -216,6 +235,11 @@ def verify_archive(archive: str | os.PathLike, sample: int | None = 5, seed: int
             problem = first_difference(entry["episodes"], replayed, *((0.0, 0.0) if exact else ()))
             if problem is None:
                 result.deviation = max(result.deviation, float_deviation(entry["episodes"], replayed))
+        if entry.get("machine") != machine():
+            result.other_machine.append(path.name)
+            if problem is not None:
+                problem += (f" (played on {_kind(entry.get('machine'))}, replayed on {_kind(machine())}: float "
+                            f"kernels differ across CPUs)")
         (result.verified.append(path.name) if problem is None else result.failures.append((path.name, problem)))
         if on_chunk is not None:
             on_chunk(path.name, problem)
