@@ -114,7 +114,7 @@ def test_a_killed_grid_resumes_with_only_the_missing_work(ray_session, tmp_path)
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen([sys.executable, "-m", "darom", *args], cwd=ROOT, env=env, start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    deadline = time.time() + 240
+    deadline = time.time() + 600  # a loaded machine (training beside the suite) takes minutes per run
     while not list(tmp_path.glob("darom-gru/hard/s*/done.json")) and time.time() < deadline:
         time.sleep(0.2)
     os.killpg(proc.pid, signal.SIGKILL)  # the driver dies mid-grid; Ray drops its tasks
