@@ -225,7 +225,7 @@ def analyse(args: argparse.Namespace) -> None:
               s.round(1).to_markdown(index=False), "",
               "## Picks per run", "",
               p.pivot_table(index=["method", "seed"], columns="rule", values="picked_steps", sort=False)
-              .astype(int).reset_index().to_markdown(index=False), "",
+              .astype("Int64").reset_index().to_markdown(index=False), "",
               "## Checkpoint scores (success / collision %, on S[:10], S[:50] where played, and F)", "",
               _scores(ckpts).to_markdown(index=False), ""]
         atomic_write_text(figures / "rules.md", "\n".join(md))
