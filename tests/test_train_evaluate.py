@@ -455,14 +455,18 @@ def test_train_env_reaches_the_training_env_only(tmp_path):
         resolve_config("no-encoder", "easy", 0, "smoke", overrides={"train_env.idle_limit_s": -1})
 
 
-def test_selection_breaks_ties_toward_the_higher_return_then_the_later_step():
-    def ev(step, success, ret):
-        return {"env_steps": step, "success_rate": success, "avg_return": ret}
+def test_selection_breaks_ties_toward_fewer_collisions_then_the_later_step():
+    """The played checkpoint (docs/selection_study.md: collisions-later): success first, then fewer
+    held-out collisions (never the early crash a higher return prefers), then the later step."""
+    def ev(step, success, collision, ret):
+        return {"env_steps": step, "success_rate": success, "collision_rate": collision, "avg_return": ret}
 
-    never_merged = [ev(5000, 0.0, -120.0), ev(10000, 0.0, -80.0), ev(15000, 0.0, -80.0), ev(20000, 0.0, -95.0)]
-    assert max(never_merged, key=_sac.selection_key)["env_steps"] == 15000  # not the first of equals
-    assert max([ev(5000, 10.0, -300.0), ev(10000, 0.0, 150.0)], key=_sac.selection_key)["env_steps"] == 5000
-    assert max([ev(5000, 0.0, float("nan")), ev(10000, 0.0, -500.0)], key=_sac.selection_key)["env_steps"] == 10000
+    never_merged = [ev(5000, 0.0, 100.0, -120.0), ev(10000, 0.0, 30.0, -900.0), ev(15000, 0.0, 30.0, -950.0),
+                    ev(20000, 0.0, 60.0, -95.0)]
+    assert max(never_merged, key=_sac.selection_key)["env_steps"] == 15000  # fewest crashes, the later of equals
+    assert max([ev(5000, 10.0, 90.0, -300.0), ev(10000, 0.0, 0.0, 150.0)], key=_sac.selection_key)["env_steps"] == 5000
+    assert max([ev(5000, 0.0, float("nan"), 10.0), ev(10000, 0.0, 50.0, -500.0)],
+               key=_sac.selection_key)["env_steps"] == 10000  # an unknown collision rate ranks last
 
 
 def test_intervals_student_t_over_training_seeds_normal_only_under_the_papers_protocol():
