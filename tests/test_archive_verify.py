@@ -101,7 +101,7 @@ def test_a_chunk_played_on_another_machine_kind_is_said_and_left_out_with_same_m
     shutil.copytree(archive, moved)
     mpc = sorted(moved.glob("mpc_*.json"))[0]
     entry = json.loads(mpc.read_text())
-    entry["machine"] = {"arch": "aarch64", "torch_cpu_capability": "NO AVX"}
+    entry["machine"] = {"arch": "aarch64", "torch_cpu_capability": "NO AVX", "cpu_model": "Neoverse", "cpu_flags": "0"}
     entry["episodes"][0]["return"] += 1.0  # as another CPU's floats might have made it
     mpc.write_text(json.dumps(entry))
     here = verify_archive(moved, sample=None, same_machine=True)
@@ -109,7 +109,7 @@ def test_a_chunk_played_on_another_machine_kind_is_said_and_left_out_with_same_m
     assert here.summary()["not sampled: another machine kind (--same-machine)"] == 1
     anywhere = verify_archive(moved, sample=None)
     assert anywhere.other_machine == [mpc.name] and [n for n, _ in anywhere.failures] == [mpc.name]
-    assert "played on aarch64/NO AVX, replayed on " in anywhere.failures[0][1]
+    assert "played on aarch64/NO AVX/Neoverse/0, replayed on " in anywhere.failures[0][1]
 
 
 @pytest.mark.parametrize("preset", ["laptop"])

@@ -146,13 +146,22 @@ def git_commit() -> str | None:
 def machine() -> dict[str, str]:
     """The kind of machine a result was made on, stored with each archived chunk and never part of a key
     (docs/decisions.md section 12: a result from another CPU is a valid draw, but float kernels differ, so
-    bit-level replay is promised only on the same kind): the CPU architecture and the SIMD capability
-    torch's CPU kernels dispatch to (``torch.backends.cpu.get_cpu_capability()``)."""
+    bit-level replay is promised only on the same kind): the CPU architecture, the SIMD capability
+    torch's CPU kernels dispatch to (``torch.backends.cpu.get_cpu_capability()``) and the CPU model."""
     import platform
 
     import torch
 
-    return {"arch": platform.machine(), "torch_cpu_capability": str(torch.backends.cpu.get_cpu_capability())}
+    model, flags = "", ""
+    try:  # two CPUs of one SIMD class may still round differently (BLAS picks its kernels by model and features)
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            info = {k.strip(): v.strip() for k, v in (line.split(":", 1) for line in f if ":" in line)}
+        model = info.get("model name", "")
+        flags = hashlib.sha256(" ".join(sorted(info.get("flags", "").split())).encode()).hexdigest()[:12]
+    except (OSError, ValueError):
+        pass
+    return {"arch": platform.machine(), "torch_cpu_capability": str(torch.backends.cpu.get_cpu_capability()),
+            "cpu_model": model or platform.processor() or "unknown", "cpu_flags": flags or "unknown"}
 
 
 def keyed_config(config: Mapping[str, Any], drop: Iterable[str] = ("preset",)) -> dict[str, Any]:

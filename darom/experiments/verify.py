@@ -136,7 +136,8 @@ def _same(a: Any, b: Any, rtol: float, atol: float) -> bool:
 
 def _kind(m: dict[str, str] | None) -> str:
     """A machine kind in a few words (``an unrecorded machine`` for a chunk archived before it was kept)."""
-    return f"{m.get('arch')}/{m.get('torch_cpu_capability')}" if m else "an unrecorded machine"
+    return "/".join(str(m.get(k)) for k in ("arch", "torch_cpu_capability", "cpu_model", "cpu_flags")) if m else \
+        "an unrecorded machine"
 
 
 def replay_job(ident: dict[str, Any], archive: str | os.PathLike,
