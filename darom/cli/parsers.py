@@ -199,8 +199,8 @@ def _archive(s: argparse.ArgumentParser) -> None:
     s.add_argument("--seed", type=int, default=0, help="seed of the random sample")
     s.add_argument("--exact", action="store_true", help="floats bit for bit too (default: within 1e-6 relative)")
     s.add_argument("--same-machine", action="store_true",
-                   help="verify: sample only chunks played on this kind of machine (CPU architecture and torch's "
-                        "SIMD kernels)")
+                   help="verify: sample only chunks played on this kind of machine (CPU architecture, torch's "
+                        "SIMD kernels, CPU model and flags)")
     _json(s, "the counts")
 
 
