@@ -196,11 +196,28 @@ def test_a_finished_run_of_another_code_is_retrained_with_one_line(tmp_path):
                                      f"(0.3 -> 0.31); code differs in darom/agents/safety.py; retraining")
 
 
-def test_the_committed_archive_is_refused_by_default_and_used_only_when_accepted():
+def _legacy_only(tmp_path: Path) -> Path:
+    """The committed laptop archive's records from before complete keys (chunk format 2, a ``done.json``
+    without a key): the campaign's new entries sit beside them and would be restored."""
+    import json
+    import shutil
+
+    archive = tmp_path / "laptop-episodes"
+    shutil.copytree(ROOT / "figures" / "laptop-episodes", archive)
+    for f in archive.glob("*.json"):
+        if json.loads(f.read_text())["identity"].get("format") != 2:
+            f.unlink()
+    for done in archive.glob("runs/*/*/s*-*/done.json"):
+        if "key" in json.loads(done.read_text()):
+            shutil.rmtree(done.parent)
+    return archive
+
+
+def test_the_committed_archive_is_refused_by_default_and_used_only_when_accepted(tmp_path):
     from darom.experiments.plan import plan
     from darom.results.tables import protocol_note, summaries_frame
 
-    archive = ROOT / "figures" / "laptop-episodes"
+    archive = _legacy_only(tmp_path)
     legacy = "archived before complete keys (format 2): env config, data, code and versions not recorded"
     refused = plan("ablation", "laptop", out="/nonexistent/runs", archive=archive, methods=["darom-gru"],
                    accept_archived=False)
