@@ -102,10 +102,14 @@ def test_laptop_dry_run_over_the_committed_figures_lists_the_first_interim_and_w
         assert cli.main(["settle", "--preset", "laptop", "--dry-run", "--runs", str(tmp_path / "runs"), "--json"]) == 0
         return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
 
-    # the committed archive predates complete keys: refused, so seeds 0-4 of every row are to be trained
+    # the committed archive's records from before complete keys are refused, so seeds 0-4 of every row are to
+    # be trained but those the campaign has archived under complete keys (a done.json with its key)
+    current = {(d.parents[2].name, int(d.parent.name[1:].split("-")[0]))
+               for d in (ROOT / "figures" / "laptop-episodes").glob("runs/*/hard/s*-*/done.json")
+               if "key" in json.loads(d.read_text())}
     monkeypatch.delenv("DAROM_ACCEPT_ARCHIVED", raising=False)
     got = {(t["method"], t["seed"]) for t in dry_run()["training_runs"]}
-    assert got == {(method, seed) for method, _ in rows for seed in range(5)}
+    assert got == {(method, seed) for method, _ in rows for seed in range(5)} - current
     monkeypatch.setenv("DAROM_ACCEPT_ARCHIVED", "1")  # accepted: only the seeds no record holds
     result = dry_run()
     want = set()
