@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -65,13 +64,13 @@ def _cell(text: str) -> Any:
 
 
 def _equal(a: Any, b: Any) -> bool:
-    """Integers and strings exactly, floats within :data:`FLOAT_RTOL` (an int and a float as floats)."""
+    """Integers and strings exactly, floats within :data:`FLOAT_RTOL` (an int and a float as floats: a CSV
+    cell ``1`` against ``1.0``); the comparison of :func:`darom.experiments.verify._same`."""
+    from darom.experiments.verify import _same
+
     if isinstance(a, (int, float)) and isinstance(b, (int, float)) and (isinstance(a, float) or isinstance(b, float)):
         a, b = float(a), float(b)
-        if math.isnan(a) or math.isnan(b):
-            return math.isnan(a) and math.isnan(b)
-        return a == b or math.isclose(a, b, rel_tol=FLOAT_RTOL, abs_tol=FLOAT_ATOL)
-    return type(a) is type(b) and a == b
+    return _same(a, b, FLOAT_RTOL, FLOAT_ATOL)
 
 
 def read_table(path: str | os.PathLike) -> tuple[list[str], list[list[Any]]]:

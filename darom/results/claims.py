@@ -260,6 +260,12 @@ def open_rows(claim: int, decision: Decision | None) -> list[tuple[str, str]]:
     return list(dict.fromkeys(side for s in specs for side in [s.x] + ([s.y] if s.y is not None else [])))
 
 
+def _settle(rows: list[tuple[str, str]], scores: pd.DataFrame, n: int,
+            preset: str) -> tuple[str, dict[str, tuple[int, ...]]]:
+    """The "To settle" entry of ``rows`` at ``n`` seeds and the seeds per method it trains."""
+    return settle_text(rows, scores, n, preset), settle_seeds(rows, scores, n)
+
+
 def _test_text(claim: int, decision: Decision | None, reason: str = "",
                interims: Sequence[int] = INTERIMS) -> str:
     kind = "paired" if claim == 5 else "one" if claim == 1 else "pairwise"
@@ -290,15 +296,13 @@ def check_claim(claim: int, scores: pd.DataFrame, preset: str = "laptop") -> Ver
         n = min([len(v) for v in present if v is not None], default=0)  # the seeds of the rows there are
         return Verdict(claim, STATEMENTS[claim], f"pending (first interim at n = {interims[0]})", n, "–",
                        numbers(claim, scores), _test_text(claim, None, "; ".join(dict.fromkeys(reasons)), interims),
-                       source, settle_text(open_rows(claim, None), scores, interims[0], preset),
-                       settle_seeds(open_rows(claim, None), scores, interims[0]))
+                       source, *_settle(open_rows(claim, None), scores, interims[0], preset))
     d = decide(made, interims, ALPHA, POWER, EXACT_LIMIT, PERMUTATIONS)
     interim = "–" if d.look is None else f"{d.look} of {len(interims)} (n = {interims[d.look - 1]})"
     settle, trains = "", {}
     if d.verdict.startswith((PENDING, OPEN_)):
-        n_next = interims[0] if d.look is None else interims[d.look]
-        settle = settle_text(open_rows(claim, d), scores, n_next, preset)
-        trains = settle_seeds(open_rows(claim, d), scores, n_next)
+        settle, trains = _settle(open_rows(claim, d), scores, interims[0] if d.look is None else interims[d.look],
+                                 preset)
     elif d.verdict == INCONCLUSIVE:
         settle = (f"a decision needs about n = {d.seeds} seeds per row at the observed effect (power {POWER:g}, "
                   "normal approximation); beyond the pre-registered design" if d.seeds else

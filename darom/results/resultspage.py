@@ -50,8 +50,13 @@ def _mean_interval(values: pd.Series | None, digits: int = 1) -> str:
     return f"{values.mean():.{digits}f}{band}"
 
 
+def _hard_row(scores: pd.DataFrame, method: str, profile: str) -> pd.DataFrame:
+    """The per-seed scores of one Hard row."""
+    return scores[(scores["method"] == method) & (scores["difficulty"] == "hard") & (scores["delay_profile"] == profile)]
+
+
 def _row_values(scores: pd.DataFrame, method: str, profile: str, metric: str) -> pd.Series | None:
-    sel = scores[(scores["method"] == method) & (scores["difficulty"] == "hard") & (scores["delay_profile"] == profile)]
+    sel = _hard_row(scores, method, profile)
     if sel.empty or metric not in sel:
         return None
     v = sel.sort_values("run")[metric].astype(float).dropna()
@@ -59,8 +64,11 @@ def _row_values(scores: pd.DataFrame, method: str, profile: str, metric: str) ->
 
 
 def _seeds(scores: pd.DataFrame, method: str, profile: str) -> list[int]:
-    sel = scores[(scores["method"] == method) & (scores["difficulty"] == "hard") & (scores["delay_profile"] == profile)]
-    return sorted(int(r) for r in sel["run"].dropna().unique())
+    return sorted(int(r) for r in _hard_row(scores, method, profile)["run"].dropna().unique())
+
+
+def _held(label: str, seeds: list[int]) -> str:
+    return f"{label}: {len(seeds)}" + (f" (seeds {_seed_list(seeds)})" if seeds else "")
 
 
 def _seed_list(seeds: Sequence[int]) -> str:
@@ -108,8 +116,7 @@ def claims_detail_block(claims: pd.DataFrame, scores: pd.DataFrame, preset: str)
                        "for this claim)")
         elif target and str(r["claim"]).isdigit():
             rows = dict.fromkeys(side for s in claim_specs(int(r["claim"])) for side in (s.x, s.y) if side is not None)
-            held = [f"{row_label(m, p)}: {len(_seeds(scores, m, p))}"
-                    + (f" (seeds {_seed_list(_seeds(scores, m, p))})" if _seeds(scores, m, p) else "") for m, p in rows]
+            held = [_held(row_label(m, p), _seeds(scores, m, p)) for m, p in rows]
             out.append(f"- **Still needs:** the next interim, n = {target.group(1)} training seeds per row of its "
                        f"comparisons still open; seeds held now by the rows it reads: {'; '.join(held)}")
         if r.get("settle"):
