@@ -1,5 +1,6 @@
 """The grid (``python -m darom grid``) on the local backend and on a local Ray,
 with real SUMO and real SB3 at a cut-down smoke preset; worker thread pools."""
+import io
 import json
 import os
 import re
@@ -307,7 +308,14 @@ def test_interim_carries_an_earlier_folders_rows_to_a_fresh_run_folder(local_gri
     again = write_interim("smoke", fresh, folder, CUT, [0, 1], carry=folder)  # into the folder it carries from
     after = {f.name: f.read_text() for f in folder.glob("*.csv")}
     for name in ("table_delay_profiles.csv", "run_scores_delay_profiles.csv", "table_ablation.csv"):
-        assert after[name] == before[name]  # carried rows are copied as they are
+        old, new = pd.read_csv(io.StringIO(before[name])), pd.read_csv(io.StringIO(after[name]))
+        pd.testing.assert_frame_equal(new.drop(columns=["label", "carried_from"]), old.drop(columns=["label"]))
+        assert list(new["label"]) == [f"{x} †" for x in old["label"]]  # the numbers as they were, the rows marked
+        assert set(new["carried_from"]) == {f"carried from {folder}"}  # its interim.json has no note: the path
+    twice = write_interim("smoke", fresh, folder, CUT, [0, 1], carry=folder)  # a marked row is not marked twice
+    assert twice["tables"] == again["tables"]
+    assert pd.read_csv(folder / "table_delay_profiles.csv")["label"].tolist() == \
+        pd.read_csv(io.StringIO(after["table_delay_profiles.csv"]))["label"].tolist()
     evaluated = json.loads((folder / "interim.json").read_text())
     assert again["tables"]["table_delay_profiles"]["evaluated"] == [] and evaluated["carried_from"] == str(folder)
     carried = again["tables"]["table_delay_profiles"]["carried"]

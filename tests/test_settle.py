@@ -136,6 +136,7 @@ def test_laptop_dry_run_over_the_committed_figures_lists_the_first_interim_and_w
     (["--claims", "a"], "--claims 'a'"),
     (["--backend", "slurm"], "backend"),
     (["--jobs", "0"], "--jobs must be an integer >= 1"),
+    (["--tables-only", "--dry-run"], "--tables-only and --dry-run exclude each other"),
 ])
 def test_bad_settle_flags_are_one_error_line_before_anything_is_written(argv, needle, tmp_path, capsys):
     code = cli.main(["settle", "--preset", "smoke", "--figures", str(tmp_path / "fig"), "--runs",
@@ -212,3 +213,13 @@ def test_settle_smoke_from_nothing_killed_resumed_and_then_done(tmp_path):
                             log=open(os.devnull, "w"))
     assert row["n_seeds"] == 2 and sorted(row["key"]["seeds"]) == [0, 1]
 
+    # 5. --tables-only on a figures folder that lost its tables: trains nothing, writes the same tables back
+    written = {p.name: p.read_bytes() for p in (tmp_path / "fig").glob("*.csv")}
+    for p in (tmp_path / "fig").glob("*.csv"):
+        p.unlink()
+    runs_before = {k: v for k, v in _snapshot(tmp_path / "runs").items() if "done.json" in k or k.endswith(".zip")}
+    back = _settle(tmp_path, "--tables-only", "--json")
+    assert back.returncode == 0, back.stderr[-3000:]
+    assert json.loads(back.stdout.strip().splitlines()[-1])["trained"] == 0
+    assert {p.name: p.read_bytes() for p in (tmp_path / "fig").glob("*.csv")} == written
+    assert {k: v for k, v in _snapshot(tmp_path / "runs").items() if k in runs_before} == runs_before

@@ -137,10 +137,12 @@ def settle(args: argparse.Namespace) -> dict[str, Any]:
             raise ValueError(f"--claims {args.claims!r}: comma-separated claim numbers, e.g. 1,5 (allowed: 1-6)")
     if args.archive is not None and args.no_archive:
         raise ValueError("--archive and --no-archive exclude each other")
+    if args.tables_only and args.dry_run:
+        raise ValueError("--tables-only and --dry-run exclude each other (--dry-run writes nothing)")
     result = run_settle(args.preset, args.figures, args.runs, False if args.no_archive else (args.archive or True),
                         True if args.readme is None else args.readme, args.jobs, args.backend, args.address,
                         args.max_seeds, args.hours, args.dry_run, tuple(claims) if claims is not None else
-                        tuple(range(1, 7)), parse_set(args.set), args.compute)
+                        tuple(range(1, 7)), parse_set(args.set), args.compute, tables_only=args.tables_only)
     if not args.json:
         print("\n".join(result["lines"]))
         return None

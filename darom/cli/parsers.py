@@ -116,6 +116,9 @@ def _settle(s: argparse.ArgumentParser) -> None:
                    help="stop scheduling new training runs once their estimated wall hours would exceed this")
     s.add_argument("--dry-run", action="store_true",
                    help="print the runs the next interim needs and their estimated compute; write nothing")
+    s.add_argument("--tables-only", action="store_true",
+                   help="train nothing: the archive's rows back, the rows whose runs are trained evaluated, then "
+                        "every table, the claims and the README blocks written")
     s.add_argument("--claims", default=None, help="comma-separated: settle only these claims (default: all)")
     s.add_argument("--figures", default=None,
                    help="the decisions so far and where the tables go (default: figures/; smoke: outputs/smoke/figures)")

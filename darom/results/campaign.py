@@ -39,6 +39,7 @@ from darom.results.settling import seeds_held
 Row = tuple[str, str]  # (method, delay profile) of a Hard table row
 KIND = {"main": "main", "ablation": "ablation", "ablation_sc": "ablation_sc", "profiles": "delay_profiles"}
 COMPUTE_FILE = Path("figures") / "compute_training.csv"  # the measured training runs (python -m darom compute)
+CARRY = {"laptop": Path("figures") / "laptop-2026-12-17"}  # rows kept until the campaign evaluates them (interim)
 WRITTEN = ("table_*", "run_scores_*", "fig_reliable_*", "fig_run_scores_*")  # what write_interim writes (interim.json, which names
 # this machine's run folder, stays in the staging folder)
 
@@ -224,21 +225,25 @@ def _check(preset: str, jobs: Any, backend: str, max_seeds: Any, hours: Any, cla
 
 def defaults(preset: str) -> dict[str, Any]:
     """Where ``settle`` reads and writes for ``preset`` (as ``run_all.sh``): the committed ``figures/``, the
-    archive ``figures/<preset>-episodes``, ``README.md`` and ``docs/tutorials``; for ``smoke``
+    archive ``figures/<preset>-episodes``, ``README.md``, ``docs/tutorials`` and the earlier run whose rows
+    are carried until the campaign evaluates them (:data:`CARRY`, ``carry``: ``None`` if absent); for ``smoke``
     ``outputs/smoke/figures``, no archive and a scratch ``outputs/smoke/README.md``."""
     outputs = Path(os.environ.get("DAROM_OUTPUTS", "outputs")) / preset
     if preset == "smoke":
         return {"figures": outputs / "figures", "archive": None, "readme": outputs / "README.md",
-                "tutorials": outputs / "tutorials", "staging": outputs / "settle"}
+                "tutorials": outputs / "tutorials", "staging": outputs / "settle", "carry": None}
+    carry = CARRY.get(preset)
     return {"figures": Path("figures"), "archive": Path("figures") / f"{preset}-episodes",
-            "readme": Path("README.md"), "tutorials": Path("docs") / "tutorials", "staging": outputs / "settle"}
+            "readme": Path("README.md"), "tutorials": Path("docs") / "tutorials", "staging": outputs / "settle",
+            "carry": carry if carry is not None and (carry / "interim.json").is_file() else None}
 
 
 def write_results(preset: str, runs: str | os.PathLike, figures: str | os.PathLike, staging: str | os.PathLike,
                   readme: str | os.PathLike | None, tutorials: str | os.PathLike,
-                  overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+                  overrides: dict[str, Any] | None = None, carry: str | os.PathLike | None = None) -> dict[str, Any]:
     """Every table, the per-seed scores and the claims of the rows evaluated (each row over every seed it was
-    evaluated on, :func:`darom.results.interim.write_interim`), written in ``staging`` and copied over
+    evaluated on, :func:`darom.results.interim.write_interim`; the rows not evaluated yet carried from
+    ``carry`` where it holds them, marked), written in ``staging`` and copied over
     ``figures`` (its other files stay), then the README's blocks (:func:`darom.results.report.update_readme`),
     which for the headline preset also rewrite ``docs/results.md``'s blocks on what the campaign showed and
     redraw the strip plot from the merged ``figures`` (:func:`darom.results.resultspage.update_results_page`,
@@ -247,7 +252,7 @@ def write_results(preset: str, runs: str | os.PathLike, figures: str | os.PathLi
     from darom.results.report import update_readme
     from darom.utils import atomic_write
 
-    result = write_interim(preset, runs, staging, overrides)
+    result = write_interim(preset, runs, staging, overrides, carry=carry)
     figures = Path(figures)
     figures.mkdir(parents=True, exist_ok=True)
     for pattern in WRITTEN:
@@ -270,7 +275,7 @@ def settle(preset: str, figures: str | os.PathLike | None = None, runs: str | os
            jobs: int = 1, backend: str = "local", address: str | None = None, max_seeds: int | None = None,
            hours: float | None = None, dry_run: bool = False, claims: Sequence[int] = tuple(C.STATEMENTS),
            overrides: dict[str, Any] | None = None, compute: str | os.PathLike = COMPUTE_FILE,
-           log: TextIO | None = None) -> dict[str, Any]:
+           log: TextIO | None = None, tables_only: bool = False) -> dict[str, Any]:
     """Bring the open claims to their next interims: plan, train, evaluate, write (module docstring).
 
     :param preset: a name of :data:`darom.experiments.presets.PRESETS`
@@ -287,6 +292,9 @@ def settle(preset: str, figures: str | os.PathLike | None = None, runs: str | os
     :param overrides: preset keys to change (``--set``), as the grid's
     :param compute: the measured training runs the estimates come from
     :param log: where progress lines go (default stderr)
+    :param tables_only: train nothing: bring back what the archive holds, evaluate the rows whose runs are
+        all trained, and write the tables, claims and blocks (a fresh machine, or a session that stopped the
+        campaign between two interims)
     :return: what was trained and evaluated, what is still open (``open``) and its estimate (``lines``)
     """
     import math
@@ -326,9 +334,16 @@ def settle(preset: str, figures: str | os.PathLike | None = None, runs: str | os
                 "rows": work.rows, "estimated_wall_h": round(work.minutes() / 60 / jobs, 2)}
     budget = math.inf if hours is None else hours * 60.0 * jobs  # minutes of training, all jobs together
     spent, trained, evaluated, failed, deferred, seen = 0.0, 0, 0, {}, [], None
-    if archive is not None and gs:  # every committed row back from the archive, so every table is whole
+    if archive is not None and (gs or tables_only):  # every committed row back from the archive: tables whole
         run_grid(list(KIND), preset, backend=backend, address=address, jobs=jobs, out=runs, overrides=overrides,
                  log=log, trained_only=True, archive=archive)
+    if tables_only:  # the rows of the next interim whose runs are all trained here (or archived), then the tables
+        for g in gs:
+            evaluated += run_grid([g.table], preset, list(range(g.n)), backend, address, jobs, runs, overrides,
+                                  log=log, profiles={KIND[g.table]: tuple(g.profiles)}, archive=archive,
+                                  methods=g.methods, difficulties=["hard"], trained_only=True)["evaluation"]["done"]
+        write_results(preset, runs, figures, where["staging"], readme, where["tutorials"], overrides, where["carry"])
+        gs = []
     while gs:
         state = ([t["run_dir"] for t in work.trainings], work.rows)
         if state == seen:
@@ -362,14 +377,16 @@ def settle(preset: str, figures: str | os.PathLike | None = None, runs: str | os
             trained += r["training"]["done"]
             evaluated += r["evaluation"]["done"]
             failed.update(r["failed_runs"])
-        write_results(preset, runs, figures, where["staging"], readme, where["tutorials"], overrides)
+        write_results(preset, runs, figures, where["staging"], readme, where["tutorials"], overrides, where["carry"])
         if failed or deferred:
             break
         needs, gs, work = look()
     needs = open_needs(C.read_scores(figures), preset, claims)  # what is still open, past --max-seeds too
     final = plan_work(groups(row_targets(needs), C.read_scores(figures)), preset, runs, overrides, archive, table)
     lines = describe(needs, final, jobs, source)
-    if trained == 0 and evaluated == 0:
+    if tables_only:
+        lines.insert(0, f"--tables-only: nothing trained, {evaluated} rows evaluated, tables written to {figures}")
+    elif trained == 0 and evaluated == 0:
         lines.insert(0, "nothing trained or evaluated: the work this call can do is done"
                      + (f" (what is left needs more than --max-seeds {cap})" if final.trainings and not deferred
                         else ""))

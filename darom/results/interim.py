@@ -20,7 +20,11 @@ says while the rest trains:
 A sitting on a fresh machine has lost the last sitting's run folder. ``--carry FOLDER``
 (an earlier interim folder of the same preset and overrides, e.g. the committed one)
 keeps the rows it holds that are not evaluated here: their table rows and per-run scores
-are copied as they are, and ``interim.json`` names them under ``carried``. (Rows made with
+are copied, their labels marked :data:`CARRIED_MARK` and their ``carried_from`` set to the folder's
+``interim.json`` ``note`` (what those rows are; the note under each table says it), and ``interim.json``
+names them under ``carried``. ``python -m darom settle`` carries the laptop preset's rows from
+``figures/laptop-2026-12-17`` (the first laptop run, trained before complete run keys) until the
+campaign has evaluated each of them. (Rows made with
 ``grid --archive`` need no carrying: their episodes come back, :mod:`darom.experiments.archive`.)
 
 The tables and claims are computed by the same functions as the notebooks'.
@@ -31,6 +35,7 @@ import os
 from pathlib import Path
 from typing import Any, Sequence
 
+from darom.results.tables import CARRIED_MARK  # appended to the label of a carried row (tables, scores, figures)
 from darom.utils import atomic_write_json
 
 KINDS = {"main": ("table_main_results", "main"), "ablation": ("table_ablation", "ablation"),
@@ -88,7 +93,8 @@ def other_seeds_summary(kind: str, preset: str, runs: str | os.PathLike, overrid
 
 def read_carry(folder: str | os.PathLike, preset: str, overrides: dict[str, Any] | None = None
                ) -> dict[str, tuple[Any, Any]]:
-    """An earlier interim folder's tables and per-run scores: ``{table: (table rows, run scores)}``.
+    """An earlier interim folder's tables and per-run scores: ``{table: (table rows, run scores)}``, each
+    row's label marked :data:`CARRIED_MARK` and its ``carried_from`` the folder's ``note`` (else its path).
 
     :raises ValueError: no ``interim.json`` there, or one of another preset or other overrides
     """
@@ -103,12 +109,22 @@ def read_carry(folder: str | os.PathLike, preset: str, overrides: dict[str, Any]
     if saved.get("preset") != preset or (saved.get("overrides") or {}) != (overrides or {}):
         raise ValueError(f"--carry {folder} holds preset {saved.get('preset')!r} with overrides "
                          f"{saved.get('overrides') or {}}, not preset {preset!r} with {overrides or {}}")
+    note = str(saved.get("note") or f"carried from {folder}")
     out = {}
     for kind, (name, _) in KINDS.items():
         table, scores = Path(folder) / f"{name}.csv", Path(folder) / f"run_scores_{kind}.csv"
         if table.is_file():
-            out[name] = (read_csv(table, fix=fix), read_csv(scores, fix=fix))
+            out[name] = tuple(_mark(read_csv(f, fix=fix), note) if f.is_file() else None for f in (table, scores))
     return out
+
+
+def _mark(df: Any, note: str) -> Any:
+    """Carried rows: the label marked once (:data:`CARRIED_MARK`), ``carried_from`` = ``note``."""
+    df = df.copy()
+    if "label" in df:
+        df["label"] = [str(x) if str(x).endswith(CARRIED_MARK) else f"{x}{CARRIED_MARK}" for x in df["label"]]
+    df["carried_from"] = note
+    return df
 
 
 def _ids(df: Any) -> list[str]:

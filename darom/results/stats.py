@@ -178,6 +178,11 @@ def write_reliable(scores: pd.DataFrame, folder: str | os.PathLike, difficulty: 
     iqm = iqm_estimates(scores, difficulty, reps=reps, seed=seed)
     poi = improvement_probabilities(scores, difficulty=difficulty, reps=reps, seed=seed)
     protocol = "; ".join(sorted(set(scores.loc[scores["difficulty"] == difficulty, "protocol"])))
+    at = scores[scores["difficulty"] == difficulty]
+    shown = dict(zip(at["method"], at["label"])) if "label" in at else {}  # carried rows keep their mark
+    iqm["label"] = [shown.get(m, lab) for m, lab in zip(iqm["method"], iqm["label"])]
+    for side in ("x", "y"):
+        poi[f"label_{side}"] = [shown.get(m, lab) for m, lab in zip(poi[f"method_{side}"], poi[f"label_{side}"])]
     paths = {f"iqm_{k}": p for k, p in write_frame(iqm.round(3), f"table_iqm_{difficulty}", folder,
                                                    caption=f"IQM of success rate (%), {difficulty}").items()}
     pretty = pd.DataFrame({"X": poi["label_x"], "Y": poi["label_y"],

@@ -25,6 +25,7 @@ from typing import Iterable
 import numpy as np
 import pandas as pd
 
+from darom.results.tables import CARRIED_MARK
 from darom.results.plots import plt, save_figure
 from darom.utils import atomic_write
 
@@ -84,7 +85,9 @@ def strip_rows(scores: pd.DataFrame) -> pd.DataFrame:
         m = get_method(method)
         group = 2 if not m.learned else 0 if m.safety else 1
         sel = hard[(hard["method"] == method) & (hard["delay_profile"] == profile)] if len(hard) else hard
-        out.append({"method": method, "delay_profile": profile, "label": row_label(method, profile),
+        carried = len(sel) > 0 and "carried_from" in sel and bool(sel["carried_from"].notna().any())
+        out.append({"method": method, "delay_profile": profile,
+                    "label": row_label(method, profile) + (CARRIED_MARK if carried else ""),
                     "group": group, "sc": bool(m.safety), "n_seeds": int(sel["run"].nunique()) if len(sel) else 0})
     df = pd.DataFrame(out)
     keys = [(r["group"], *_order(r["method"], r["delay_profile"])) for _, r in df.iterrows()]
@@ -162,11 +165,16 @@ def draw_run_scores(scores: pd.DataFrame, title: str | None = None) -> plt.Figur
     handles = [plt.Line2D([], [], ls="", marker=SEED_MARKERS[k % len(SEED_MARKERS)], color="0.3",
                           label=f"{'seed' if seeds else 'run'} {k}") for k in sorted(seeds_seen)]
     handles.append(plt.Line2D([], [], ls="", marker="|", markersize=12, mew=1.8, color="black", label=f"mean of {unit}s"))
+    notes = sorted(set(hard["carried_from"].dropna().astype(str))) if len(hard) and "carried_from" in hard else []
+    foot = 0.3 * len(notes)  # inches under the legend: what the mark of carried rows means
     fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 11), frameon=False, fontsize="small",
-               title=what, title_fontsize="small")
+               title=what, title_fontsize="small", bbox_to_anchor=(0.5, foot / height))
+    if notes:  # rows carried from an earlier run (darom.results.interim)
+        fig.text(0.01, 0.02 / height, "\n".join(f"{CARRIED_MARK.strip()} {n}" for n in notes),
+                 fontsize="x-small", color="0.3", va="bottom")
     fig.suptitle(title or f"Per-{unit} scores of the Hard rows the claims read (dots: {unit}s, tick: mean)",
                  fontsize="medium")
-    fig.tight_layout(rect=(0, 0.55 / height, 1, 1))
+    fig.tight_layout(rect=(0, (0.55 + foot) / height, 1, 1))
     return fig
 
 

@@ -143,11 +143,13 @@ def protocol_note(df: pd.DataFrame) -> str:
     episodes = sorted(set(df["n_episodes"].dropna().astype(int))) if "n_episodes" in df else []
     intervals = "; ".join(sorted(set(df["interval"].dropna().astype(str)))) if "interval" in df else ""
     archived = sorted(set(df["archived_note"].dropna().astype(str))) if "archived_note" in df else []
+    carried = sorted(set(df["carried_from"].dropna().astype(str))) if "carried_from" in df else []
     bootstrap = "low" in "".join(df.columns)
     interval = "95 % percentile-bootstrap interval over seeds" if bootstrap else (intervals or "1.96·sd/√n")
     return (f"\nMean [{interval}] over n = {'/'.join(map(str, seeds))} {kind} of "
             f"{'/'.join(map(str, episodes))} episodes each; seeds are: {protocols}. Road: {road_of(df)}.\n"
-            + "".join(f"Some rows are {n} (used with --accept-archived).\n" for n in archived))
+            + "".join(f"Some rows are {n} (used with --accept-archived).\n" for n in archived)
+            + "".join(f"Rows marked{CARRIED_MARK} are {n}.\n" for n in carried))
 
 
 def with_reference(ablation: pd.DataFrame, main: str | os.PathLike) -> pd.DataFrame:
@@ -198,14 +200,17 @@ def write_frame(df: pd.DataFrame, name: str, folder: str | os.PathLike = "figure
     return paths
 
 
+CARRIED_MARK = " †"  # appended to the label of a row carried from an earlier run (darom.results.interim)
 FULL_STATE_LABEL = "Full Augmented State"  # the ablation table's name of the full DAROM-GRU row
 
 
 def label_ablation(df: pd.DataFrame) -> pd.DataFrame:
     """The ablation table's labels: the full DAROM-GRU row is the paper's "Full Augmented State", DAROM-GRU
     w/o SC (claim 4's reference without the controller) "Full Augmented State w/o SC" (in place)."""
-    df.loc[df["method"] == "darom-gru", "label"] = FULL_STATE_LABEL
-    df.loc[df["method"] == "darom-gru-nosc", "label"] = f"{FULL_STATE_LABEL} w/o SC"
+    for method, label in (("darom-gru", FULL_STATE_LABEL), ("darom-gru-nosc", f"{FULL_STATE_LABEL} w/o SC")):
+        rows = df["method"] == method  # a carried row keeps its mark (darom.results.interim)
+        df.loc[rows, "label"] = [label + (CARRIED_MARK if str(x).endswith(CARRIED_MARK) else "")
+                                 for x in df.loc[rows, "label"]]
     return df
 
 
