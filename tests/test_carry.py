@@ -78,3 +78,15 @@ def test_the_strip_plot_names_a_carried_row_and_says_what_the_mark_means(carried
     fig = draw_run_scores(scores)
     texts = [t.get_text() for t in fig.texts]
     assert any(t.startswith(CARRIED_MARK.strip() + " the 2026-12-17 laptop run") for t in texts)
+
+
+def test_what_settle_trains_for_a_carried_row_is_every_seed_of_the_interim(carried):
+    from darom.results.claims import read_scores
+    from darom.results.settling import seeds_held, settle_text
+
+    out, _ = carried
+    scores = read_scores(out)
+    assert seeds_held(scores, ("no-encoder", "uniform")) == []  # its seeds 0-2 are the 2026-12-17 run's
+    assert "no-encoder seeds 0, 1, 2, 3, 4" in settle_text([("no-encoder", "uniform")], scores, 5)
+    campaign = scores.assign(carried_from=None)  # the same seeds as the campaign's own: only 3 and 4 are left
+    assert seeds_held(campaign, ("no-encoder", "uniform")) == [0, 1, 2]

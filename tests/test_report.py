@@ -122,8 +122,9 @@ def test_cli_errors_are_one_line(copy, capsys):
     assert "error: unknown preset 'huge'" in capsys.readouterr().err
     assert cli.main(["claims", "--figures", str(copy / "nope")]) == 2
     assert "error: figures folder" in capsys.readouterr().err
+    committed = pd.read_csv(copy / "figures" / "table_claims.csv").set_index("claim").loc[1, "verdict"]
     assert cli.main(["claims", "--figures", str(copy / "figures"), "--json"]) == 0
-    assert '"claim 1": "pending (first interim at n = 5)"' in capsys.readouterr().out  # n = 3 committed
+    assert f'"claim 1": "{committed}"' in capsys.readouterr().out  # decided again from the committed scores
 
 
 def _verdict_lines(text):  # a README's verdicts block, or the block itself
@@ -139,7 +140,11 @@ def test_the_verdicts_block_is_one_line_per_claim_on_the_first_screen_and_rewrit
     assert len(lines) == len(table) == 6  # the paper's five and claim 6
     for line, (_, row) in zip(lines, table.iterrows()):
         assert line.startswith(f"{row['claim']}. ") and f"**{row['verdict'].split(' (')[0]}**" in line
-        assert f"n = {row['n']}, " in line and row["settle"].split("` (")[1].rstrip(")") in line  # what it trains
+        assert f"n = {row['n']}, " in line
+        if isinstance(row["settle"], str) and row["settle"]:  # an open claim says what it trains next
+            assert row["settle"].split("` (")[1].rstrip(")") in line
+        else:
+            assert "next:" not in line
     head = text.split("<!-- verdicts:start -->")[1].splitlines()[1]
     assert "20,000 SAC steps per Hard agent (0.29 % of the paper's 7M)" in head and "`laptop`" in head
     end = [i for i, line in enumerate(text.splitlines(), 1) if line == "<!-- verdicts:end -->"]
@@ -153,6 +158,9 @@ def test_the_verdicts_block_follows_the_claims_table(copy):
     _update(copy)
     path = copy / "figures" / "table_claims.csv"
     table = pd.read_csv(path)
+    table.loc[table["claim"] == 1, ["verdict", "n", "interim", "settle"]] = \
+        ["pending (first interim at n = 5)", 3, "–", "`python -m darom settle --preset laptop` (to n = 5, trains "
+         "darom-gru seeds 3, 4)"]
     table.loc[table["claim"] == 3, ["verdict", "n", "interim", "settle"]] = ["not reproduced", 5, "1 of 2 (n = 5)", ""]
     table.loc[table["claim"] == 5, ["verdict", "n", "interim", "settle"]] = \
         ["inconclusive", 10, "2 of 2 (n = 10)", "a decision needs about n = 23 seeds per row at the observed effect"]
@@ -163,8 +171,14 @@ def test_the_verdicts_block_follows_the_claims_table(copy):
         in lines[4]
     assert "**pending**" in lines[0] and "next: to n = 5, trains darom-gru seeds 3, 4." in lines[0]
     # from the per-seed scores through the claims table to the README: claim 1 decided at n = 5
+    for f in (copy / "figures").glob("run_scores_*.csv"):  # each table holds DAROM-GRU's uniform row
+        scores = pd.read_csv(f)
+        gru = (scores["method"] == "darom-gru") & (scores["difficulty"] == "hard")
+        scores = scores[~gru | (scores["run"] < 3)].reset_index(drop=True)  # seeds 0-2 held: pending
+        scores.to_csv(f, index=False)
     scores = pd.read_csv(copy / "figures" / "run_scores_main.csv")
     gru = (scores["method"] == "darom-gru") & (scores["difficulty"] == "hard")
+    assert _update(copy) is True and "**pending**" in _verdict_lines((copy / "README.md").read_text())[0]
     scores.loc[gru, ["success_rate", "collision_rate"]] = [100.0, 0.0]
     more = pd.concat([scores[gru].iloc[[0]].assign(run=s) for s in (3, 4)])
     pd.concat([scores, more], ignore_index=True).to_csv(copy / "figures" / "run_scores_main.csv", index=False)

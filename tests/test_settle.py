@@ -213,13 +213,37 @@ def test_settle_smoke_from_nothing_killed_resumed_and_then_done(tmp_path):
                             log=open(os.devnull, "w"))
     assert row["n_seeds"] == 2 and sorted(row["key"]["seeds"]) == [0, 1]
 
-    # 5. --tables-only on a figures folder that lost its tables: trains nothing, writes the same tables back
-    written = {p.name: p.read_bytes() for p in (tmp_path / "fig").glob("*.csv")}
+    # 5. --tables-only with an archive, on a figures folder whose tables are gone but for the scores: it trains
+    # nothing and writes the decided row back at n = 2, although bringing the archive's rows back merged the
+    # preset's one seed (smoke: seed 0) again (it also plays the rows that need no training: the MPC's)
+    def gru(name):
+        df = pd.read_csv(tmp_path / "fig" / name)
+        return df[(df["method"] == "darom-gru") & (df["protocol"] == C.INDEPENDENT)].reset_index(drop=True)
+
+    def claim_1():  # the claim settled here (the archive's restore brings rows of other claims back too)
+        return pd.read_csv(tmp_path / "fig" / "table_claims.csv").set_index("claim").loc[1].to_dict()
+
+    claims_then, scores_then = claim_1(), gru("run_scores_main.csv")
     for p in (tmp_path / "fig").glob("*.csv"):
-        p.unlink()
+        if not p.name.startswith("run_scores_"):
+            p.unlink()
     runs_before = {k: v for k, v in _snapshot(tmp_path / "runs").items() if "done.json" in k or k.endswith(".zip")}
-    back = _settle(tmp_path, "--tables-only", "--json")
+    back = _settle(tmp_path, "--tables-only", "--json", "--archive", str(tmp_path / "archive"))
     assert back.returncode == 0, back.stderr[-3000:]
     assert json.loads(back.stdout.strip().splitlines()[-1])["trained"] == 0
-    assert {p.name: p.read_bytes() for p in (tmp_path / "fig").glob("*.csv")} == written
+    assert claim_1() == claims_then
+    pd.testing.assert_frame_equal(gru("run_scores_main.csv"), scores_then, check_dtype=False)  # MPC rows: NaN steps
+    assert gru("table_main_results.csv")["n_seeds"].tolist() == [2]
     assert {k: v for k, v in _snapshot(tmp_path / "runs").items() if k in runs_before} == runs_before
+
+
+def test_held_rows_are_the_rows_a_table_reads_at_more_seeds_than_the_preset_trains():
+    from darom.results.settling import held_rows
+
+    scores = _scores({("darom-gru", "uniform"): [99, 98, 97, 99, 98], ("no-encoder", "uniform"): [90, 91, 92],
+                      ("darom-mlp", "uniform"): [90, 91, 92, 93, 94]})
+    scores.loc[(scores["method"] == "darom-mlp") & (scores["run"] == 1), "run"] = 7  # seeds 0, 2, 3, 4, 7
+    assert held_rows(scores, 3) == {("darom-gru", "uniform"): 5}  # no-encoder holds only the preset's 3
+    assert held_rows(scores, 0) == {("darom-gru", "uniform"): 5, ("no-encoder", "uniform"): 3,
+                                    ("darom-mlp", "uniform"): 1}  # only an unbroken 0..n-1 counts
+    assert held_rows(scores.assign(carried_from="the 2026-12-17 run"), 0) == {}  # carried seeds are not its own

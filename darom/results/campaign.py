@@ -17,10 +17,8 @@ are then copied over the figures folder, so the notebooks' other tables stay) an
 decided or at its last interim, the seeds reach ``max_seeds``, or the compute budget ``hours`` is
 spent. A killed call loses only the runs in flight (they resume from their last checkpoint).
 
-Compute is estimated from the measured runs (:func:`minutes_per_run`, ``figures/compute_training.csv``
-of ``python -m darom compute``): a run's env steps divided by the median measured env steps per wall
-second of the same method and difficulty (of its variant without ``-sc``, else of every run of the
-difficulty), and wall hours are that sum over ``jobs`` runs at a time.
+Compute is estimated from the measured runs (:func:`minutes_per_run`, ``figures/compute_training.csv``);
+wall hours are that sum over ``jobs`` runs at a time. ``--tables-only`` trains nothing and writes.
 """
 from __future__ import annotations
 
@@ -34,7 +32,7 @@ import pandas as pd
 
 from darom.results import claims as C
 from darom.results.sequential import decide
-from darom.results.settling import seeds_held
+from darom.results.settling import held_rows, seeds_held
 
 Row = tuple[str, str]  # (method, delay profile) of a Hard table row
 KIND = {"main": "main", "ablation": "ablation", "ablation_sc": "ablation_sc", "profiles": "delay_profiles"}
@@ -101,12 +99,12 @@ class Group:
     profiles: list[str]
 
 
-def groups(targets: dict[Row, int], scores: pd.DataFrame) -> list[Group]:
-    """The grid calls that bring each row to its target (rows that hold seeds ``0..n-1`` already need none),
-    in table order, then n, then method order of the claims."""
+def groups(targets: dict[Row, int], scores: pd.DataFrame | None) -> list[Group]:
+    """The grid calls that bring each row to its target (rows that hold seeds ``0..n-1`` in ``scores`` already
+    need none; ``scores=None``: every row), in table order, then n, then method order of the claims."""
     out: dict[tuple[str, int], Group] = {}
     for (method, profile), n in targets.items():
-        if seeds_held(scores, (method, profile))[:n] == list(range(n)):
+        if scores is not None and seeds_held(scores, (method, profile))[:n] == list(range(n)):
             continue
         table = C._table(method, profile)
         g = out.setdefault((table, n), Group(table, n, [], []))
@@ -292,15 +290,13 @@ def settle(preset: str, figures: str | os.PathLike | None = None, runs: str | os
     :param overrides: preset keys to change (``--set``), as the grid's
     :param compute: the measured training runs the estimates come from
     :param log: where progress lines go (default stderr)
-    :param tables_only: train nothing: bring back what the archive holds, evaluate the rows whose runs are
-        all trained, and write the tables, claims and blocks (a fresh machine, or a session that stopped the
-        campaign between two interims)
+    :param tables_only: train nothing: the archive's rows back, the trained rows evaluated, everything written
     :return: what was trained and evaluated, what is still open (``open``) and its estimate (``lines``)
     """
     import math
     import sys
-
     from darom.experiments.grid import run_grid
+    from darom.experiments.presets import get_preset
 
     claims = tuple(claims)
     _check(preset, jobs, backend, max_seeds, hours, claims)
@@ -317,6 +313,11 @@ def settle(preset: str, figures: str | os.PathLike | None = None, runs: str | os
     table = read_compute(compute)
     source = str(compute) if table is not None else f"no measured runs ({compute} is missing)"
     log = log or sys.stderr
+
+    def grid(g: Group, trained_only: bool = False) -> dict[str, Any]:  # one group's grid call, Hard only
+        return run_grid([g.table], preset, list(range(g.n)), backend, address, jobs, runs, overrides, log=log,
+                        profiles={KIND[g.table]: tuple(g.profiles)}, archive=archive, methods=g.methods,
+                        difficulties=["hard"], trained_only=trained_only)
 
     def say(msg: str) -> None:
         print(f"[settle] {msg}", file=log, flush=True)
@@ -335,13 +336,14 @@ def settle(preset: str, figures: str | os.PathLike | None = None, runs: str | os
     budget = math.inf if hours is None else hours * 60.0 * jobs  # minutes of training, all jobs together
     spent, trained, evaluated, failed, deferred, seen = 0.0, 0, 0, {}, [], None
     if archive is not None and (gs or tables_only):  # every committed row back from the archive: tables whole
+        held = held_rows(C.read_scores(figures), len(get_preset(preset)["train_seeds"]))
         run_grid(list(KIND), preset, backend=backend, address=address, jobs=jobs, out=runs, overrides=overrides,
                  log=log, trained_only=True, archive=archive)
+        for g in groups(held, None):  # that merged the preset's seeds: rows held at more are merged at theirs again
+            grid(g, trained_only=True)
     if tables_only:  # the rows of the next interim whose runs are all trained here (or archived), then the tables
         for g in gs:
-            evaluated += run_grid([g.table], preset, list(range(g.n)), backend, address, jobs, runs, overrides,
-                                  log=log, profiles={KIND[g.table]: tuple(g.profiles)}, archive=archive,
-                                  methods=g.methods, difficulties=["hard"], trained_only=True)["evaluation"]["done"]
+            evaluated += grid(g, trained_only=True)["evaluation"]["done"]
         write_results(preset, runs, figures, where["staging"], readme, where["tutorials"], overrides, where["carry"])
         gs = []
     while gs:
@@ -371,9 +373,7 @@ def settle(preset: str, figures: str | os.PathLike | None = None, runs: str | os
         say(f"next interim: {len(work.trainings)} training runs, {len(work.rows)} rows; running "
             + "; ".join(f"{g.table} {','.join(g.methods)} seeds 0-{g.n - 1}" for g in runnable))
         for g in runnable:
-            r = run_grid([g.table], preset, list(range(g.n)), backend, address, jobs, runs, overrides, log=log,
-                         profiles={KIND[g.table]: tuple(g.profiles)}, archive=archive, methods=g.methods,
-                         difficulties=["hard"])
+            r = grid(g)
             trained += r["training"]["done"]
             evaluated += r["evaluation"]["done"]
             failed.update(r["failed_runs"])

@@ -18,11 +18,28 @@ INDEPENDENT = "independent training seeds"  # the protocol of the only rows a cl
 
 def seeds_held(scores: pd.DataFrame, row: Row) -> list[int]:
     """The training seeds a Hard row holds in ``scores``, sorted (the runs of a row of another protocol, e.g.
-    re-runs of one model, are no training seeds: none)."""
+    re-runs of one model, are no training seeds: none; nor are the seeds of a row carried from an earlier run,
+    ``carried_from`` set by :func:`darom.results.interim.read_carry`: ``settle`` trains them all again)."""
     sel = scores[(scores["method"] == row[0]) & (scores["difficulty"] == "hard") & (scores["delay_profile"] == row[1])]
     if "protocol" in sel:
         sel = sel[sel["protocol"].astype(str) == INDEPENDENT]
+    if "carried_from" in sel:
+        sel = sel[sel["carried_from"].isna()]
     return sorted(int(r) for r in sel["run"].dropna().unique())
+
+
+def held_rows(scores: pd.DataFrame, more_than: int) -> dict[Row, int]:
+    """Every Hard row of ``scores`` that holds training seeds ``0..n−1`` for some ``n > more_than`` (its own,
+    not carried), with the largest such ``n``: the rows a table reads at more seeds than the preset trains,
+    which ``settle`` merges again at their n after the archive brought the preset's rows back."""
+    hard = scores[scores["difficulty"] == "hard"] if len(scores) else scores
+    out: dict[Row, int] = {}
+    for row in dict.fromkeys(zip(hard["method"], hard["delay_profile"])) if len(hard) else ():
+        held = seeds_held(scores, row)
+        n = next((k for k in range(len(held), 0, -1) if held[:k] == list(range(k))), 0)
+        if n > more_than:
+            out[row] = n
+    return out
 
 
 def settle_seeds(rows: Sequence[Row], scores: pd.DataFrame, n: int) -> dict[str, tuple[int, ...]]:
