@@ -104,23 +104,25 @@ def test_laptop_dry_run_over_the_committed_figures_lists_the_first_interim_and_w
 
     # the committed archive's records from before complete keys are refused, so seeds 0-4 of every row are to
     # be trained but those the campaign has archived under complete keys (a done.json with its key)
-    current = {(d.parents[2].name, int(d.parent.name[1:].split("-")[0]))
-               for d in (ROOT / "figures" / "laptop-episodes").glob("runs/*/hard/s*-*/done.json")
-               if "key" in json.loads(d.read_text())}
+    records = {d: "key" in json.loads(d.read_text())
+               for d in (ROOT / "figures" / "laptop-episodes").glob("runs/*/hard/s*-*/done.json")}
+    seed = {d: (d.parents[2].name, int(d.parent.name[1:].split("-")[0])) for d in records}
+    current = {seed[d] for d, keyed in records.items() if keyed}
+    every = {(method, s) for method, _ in rows for s in range(5)}
     monkeypatch.delenv("DAROM_ACCEPT_ARCHIVED", raising=False)
     got = {(t["method"], t["seed"]) for t in dry_run()["training_runs"]}
-    assert got == {(method, seed) for method, _ in rows for seed in range(5)} - current
+    assert got == every - current
+    column = {(m, s) for v in C.check_claims(ROOT / "figures") for m, seeds in v.trains.items() for s in seeds}
+    open_rows = {m for v in C.check_claims(ROOT / "figures") for m in v.trains}
+    # "To settle" names what settle trains for it, and the seeds trained and archived whose rows are not merged
+    assert {(m, s) for m, s in got if m in open_rows} <= column and column - got <= current
+    held = {(m, s) for m, p in rows for s in campaign.seeds_held(scores, (m, p))}
+    assert held and not column & held  # never a seed of a row the campaign has evaluated (DAROM-GRU's)
     monkeypatch.setenv("DAROM_ACCEPT_ARCHIVED", "1")  # accepted: only the seeds no record holds
     result = dry_run()
-    want = set()
-    for method, profile in rows:
-        held = campaign.seeds_held(scores, (method, profile))
-        want |= {(method, seed) for seed in range(5) if seed not in held}
     got = {(t["method"], t["seed"]) for t in result["training_runs"]}
-    assert got == want  # seeds 3 and 4 of every row there is, seeds 0-4 of the *-sc ablations
-    column = {(m, seed) for v in C.check_claims(ROOT / "figures") for m, seeds in v.trains.items() for seed in seeds}
-    assert column == got  # the claims table's "To settle" column names exactly what settle would train
-    assert {s for m, s in got if not m.endswith("-sc")} == {3, 4}
+    assert got == every - set(seed.values())  # the 2026-12-17 records stand in for seeds 0-2 of their rows
+    assert {s for m, s in got - current if not m.endswith("-sc")} == {3, 4}
     assert {s for m, s in got if m.endswith("-sc")} == {0, 1, 2, 3, 4}
     assert len({m for m, _ in got if m.endswith("-sc")}) == 4 and result["estimated_wall_h"] > 1
     assert any("compute_training.csv" in line for line in result["lines"])
