@@ -118,14 +118,19 @@ def test_a_second_writer_is_told_who_holds_the_folder_and_takes_over_from_a_kill
 def test_a_waiting_writer_says_whom_it_waits_for_and_goes_on_when_it_ends(tmp_path):
     folder, marker = tmp_path / "run", tmp_path / "held"
     proc = _holder_process(folder, marker)
-    waiter = subprocess.Popen([sys.executable, "-c", "import sys\nfrom darom.locks import writer\n"
-                               "with writer(sys.argv[1]):\n    print('got it')\n", str(folder)],
-                              env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(2.0)
+    log = tmp_path / "waiter.err"
+    with open(log, "w") as errors:
+        waiter = subprocess.Popen([sys.executable, "-c", "import sys\nfrom darom.locks import writer\n"
+                                   "with writer(sys.argv[1]):\n    print('got it')\n", str(folder)],
+                                  env=ENV, stdout=subprocess.PIPE, stderr=errors, text=True)
+    deadline = time.time() + 120  # until it says that it waits (its start is slow on a loaded machine)
+    while "waiting:" not in log.read_text() and time.time() < deadline and waiter.poll() is None:
+        time.sleep(0.2)
     assert waiter.poll() is None  # it waits
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
-    out, err = waiter.communicate(timeout=60)
+    out, _ = waiter.communicate(timeout=60)
+    err = log.read_text()
     assert waiter.returncode == 0 and out.strip() == "got it"
     assert f"waiting: {folder} is being written by pid {proc.pid} on host {socket.gethostname()}" in err
     assert "warning: taking over" in err
