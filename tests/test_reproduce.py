@@ -71,12 +71,17 @@ def committed_table(name: str, preset: str) -> pd.DataFrame:
     raise LookupError(f"no committed {name}.csv of preset {preset!r} in figures/ or figures/{preset}/")
 
 
-@pytest.mark.parametrize("preset, rows, ablation_rows", [("quick", 21, 5), ("laptop", 21, 6)])
-def test_the_committed_results_of_each_run_preset_are_found(preset, rows, ablation_rows):
-    """Tier 2 has something to compare with for the presets this package ran (read from git)."""
+@pytest.mark.parametrize("preset", ["quick", "laptop"])
+def test_the_committed_results_of_each_run_preset_are_found(preset):
+    """Tier 2 has something to compare with for the presets this package ran (read from git): every cell of
+    the main table, and every ablation variant plus the reference row DAROM-GRU w/o SC (claim 4 compares the
+    variants with it; :func:`darom.results.tables.with_reference`)."""
+    from darom.experiments.jobs import table_cells
+
     main = committed_table("table_main_results", preset)
-    assert len(main) == rows and set(main["difficulty"]) == {"easy", "medium", "hard"}
-    assert len(committed_table("table_ablation", preset)) == ablation_rows  # laptop's adds DAROM-GRU w/o SC
+    assert len(main) == len(table_cells("main")) and set(main["difficulty"]) == {"easy", "medium", "hard"}
+    ablation = committed_table("table_ablation", preset)
+    assert list(ablation["method"]) == [m for m, _ in table_cells("ablation")] + ["darom-gru-nosc"]
     with pytest.raises(LookupError, match="preset 'paper'"):
         committed_table("table_main_results", "paper")
 
