@@ -35,7 +35,7 @@ import os
 from pathlib import Path
 from typing import Any, Sequence
 
-from darom.results.tables import CARRIED_MARK  # appended to the label of a carried row (tables, scores, figures)
+from darom.results.tables import CARRIED_MARK, marked  # appended to the label of a carried row (tables, scores, figures)
 from darom.utils import atomic_write_json
 
 KINDS = {"main": ("table_main_results", "main"), "ablation": ("table_ablation", "ablation"),
@@ -122,7 +122,7 @@ def _mark(df: Any, note: str) -> Any:
     """Carried rows: the label marked once (:data:`CARRIED_MARK`), ``carried_from`` = ``note``."""
     df = df.copy()
     if "label" in df:
-        df["label"] = [str(x) if str(x).endswith(CARRIED_MARK) else f"{x}{CARRIED_MARK}" for x in df["label"]]
+        df["label"] = [marked(x) for x in df["label"]]
     df["carried_from"] = note
     return df
 

@@ -25,7 +25,7 @@ from typing import Iterable
 import numpy as np
 import pandas as pd
 
-from darom.results.tables import CARRIED_MARK
+from darom.results.tables import CARRIED_MARK, marked
 from darom.results.plots import plt, save_figure
 from darom.utils import atomic_write
 
@@ -87,7 +87,7 @@ def strip_rows(scores: pd.DataFrame) -> pd.DataFrame:
         sel = hard[(hard["method"] == method) & (hard["delay_profile"] == profile)] if len(hard) else hard
         carried = len(sel) > 0 and "carried_from" in sel and bool(sel["carried_from"].notna().any())
         out.append({"method": method, "delay_profile": profile,
-                    "label": row_label(method, profile) + (CARRIED_MARK if carried else ""),
+                    "label": marked(row_label(method, profile), carried),
                     "group": group, "sc": bool(m.safety), "n_seeds": int(sel["run"].nunique()) if len(sel) else 0})
     df = pd.DataFrame(out)
     keys = [(r["group"], *_order(r["method"], r["delay_profile"])) for _, r in df.iterrows()]

@@ -201,6 +201,17 @@ def write_frame(df: pd.DataFrame, name: str, folder: str | os.PathLike = "figure
 
 
 CARRIED_MARK = " †"  # appended to the label of a row carried from an earlier run (darom.results.interim)
+
+
+def is_carried(label: Any) -> bool:
+    """Whether a row's label carries :data:`CARRIED_MARK`."""
+    return str(label).endswith(CARRIED_MARK)
+
+
+def marked(label: Any, carried: bool = True) -> str:
+    """``label`` with :data:`CARRIED_MARK` exactly once when ``carried``, without it otherwise."""
+    base = str(label).removesuffix(CARRIED_MARK)
+    return base + CARRIED_MARK if carried else base
 FULL_STATE_LABEL = "Full Augmented State"  # the ablation table's name of the full DAROM-GRU row
 
 
@@ -209,8 +220,7 @@ def label_ablation(df: pd.DataFrame) -> pd.DataFrame:
     w/o SC (claim 4's reference without the controller) "Full Augmented State w/o SC" (in place)."""
     for method, label in (("darom-gru", FULL_STATE_LABEL), ("darom-gru-nosc", f"{FULL_STATE_LABEL} w/o SC")):
         rows = df["method"] == method  # a carried row keeps its mark (darom.results.interim)
-        df.loc[rows, "label"] = [label + (CARRIED_MARK if str(x).endswith(CARRIED_MARK) else "")
-                                 for x in df.loc[rows, "label"]]
+        df.loc[rows, "label"] = [marked(label, is_carried(x)) for x in df.loc[rows, "label"]]
     return df
 
 
