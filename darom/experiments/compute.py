@@ -9,6 +9,8 @@ A sitting killed with SIGKILL writes nothing; its steps then stay uncovered and 
 ``complete: False`` (the steps redone after the resume are counted once, in the resumed sitting).
 
 ``python -m darom compute --runs runs`` prints one row per finished run; ``--out`` writes the CSV.
+:func:`interim_compute` sums the runs under complete keys (``keyed``, issue 34) per row and interim of the
+sequential campaign (``python -m darom settle`` writes it as ``compute_interims.csv``).
 
 Evaluations: the grid writes what playing a chunk of episodes took (wall and CPU seconds, host)
 in a ``compute/`` folder beside the chunk (:func:`chunk_compute_path`), and ``grid --archive`` keeps it in the chunk's
@@ -22,7 +24,7 @@ import os
 import socket
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable, Sequence
 
 import pandas as pd
 
@@ -150,6 +152,63 @@ def compute_table(runs_dir: str | os.PathLike, road: str | None = None) -> pd.Da
         steps = int(done.get("num_timesteps", config.get("timesteps", 0)))
         rows.append({"method": config["method"]["name"], "difficulty": config["difficulty"],
                      "seed": config["seed"], "road": run_road, "preset": config.get("preset"),
-                     "env_steps": steps, "run": str(run), **run_compute(run, steps)})
-    return pd.DataFrame(rows, columns=["method", "difficulty", "seed", "road", "preset", "env_steps", "run",
-                                       "wall_s", "cpu_s", "sittings", "steps_per_wall_s", "complete"])
+                     "env_steps": steps, "run": str(run), **run_compute(run, steps), "keyed": "key" in done})
+    return pd.DataFrame(rows, columns=TRAINING_COLUMNS)
+
+
+TRAINING_COLUMNS = ["method", "difficulty", "seed", "road", "preset", "env_steps", "run", "wall_s", "cpu_s",
+                    "sittings", "steps_per_wall_s", "complete", "keyed"]  # keyed: trained under complete keys
+
+
+def training_compute(folders: Iterable[str | os.PathLike], road: str | None = None,
+                     known: pd.DataFrame | None = None) -> pd.DataFrame:
+    """:func:`compute_table` of several run folders (this machine's ``runs``, an archive's ``runs``), each
+    run once: the first folder that holds ``<method>/<difficulty>/<name>`` gives its row.
+
+    :param known: rows measured before (a committed ``compute_training.csv``): those of runs no folder holds
+        any more (a fresh machine has only the archive's) are kept, after the others
+    """
+    tables = [compute_table(f, road=road) for f in folders if Path(f).is_dir()]
+    tables += [known.reindex(columns=TRAINING_COLUMNS)] if known is not None else []
+    if not tables:
+        return pd.DataFrame(columns=TRAINING_COLUMNS)
+    df = pd.concat([t for t in tables if len(t)] or tables[:1], ignore_index=True)
+    name = df["run"].map(lambda r: "/".join(Path(r).parts[-3:]))
+    return df[~name.duplicated()].reset_index(drop=True)
+
+
+def interim_of(seed: int, interims: Sequence[int]) -> int | None:
+    """The interim (1-based) whose seeds include ``seed``: seeds ``0..n_1-1`` are the first's, ``n_1..n_2-1``
+    the second's; ``None`` past the last."""
+    return next((i + 1 for i, n in enumerate(interims) if int(seed) < n), None)
+
+
+def interim_compute(training: pd.DataFrame, preset: str, interims: Sequence[int],
+                    difficulty: str = "hard") -> pd.DataFrame:
+    """What each interim of the sequential campaign cost: the ``preset``'s runs of ``difficulty`` under
+    complete keys (``keyed``), one row per (method, interim) with its runs, seeds, env steps, wall and CPU
+    hours and how many runs are timed from step 0 (``complete``), then one ``all rows`` line per interim.
+
+    :param training: :func:`compute_table` / :func:`training_compute` rows
+    :param interims: the n of each look (:func:`darom.results.claims.preset_interims`)
+    """
+    cols = ["method", "interim", "n", "runs", "seeds", "env_steps", "wall_h", "cpu_h", "complete"]
+    keyed = training["keyed"].astype(str).str.lower().isin(("true", "1")) if "keyed" in training else False
+    df = training[keyed & (training["preset"] == preset) & (training["difficulty"] == difficulty)].copy()
+    df["interim"] = [interim_of(s, interims) for s in df["seed"]]
+    df = df.dropna(subset=["interim"])
+    if df.empty:
+        return pd.DataFrame(columns=cols)
+    df["interim"] = df["interim"].astype(int)
+    df["complete"] = df["complete"].astype(str).str.lower().isin(("true", "1")).astype(int)
+
+    def summed(g: pd.DataFrame, method: str, interim: int) -> dict[str, Any]:
+        seeds = sorted(int(s) for s in g["seed"])
+        return {"method": method, "interim": interim, "n": interims[interim - 1], "runs": len(g),
+                "seeds": " ".join(map(str, seeds)), "env_steps": int(g["env_steps"].sum()),
+                "wall_h": round(float(g["wall_s"].sum()) / 3600, 2), "cpu_h": round(float(g["cpu_s"].sum()) / 3600, 2),
+                "complete": int(g["complete"].sum())}
+
+    rows = [summed(g, m, i) for (i, m), g in df.groupby(["interim", "method"], sort=True)]
+    rows += [summed(g, "all rows", i) | {"seeds": ""} for i, g in df.groupby("interim", sort=True)]
+    return pd.DataFrame(rows, columns=cols)
