@@ -125,7 +125,7 @@ def test_a_killed_grid_resumes_with_only_the_missing_work(ray_session, tmp_path)
                    for p in tmp_path.glob("darom-gru/hard/s*/checkpoint/step-*/checkpoint.json")
                    if not (p.parents[2] / "done.json").exists()}
     assert 0 < len(finished) < 7, "the grid was not killed mid-way"
-    rerun = _darom(*args)
+    rerun = _darom(*args, timeout=900)  # loaded (the campaign beside it): training runs ~1 step/s, beyond 300 s
     assert rerun.returncode == 0, rerun.stderr[-3000:]
     result = json.loads(rerun.stdout.strip().splitlines()[-1])
     assert result["failed"] == 0 and result["cached"] == len(finished)
