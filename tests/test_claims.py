@@ -82,6 +82,7 @@ def test_claim_4_reads_the_comparisons_with_the_controller_held_fixed():
     scores = _scores(n=5, success=success)
     v = claims.check_claim(4, scores[~scores["method"].str.endswith("-sc")])
     assert v.verdict == PENDING_FIRST and "rows missing: Delayed State Only + SC" in v.test
+    assert v.n == 0  # its n is its least-seeded row's: a missing row holds none, however many the others hold
     assert "delayed-only-sc, delayed-delay-sc, delayed-actions-sc, linear-predictor-sc seeds 0, 1, 2, 3, 4" in v.settle
     assert "darom-gru," not in v.settle  # the rows that hold their five seeds need nothing
 

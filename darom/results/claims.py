@@ -293,7 +293,7 @@ def check_claim(claim: int, scores: pd.DataFrame, preset: str = "laptop") -> Ver
     if reasons:
         present = [_values(scores, side, s.metric) for s in claim_specs(claim) for side in [s.x] + [s.y]
                    if side is not None]
-        n = min([len(v) for v in present if v is not None], default=0)  # the seeds of the rows there are
+        n = min([0 if v is None else len(v) for v in present], default=0)  # a row with no seed yet holds 0
         return Verdict(claim, STATEMENTS[claim], f"pending (first interim at n = {interims[0]})", n, "–",
                        numbers(claim, scores), _test_text(claim, None, "; ".join(dict.fromkeys(reasons)), interims),
                        source, *_settle(open_rows(claim, None), scores, interims[0], preset))
