@@ -62,7 +62,8 @@ def test_the_claims_count_a_carried_row_at_its_own_n_and_stay_pending(carried):
     out, result = carried
     claims = pd.read_csv(out / "table_claims.csv")
     assert set(claims["verdict"].str.split().str[0]) == {"pending"} and set(result["claims"]) == set(range(1, 7))
-    assert (claims["n"].astype(str).str.contains("3")).all()
+    # a carried row counts at its own 3 seeds; claims 4 and 6 also read the *-sc rows, which hold none
+    assert dict(zip(claims["claim"], claims["n"])) == {1: 3, 2: 3, 3: 3, 4: 0, 5: 3, 6: 0}
 
 
 def test_the_strip_plot_names_a_carried_row_and_says_what_the_mark_means(carried):

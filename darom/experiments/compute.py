@@ -212,3 +212,26 @@ def interim_compute(training: pd.DataFrame, preset: str, interims: Sequence[int]
     rows = [summed(g, m, i) for (i, m), g in df.groupby(["interim", "method"], sort=True)]
     rows += [summed(g, "all rows", i) | {"seeds": ""} for i, g in df.groupby("interim", sort=True)]
     return pd.DataFrame(rows, columns=cols)
+
+
+def write_compute(preset: str, runs: str | os.PathLike, archive: str | os.PathLike | None,
+                  figures: str | os.PathLike, interims: Sequence[int]) -> dict[str, Path]:
+    """The compute behind the tables, in ``figures``: ``compute_training.csv`` (every finished run of the
+    preset's road in ``runs`` and in the archive's ``runs``, the estimates' source), ``compute_evaluation.csv``
+    (the archive's chunks, per row) and ``compute_interims.csv`` (the campaign's runs per row and interim,
+    :func:`interim_compute`, at the campaign's ``interims``). Runs the file lists that neither folder holds any more
+    keep their rows."""
+    from darom.experiments.presets import get_preset
+    from darom.experiments.runs import write_csv
+
+    road = (get_preset(preset).get("env") or {}).get("road", "paper")
+    figures = Path(figures)
+    out = {"training": figures / "compute_training.csv", "interims": figures / "compute_interims.csv"}
+    known = pd.read_csv(out["training"]) if out["training"].is_file() else None
+    train = training_compute([runs] + ([Path(archive) / "runs"] if archive is not None else []), road, known)
+    write_csv(train, out["training"])
+    write_csv(interim_compute(train, preset, interims), out["interims"])
+    if archive is not None and Path(archive).is_dir():
+        out["evaluation"] = figures / "compute_evaluation.csv"
+        write_csv(evaluation_compute(archive), out["evaluation"])
+    return out

@@ -38,8 +38,8 @@ Row = tuple[str, str]  # (method, delay profile) of a Hard table row
 KIND = {"main": "main", "ablation": "ablation", "ablation_sc": "ablation_sc", "profiles": "delay_profiles"}
 COMPUTE_FILE = Path("figures") / "compute_training.csv"  # the measured training runs (python -m darom compute)
 CARRY = {"laptop": Path("figures") / "laptop-2026-12-17"}  # rows kept until the campaign evaluates them (interim)
-WRITTEN = ("table_*", "run_scores_*", "fig_reliable_*", "fig_run_scores_*")  # what write_interim writes (interim.json, which names
-# this machine's run folder, stays in the staging folder)
+# what write_interim writes and settle publishes (its interim.json names this machine's runs: it stays in staging)
+WRITTEN = ("table_*", "run_scores_*", "fig_reliable_*", "fig_run_scores_*")
 
 
 @dataclass
@@ -236,52 +236,26 @@ def defaults(preset: str) -> dict[str, Any]:
             "carry": carry if carry is not None and (carry / "interim.json").is_file() else None}
 
 
-def write_compute(preset: str, runs: str | os.PathLike, archive: str | os.PathLike | None,
-                  figures: str | os.PathLike) -> dict[str, Path]:
-    """The compute behind the tables, in ``figures``: ``compute_training.csv`` (every finished run of the
-    preset's road in ``runs`` and in the archive's ``runs``, the estimates' source), ``compute_evaluation.csv``
-    (the archive's chunks, per row) and ``compute_interims.csv`` (the campaign's runs per row and interim,
-    :func:`darom.experiments.compute.interim_compute`). Runs the file lists that neither folder holds any more
-    keep their rows."""
-    from darom.experiments.compute import evaluation_compute, interim_compute, training_compute
-    from darom.experiments.presets import get_preset
-    from darom.experiments.runs import write_csv
-
-    road = (get_preset(preset).get("env") or {}).get("road", "paper")
-    figures = Path(figures)
-    out = {"training": figures / "compute_training.csv", "interims": figures / "compute_interims.csv"}
-    known = pd.read_csv(out["training"]) if out["training"].is_file() else None
-    train = training_compute([runs] + ([Path(archive) / "runs"] if archive is not None else []), road, known)
-    write_csv(train, out["training"])
-    write_csv(interim_compute(train, preset, C.preset_interims(preset)), out["interims"])
-    if archive is not None and Path(archive).is_dir():
-        out["evaluation"] = figures / "compute_evaluation.csv"
-        write_csv(evaluation_compute(archive), out["evaluation"])
-    return out
-
-
-def write_results(preset: str, runs: str | os.PathLike, figures: str | os.PathLike, staging: str | os.PathLike,
-                  readme: str | os.PathLike | None, tutorials: str | os.PathLike,
-                  overrides: dict[str, Any] | None = None, carry: str | os.PathLike | None = None,
+def write_results(preset: str, runs: str | os.PathLike, figures: str | os.PathLike, where: dict[str, Any],
+                  readme: str | os.PathLike | None, overrides: dict[str, Any] | None = None,
                   archive: str | os.PathLike | None = None) -> dict[str, Any]:
-    """Every table, the per-seed scores and the claims of the rows evaluated (each row over every seed it was
-    evaluated on, :func:`darom.results.interim.write_interim`; the rows not evaluated yet carried from
-    ``carry`` where it holds them, marked), written in ``staging`` and copied over
-    ``figures`` (its other files stay), then the README's blocks (:func:`darom.results.report.update_readme`),
-    which for the headline preset also rewrite ``docs/results.md``'s blocks on what the campaign showed and
-    redraw the strip plot from the merged ``figures`` (:func:`darom.results.resultspage.update_results_page`,
-    through :func:`darom.results.pages.update_docs`), and the compute behind them (:func:`write_compute`)."""
+    """Every table, the per-seed scores and the claims of the rows evaluated (:func:`darom.results.interim.write_interim`;
+    rows not evaluated yet carried from ``where["carry"]``, marked), written in ``where["staging"]`` (the folders of
+    :func:`defaults`) and copied over ``figures`` (its other files stay) with the compute behind them
+    (:func:`darom.experiments.compute.write_compute`), then the README's blocks (:func:`darom.results.report.update_readme`;
+    for the headline preset also ``docs/results.md``'s and the strip plot, :func:`darom.results.pages.update_docs`)."""
+    from darom.experiments.compute import write_compute
     from darom.results.interim import write_interim
     from darom.results.report import update_readme
     from darom.utils import atomic_write
 
-    result = write_interim(preset, runs, staging, overrides, carry=carry)
+    result = write_interim(preset, runs, where["staging"], overrides, carry=where["carry"])
     figures = Path(figures)
     figures.mkdir(parents=True, exist_ok=True)
     for pattern in WRITTEN:
-        for f in sorted(Path(staging).glob(pattern)):
+        for f in sorted(Path(where["staging"]).glob(pattern)):
             atomic_write(figures / f.name, lambda tmp, f=f: shutil.copyfile(f, tmp))
-    write_compute(preset, runs, archive, figures)
+    write_compute(preset, runs, archive, figures, C.preset_interims(preset))
     if readme is not None:
         readme = Path(readme)
         if not readme.exists():  # a scratch README (smoke): the package's, whose blocks are then rewritten
@@ -290,7 +264,7 @@ def write_results(preset: str, runs: str | os.PathLike, figures: str | os.PathLi
                 readme.parent.mkdir(parents=True, exist_ok=True)
                 shutil.copyfile(source, readme)
         if readme.exists():
-            update_readme(readme, figures, preset, tutorials)
+            update_readme(readme, figures, preset, where["tutorials"])
     return result
 
 
@@ -370,8 +344,7 @@ def settle(preset: str, figures: str | os.PathLike | None = None, runs: str | os
     if tables_only:  # the rows of the next interim whose runs are all trained here (or archived), then the tables
         for g in gs:
             evaluated += grid(g, trained_only=True)["evaluation"]["done"]
-        write_results(preset, runs, figures, where["staging"], readme, where["tutorials"], overrides, where["carry"],
-                          archive)
+        write_results(preset, runs, figures, where, readme, overrides, archive)
         gs = []
     while gs:
         state = ([t["run_dir"] for t in work.trainings], work.rows)
@@ -404,8 +377,7 @@ def settle(preset: str, figures: str | os.PathLike | None = None, runs: str | os
             trained += r["training"]["done"]
             evaluated += r["evaluation"]["done"]
             failed.update(r["failed_runs"])
-        write_results(preset, runs, figures, where["staging"], readme, where["tutorials"], overrides, where["carry"],
-                          archive)
+        write_results(preset, runs, figures, where, readme, overrides, archive)
         if failed or deferred:
             break
         needs, gs, work = look()
