@@ -32,6 +32,7 @@ from darom.artifacts import has_keys, read_json, rerun_fix
 from darom.utils import atomic_write_json
 
 COMPUTE_FILE = "compute.json"
+TRAINING_FILE = "compute_training.csv"  # the measured runs, in a figures folder (the campaign's estimates)
 
 
 def cpu_seconds() -> float:
@@ -156,6 +157,11 @@ def compute_table(runs_dir: str | os.PathLike, road: str | None = None) -> pd.Da
     return pd.DataFrame(rows, columns=TRAINING_COLUMNS)
 
 
+def as_flag(column: pd.Series) -> pd.Series:
+    """A CSV column of booleans (``True``/``False``, or 1/0 as read back) as a boolean Series."""
+    return column.astype(str).str.lower().isin(("true", "1"))
+
+
 TRAINING_COLUMNS = ["method", "difficulty", "seed", "road", "preset", "env_steps", "run", "wall_s", "cpu_s",
                     "sittings", "steps_per_wall_s", "complete", "keyed"]  # keyed: trained under complete keys
 
@@ -193,14 +199,14 @@ def interim_compute(training: pd.DataFrame, preset: str, interims: Sequence[int]
     :param interims: the n of each look (:func:`darom.results.claims.preset_interims`)
     """
     cols = ["method", "interim", "n", "runs", "seeds", "env_steps", "wall_h", "cpu_h", "complete"]
-    keyed = training["keyed"].astype(str).str.lower().isin(("true", "1")) if "keyed" in training else False
+    keyed = as_flag(training["keyed"]) if "keyed" in training else False
     df = training[keyed & (training["preset"] == preset) & (training["difficulty"] == difficulty)].copy()
     df["interim"] = [interim_of(s, interims) for s in df["seed"]]
     df = df.dropna(subset=["interim"])
     if df.empty:
         return pd.DataFrame(columns=cols)
     df["interim"] = df["interim"].astype(int)
-    df["complete"] = df["complete"].astype(str).str.lower().isin(("true", "1")).astype(int)
+    df["complete"] = as_flag(df["complete"]).astype(int)
 
     def summed(g: pd.DataFrame, method: str, interim: int) -> dict[str, Any]:
         seeds = sorted(int(s) for s in g["seed"])
@@ -226,7 +232,7 @@ def write_compute(preset: str, runs: str | os.PathLike, archive: str | os.PathLi
 
     road = (get_preset(preset).get("env") or {}).get("road", "paper")
     figures = Path(figures)
-    out = {"training": figures / "compute_training.csv", "interims": figures / "compute_interims.csv"}
+    out = {"training": figures / TRAINING_FILE, "interims": figures / "compute_interims.csv"}
     known = pd.read_csv(out["training"]) if out["training"].is_file() else None
     train = training_compute([runs] + ([Path(archive) / "runs"] if archive is not None else []), road, known)
     write_csv(train, out["training"])

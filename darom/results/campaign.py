@@ -30,13 +30,14 @@ from typing import Any, Sequence, TextIO
 
 import pandas as pd
 
+from darom.experiments.compute import TRAINING_FILE, as_flag
 from darom.results import claims as C
 from darom.results.sequential import decide
 from darom.results.settling import held_rows, seeds_held
 
 Row = tuple[str, str]  # (method, delay profile) of a Hard table row
 KIND = {"main": "main", "ablation": "ablation", "ablation_sc": "ablation_sc", "profiles": "delay_profiles"}
-COMPUTE_FILE = Path("figures") / "compute_training.csv"  # the measured training runs (python -m darom compute)
+COMPUTE_FILE = Path("figures") / TRAINING_FILE  # the measured training runs (python -m darom compute)
 CARRY = {"laptop": Path("figures") / "laptop-2026-12-17"}  # rows kept until the campaign evaluates them (interim)
 # what write_interim writes and settle publishes (its interim.json names this machine's runs: it stays in staging)
 WRITTEN = ("table_*", "run_scores_*", "fig_reliable_*", "fig_run_scores_*")
@@ -120,7 +121,7 @@ def minutes_per_run(compute: pd.DataFrame | None, method: str, difficulty: str, 
     else every run of ``difficulty``), from ``compute_training.csv``; ``None`` without a measurement."""
     if compute is None or compute.empty or "steps_per_wall_s" not in compute:
         return None
-    done = compute[compute["complete"].astype(str).str.lower().isin(("true", "1")) & (compute["difficulty"] == difficulty)
+    done = compute[as_flag(compute["complete"]) & (compute["difficulty"] == difficulty)
                    & (compute["steps_per_wall_s"] > 0)]
     for sel in (done[done["method"] == method], done[done["method"] == method.removesuffix("-sc")], done):
         if not sel.empty:
