@@ -148,6 +148,18 @@ def test_bad_settle_flags_are_one_error_line_before_anything_is_written(argv, ne
     assert not any(tmp_path.iterdir())
 
 
+def test_settle_writes_a_presets_own_folders_and_refuses_anothers_before_any_work(tmp_path, capsys):
+    """``settle --preset quick`` writes figures/quick/ (it wrote the headline's figures/ and failed at the end,
+    after playing its chunks); a figures folder of another preset is one error line before anything runs."""
+    assert campaign.defaults("quick")["figures"] == Path("figures") / "quick"
+    assert campaign.defaults("quick")["readme"] is None and campaign.defaults("laptop")["figures"] == Path("figures")
+    code = cli.main(["settle", "--preset", "quick", "--tables-only", "--figures", str(ROOT / "figures"), "--runs",
+                     str(tmp_path / "runs"), "--archive", str(tmp_path / "archive")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and err[0].startswith("error: ") and "preset laptop" in err[0]
+    assert not any(tmp_path.iterdir())
+
+
 def test_hours_stops_scheduling_training_runs_the_estimate_does_not_fit(tmp_path, capsys):
     code = cli.main(["settle", "--preset", "smoke", "--claims", "1", "--hours", "0.0001", "--figures",
                      str(tmp_path / "fig"), "--runs", str(tmp_path / "runs"), "--readme", str(tmp_path / "R.md"),

@@ -19,7 +19,7 @@ def _summary(method, label, difficulty, success, ci=1.0, profile="uniform"):
 def test_main_table_layout_and_files(tmp_path):
     df = summaries_frame([_summary("mpc", "MPC", "easy", 83.37, 3.07), _summary("darom-gru", "DAROM-GRU", "hard", 99.8)])
     pretty = format_table(df, "main")
-    assert list(pretty.columns[:3]) == ["Difficulty", "Method", "Success Rate (%)"]
+    assert list(pretty.columns[:5]) == ["Difficulty", "Method", "Seeds", "SAC Steps", "Success Rate (%)"]
     assert pretty.iloc[0]["Success Rate (%)"] == "83.37 [80.30, 86.44]" and pretty.iloc[1]["Difficulty"] == "Hard"
     assert pretty.iloc[1]["Success Rate (%)"] == "99.80 [98.80, 100.00]"  # a Student-t rate clipped to [0, 100]
     paths = write_table(df, "table_main_results", "main", tmp_path)
@@ -29,6 +29,19 @@ def test_main_table_layout_and_files(tmp_path):
     assert "over n = 3 evaluation seeds of 10 episodes each; seeds are: re-runs of one model." in paths["md"].read_text()
     tex = paths["tex"].read_text()
     assert r"\toprule" in tex and r"\bottomrule" in tex and "[" in tex
+
+
+def test_the_main_table_says_each_rows_budget():
+    """A row carried at 5,000 steps beside 20,000-step rows shows it in the table itself (issue 37), and the
+    MPC, which trains nothing, shows no steps."""
+    rows = [_summary("mpc", "MPC", "easy", 100.0), _summary("darom-gru", "DAROM-GRU", "easy", 56.9),
+            {**_summary("darom-gru", "DAROM-GRU", "hard", 98.8), "n_seeds": 5}]
+    df = summaries_frame(rows, preset="laptop")  # the laptop preset trains 20,000 steps on every difficulty
+    df.loc[1, "timesteps"] = 5000  # as a row carried from the 2026-12-17 run holds it
+    pretty = format_table(df, "main")
+    assert list(pretty.columns[:4]) == ["Difficulty", "Method", "Seeds", "SAC Steps"]
+    assert pretty["SAC Steps"].tolist() == ["–", "5,000", "20,000"] and pretty["Seeds"].tolist() == ["3", "3", "5"]
+    assert "SAC Steps" not in format_table(df, "delay_profiles").columns
 
 
 def test_printed_intervals_of_rates_stay_inside_0_100():

@@ -32,8 +32,10 @@ import pandas as pd
 
 from darom.experiments.compute import TRAINING_FILE, as_flag
 from darom.results import claims as C
+from darom.results.folders import check_own
 from darom.results.sequential import decide
 from darom.results.settling import held_rows, seeds_held
+from darom.validation import check_output_dir
 
 Row = tuple[str, str]  # (method, delay profile) of a Hard table row
 KIND = {"main": "main", "ablation": "ablation", "ablation_sc": "ablation_sc", "profiles": "delay_profiles"}
@@ -223,17 +225,15 @@ def _check(preset: str, jobs: Any, backend: str, max_seeds: Any, hours: Any, cla
 
 
 def defaults(preset: str) -> dict[str, Any]:
-    """Where ``settle`` reads and writes for ``preset`` (as ``run_all.sh``): the committed ``figures/``, the
-    archive ``figures/<preset>-episodes``, ``README.md``, ``docs/tutorials`` and the earlier run whose rows
-    are carried until the campaign evaluates them (:data:`CARRY`, ``carry``: ``None`` if absent); for ``smoke``
-    ``outputs/smoke/figures``, no archive and a scratch ``outputs/smoke/README.md``."""
+    """Where ``settle`` reads and writes for ``preset`` (as ``run_all.sh``): its folders (relative
+    :func:`darom.results.folders.preset_folders`), the archive ``figures/<preset>-episodes`` (smoke: none) and the
+    earlier run whose rows are carried until the campaign evaluates them (:data:`CARRY`; ``None`` if absent)."""
+    from darom.results.folders import SCRATCH_PRESETS, preset_folders
+
     outputs = Path(os.environ.get("DAROM_OUTPUTS", "outputs")) / preset
-    if preset == "smoke":
-        return {"figures": outputs / "figures", "archive": None, "readme": outputs / "README.md",
-                "tutorials": outputs / "tutorials", "staging": outputs / "settle", "carry": None}
-    carry = CARRY.get(preset)
-    return {"figures": Path("figures"), "archive": Path("figures") / f"{preset}-episodes",
-            "readme": Path("README.md"), "tutorials": Path("docs") / "tutorials", "staging": outputs / "settle",
+    own, carry = preset_folders(preset, Path("."), outputs), CARRY.get(preset)
+    return {"figures": own.figures, "readme": own.readme, "tutorials": own.tutorials, "staging": outputs / "settle",
+            "archive": None if preset in SCRATCH_PRESETS else Path("figures") / f"{preset}-episodes",
             "carry": carry if carry is not None and (carry / "interim.json").is_file() else None}
 
 
@@ -305,10 +305,10 @@ def settle(preset: str, figures: str | os.PathLike | None = None, runs: str | os
     figures = Path(figures) if figures is not None else where["figures"]
     archive = where["archive"] if archive is True else (archive or None)
     readme = where["readme"] if readme is True else (readme or None)
-    if archive is not None and not dry_run:
-        from darom.validation import check_output_dir
-
-        check_output_dir(archive, "--archive (the folder of evaluation chunks)")
+    if not dry_run:  # a folder of another preset's results, or a bad archive: refused before any work
+        check_own(preset, figures=figures, readme=readme)
+        if archive is not None:
+            check_output_dir(archive, "--archive (the folder of evaluation chunks)")
     interims = C.preset_interims(preset)
     cap = max_seeds if max_seeds is not None else interims[-1]
     table = read_compute(compute)

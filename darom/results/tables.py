@@ -5,7 +5,8 @@ The CSV keeps numbers (``<metric>_mean``, ``<metric>_ci95`` (Student-t half-widt
 :func:`darom.experiments.metrics.seed_interval`)) for machines; Markdown and LaTeX show
 ``mean [low, high]`` in the paper's layout, so that no printed interval of a rate leaves [0, 100].
 Every table has the safety controller's override share (% of steps); the ablation table says
-which rows have the controller. Every file is written atomically.
+which rows have the controller; the main table says each row's training seeds and SAC steps, so a row that
+trained on a smaller budget shows it. Every file is written atomically.
 """
 from __future__ import annotations
 
@@ -103,6 +104,11 @@ def _cell(mean: float, ci: float, low: float = np.nan, high: float = np.nan, rat
     return f"{mean:.2f} [{low:.2f}, {high:.2f}]"
 
 
+def _count(value: Any) -> str:
+    """A whole number with thousands separators, ``–`` where there is none (the MPC trains no steps)."""
+    return "–" if value is None or pd.isna(value) else f"{int(value):,}"
+
+
 def _column(df: pd.DataFrame, name: str) -> list[Any]:
     return list(df[name]) if name in df else [np.nan] * len(df)
 
@@ -117,6 +123,9 @@ def format_table(df: pd.DataFrame, kind: str = "main") -> pd.DataFrame:
         from darom.agents.methods import get_method
 
         out.insert(1, "Safety Controller", ["with SC" if get_method(m).safety else "without SC" for m in df["method"]])
+    if kind == "main":  # the budget each row holds at, in the table itself (a carried row may train less)
+        out.insert(2, "Seeds", [_count(v) for v in _column(df, "n_seeds")])
+        out.insert(3, "SAC Steps", [_count(v) for v in _column(df, "timesteps")])
     for metric in spec["metrics"]:
         out[HEADERS[metric]] = [_cell(*v, rate=metric in RATE_METRICS) for v in zip(
             _column(df, f"{metric}_mean"), _column(df, f"{metric}_ci95"), _column(df, f"{metric}_low"),
@@ -182,7 +191,7 @@ def write_table(df: pd.DataFrame, name: str, kind: str = "main", folder: str | o
     note = protocol_note(df) + (f"\n{ABLATION_NOTE}\n" if kind == "ablation" else "")
     paths["md"] = atomic_write_text(folder / f"{name}.md", pretty.to_markdown(index=False, disable_numparse=True)
                                     + "\n" + note)
-    n_keys = len(KINDS[kind]["keys"])
+    n_keys = pretty.shape[1] - len(KINDS[kind]["metrics"])  # the key and budget columns, left-aligned
     tex = pretty.style.hide(axis="index").to_latex(
         hrules=True, column_format="l" * n_keys + "c" * (pretty.shape[1] - n_keys), caption=caption)
     paths["tex"] = atomic_write_text(folder / f"{name}.tex", tex.replace("±", r"$\pm$").replace("³", r"$^3$"))
