@@ -108,7 +108,17 @@ def test_laptop_dry_run_over_the_committed_figures_lists_the_first_interim_and_w
                for d in (ROOT / "figures" / "laptop-episodes").glob("runs/*/hard/s*-*/done.json")}
     seed = {d: (d.parents[2].name, int(d.parent.name[1:].split("-")[0])) for d in records}
     current = {seed[d] for d, keyed in records.items() if keyed}
-    every = {(method, s) for method, _ in rows for s in range(5)}
+    # each row to the n of the next interim of the claims still reading it (5: first; 10: a claim open at n = 5),
+    # taken from the committed verdicts as a reader would: n = 10 where table_claims.csv says "open"
+    claims = pd.read_csv(ROOT / "figures" / "table_claims.csv")
+    n_of = {int(c): 10 if str(v).startswith("open") else 5 for c, v in zip(claims["claim"], claims["verdict"])
+            if not str(v).startswith(("reproduced", "not reproduced"))}
+    target = {}
+    for claim, n in n_of.items():
+        for spec in C.claim_specs(claim):
+            for side in [spec.x] + ([spec.y] if spec.y is not None else []):
+                target[side[0]] = max(target.get(side[0], 0), n)
+    every = {(method, s) for method, n in target.items() for s in range(n)}
     monkeypatch.delenv("DAROM_ACCEPT_ARCHIVED", raising=False)
     got = {(t["method"], t["seed"]) for t in dry_run()["training_runs"]}
     assert got == every - current
@@ -122,9 +132,10 @@ def test_laptop_dry_run_over_the_committed_figures_lists_the_first_interim_and_w
     result = dry_run()
     got = {(t["method"], t["seed"]) for t in result["training_runs"]}
     assert got == every - set(seed.values())  # the 2026-12-17 records stand in for seeds 0-2 of their rows
-    assert {s for m, s in got - current if not m.endswith("-sc")} == {3, 4}
-    assert {s for m, s in got if m.endswith("-sc")} == {0, 1, 2, 3, 4}
-    assert len({m for m, _ in got if m.endswith("-sc")}) == 4 and result["estimated_wall_h"] > 1
+    legacy = set(seed.values()) - current  # the 2026-12-17 records: seeds 0-2 of rows without -sc
+    assert {s for _, s in legacy} <= {0, 1, 2} and not any(m.endswith("-sc") for m, _ in legacy)
+    assert not got & legacy and {(m, s) for m, s in every - current if m.endswith("-sc")} <= got
+    assert (result["estimated_wall_h"] > 0) == bool(got)
     assert any("compute_training.csv" in line for line in result["lines"])
     assert _snapshot(ROOT / "figures") == before and (ROOT / "README.md").stat().st_mtime_ns == readme
     assert not (tmp_path / "runs").exists() and not (tmp_path / "outputs").exists()
