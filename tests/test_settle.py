@@ -83,8 +83,13 @@ def test_the_estimate_scales_the_measured_steps_per_second():
     done = compute[(compute["method"] == "darom-gru") & (compute["difficulty"] == "hard") & compute["complete"]]
     minutes = campaign.minutes_per_run(compute, "darom-gru", "hard", 20_000)
     assert minutes == pytest.approx(20_000 / done["steps_per_wall_s"].median() / 60)
-    assert campaign.minutes_per_run(compute, "delayed-only-sc", "hard", 20_000) == \
-        campaign.minutes_per_run(compute, "delayed-only", "hard", 20_000)  # its variant without -sc
+    unmeasured = compute[compute["method"] != "delayed-only-sc"]  # a row not measured yet: its variant without -sc
+    assert campaign.minutes_per_run(unmeasured, "delayed-only-sc", "hard", 20_000) == \
+        campaign.minutes_per_run(compute, "delayed-only", "hard", 20_000)
+    own = compute[(compute["method"] == "delayed-only-sc") & (compute["difficulty"] == "hard") & compute["complete"]]
+    if not own.empty:  # measured (the campaign trained it): its own runs, not its variant's
+        assert campaign.minutes_per_run(compute, "delayed-only-sc", "hard", 20_000) == \
+            pytest.approx(20_000 / own["steps_per_wall_s"].median() / 60)
     assert campaign.minutes_per_run(None, "darom-gru", "hard", 100) is None
 
 
