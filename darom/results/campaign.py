@@ -32,7 +32,7 @@ import pandas as pd
 
 from darom.experiments.compute import TRAINING_FILE, as_flag
 from darom.results import claims as C
-from darom.results.folders import check_own
+from darom.results.folders import SCRATCH_PRESETS, check_own, preset_folders
 from darom.results.sequential import decide
 from darom.results.settling import held_rows, seeds_held
 from darom.validation import check_output_dir
@@ -228,8 +228,6 @@ def defaults(preset: str) -> dict[str, Any]:
     """Where ``settle`` reads and writes for ``preset`` (as ``run_all.sh``): its folders (relative
     :func:`darom.results.folders.preset_folders`), the archive ``figures/<preset>-episodes`` (smoke: none) and the
     earlier run whose rows are carried until the campaign evaluates them (:data:`CARRY`; ``None`` if absent)."""
-    from darom.results.folders import SCRATCH_PRESETS, preset_folders
-
     outputs = Path(os.environ.get("DAROM_OUTPUTS", "outputs")) / preset
     own, carry = preset_folders(preset, Path("."), outputs), CARRY.get(preset)
     return {"figures": own.figures, "readme": own.readme, "tutorials": own.tutorials, "staging": outputs / "settle",
