@@ -141,8 +141,10 @@ def test_the_verdicts_block_is_one_line_per_claim_on_the_first_screen_and_rewrit
     for line, (_, row) in zip(lines, table.iterrows()):
         assert line.startswith(f"{row['claim']}. ") and f"**{row['verdict'].split(' (')[0]}**" in line
         assert f"n = {row['n']}, " in line
-        if isinstance(row["settle"], str) and row["settle"]:  # an open claim says what it trains next
-            assert row["settle"].split("` (")[1].rstrip(")") in line
+        if isinstance(row["settle"], str) and "` (" in row["settle"]:  # an open claim says what it trains next
+            assert "; next: " + row["settle"].split("` (")[1].rstrip(")") + "." in line
+        elif isinstance(row["settle"], str) and row["settle"]:  # one at its last look: the seeds a decision needs
+            assert row["verdict"] == "inconclusive" and "; " + row["settle"] + "." in line and "next:" not in line
         else:
             assert "next:" not in line
     head = text.split("<!-- verdicts:start -->")[1].splitlines()[1]
