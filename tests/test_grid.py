@@ -135,6 +135,36 @@ def test_a_killed_grid_resumes_with_only_the_missing_work(ray_session, tmp_path)
         assert json.loads((tmp_path / "darom-gru" / "hard" / name / "done.json").read_text())["resumed_from"] >= steps
 
 
+def test_an_interrupted_grid_has_archived_each_run_it_finished(tmp_path):
+    """A run joins the archive when it finishes, not at the grid's end: a grid killed after its first
+    run (``--jobs 1``, the second still training) leaves that run's record and policy in the archive,
+    which a fresh machine restores instead of training it again."""
+    from darom.agents.policy_file import find_policy
+    from darom.experiments.archive import archived_run
+
+    out, archive = tmp_path / "runs", tmp_path / "archive"
+    args = [*CLI_GRID, "--jobs", "1", "--out", str(out), "--archive", str(archive), "--progress-interval", "1"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-m", "darom", *args], cwd=ROOT, env=env, start_new_session=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline, first = time.time() + 600, None
+    try:
+        for line in proc.stdout:  # progress lines every second, so the deadline is looked at
+            found = re.search(r"done train (darom-gru/hard/s\d)", line)
+            if found or time.time() > deadline:
+                first = found and found.group(1)
+                break
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the grid dies with the other run unfinished
+        proc.wait()
+    assert first, "no training run finished"
+    finished = [d for d in out.glob("darom-gru/hard/s*-*") if (d / "done.json").exists()]
+    assert [f"darom-gru/hard/{d.name.split('-')[0]}" for d in finished] == [first]
+    entries = sorted(archive.glob("runs/darom-gru/hard/s*-*"))
+    assert [e.name for e in entries] == [finished[0].name]  # the finished run, and only it
+    assert archived_run(entries[0]) is not None and find_policy(entries[0]) is not None
+
+
 def test_a_failed_run_is_counted_and_named_and_the_grid_goes_on(local_grid):
     out, _, _ = local_grid
     (task,) = plan("profiles", "smoke", [0, 2], out, CUT).trainings  # seed 0 is cached, seed 2 is new

@@ -125,7 +125,8 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
     :param log: where progress lines go (default stderr)
     :param trained_only: train nothing; evaluate the rows whose training runs are finished (see :func:`plan`)
     :param archive: a folder of evaluation chunks shared with other machines (:mod:`darom.experiments.archive`,
-        e.g. committed): chunks are taken from it, and every chunk played goes into it
+        e.g. committed): chunks are taken from it, and every chunk played and every run trained goes into
+        it as soon as it finishes (an interrupted grid loses only what was unfinished)
     :param methods: only these methods' runs and rows (e.g. ``["linear-predictor"]``)
     :param accept_archived: archived chunks and records of another key (or made before complete keys)
         stand in; every row they feed says so (:func:`darom.experiments.plan.plan`)
@@ -196,10 +197,13 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
                             f"and taking it over if that process ends without finishing it")
                         continue
                     state[tid] = "done"
-                    if archive is not None and tasks[tid].kind == "eval":
-                        from darom.experiments.archive import store
+                    if archive is not None:  # at once, so that an interrupted grid keeps what it finished
+                        from darom.experiments.archive import store, store_run
 
-                        store(tasks[tid].job, out, archive)
+                        if tasks[tid].kind == "eval":
+                            store(tasks[tid].job, out, archive)
+                        else:
+                            store_run(tasks[tid].job["run_dir"], out, archive)
                     say(f"done {tid}")
                 except Exception as exc:  # a failed task is counted and named; the grid goes on
                     lines = [ln for ln in str(exc).splitlines() if ln.strip()] or [type(exc).__name__]
@@ -220,7 +224,7 @@ def run_grid(tables: str | Sequence[str], preset: str, seeds: Sequence[int] | No
     finally:
         if runner is not None:
             runner.close()
-    if archive is not None:  # the records of the runs trained here (or elsewhere, meanwhile) join the archive
+    if archive is not None:  # and those trained elsewhere meanwhile (a run already there is left as it is)
         from darom.experiments.archive import store_run
 
         for t in p.trainings:
