@@ -91,3 +91,22 @@ def test_what_settle_trains_for_a_carried_row_is_every_seed_of_the_interim(carri
     assert "no-encoder seeds 0, 1, 2, 3, 4" in settle_text([("no-encoder", "uniform")], scores, 5)
     campaign = scores.assign(carried_from=None)  # the same seeds as the campaign's own: only 3 and 4 are left
     assert seeds_held(campaign, ("no-encoder", "uniform")) == [0, 1, 2]
+
+
+def test_a_part_way_table_says_so_in_its_caption_and_a_whole_one_has_the_usual_caption(tmp_path):
+    """A carry folder without the main table's MPC rows: the main table is written part-way, the rest whole."""
+    import shutil
+    from darom.results.tables import CAPTIONS
+    carry = tmp_path / "carry"
+    shutil.copytree(LEGACY, carry)
+    main = pd.read_csv(carry / "table_main_results.csv")
+    main[main["method"] != "mpc"].to_csv(carry / "table_main_results.csv", index=False)
+    (tmp_path / "runs").mkdir()
+    result = write_interim("laptop", tmp_path / "runs", tmp_path / "out", carry=carry)
+    assert len(result["tables"]["table_main_results"]["missing"]) == 3  # MPC on three difficulties
+    for name in ("table_main_results", "table_ablation", "table_delay_profiles"):
+        tex, missing = (tmp_path / "out" / f"{name}.tex").read_text(), result["tables"][name]["missing"]
+        if missing:
+            assert f"{CAPTIONS[name]} (preset laptop; {len(missing)} rows still to evaluate)" in tex, name
+        else:
+            assert f"\\caption{{{CAPTIONS[name]}}}" in tex, name

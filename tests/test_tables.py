@@ -189,3 +189,13 @@ def test_the_ablation_table_carries_the_without_sc_reference_and_says_who_has_th
     other = summaries_frame([_summary("delayed-only", "Delayed State Only", "hard", 35.3)], "quick")  # another preset
     assert list(pd.read_csv(write_table(other, "table_ablation", "ablation", tmp_path)["csv"])["method"]) == \
         ["delayed-only"]
+
+
+def test_a_table_has_its_own_caption_whichever_writer_writes_it(tmp_path):
+    """The notebooks and ``settle`` write the same files; the caption comes from one place (CAPTIONS)."""
+    from darom.results.tables import CAPTIONS
+    df = summaries_frame([_summary("darom-gru", "DAROM-GRU", "hard", 99.8)])
+    tex = write_table(df, "table_main_results", "main", tmp_path)["tex"].read_text()
+    assert f"\\caption{{{CAPTIONS['table_main_results']}}}" in tex
+    tex = write_table(df, "table_main_results", "main", tmp_path, caption="part of it")["tex"].read_text()
+    assert "\\caption{part of it}" in tex and CAPTIONS["table_main_results"] not in tex

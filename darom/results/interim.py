@@ -153,7 +153,7 @@ def write_interim(preset: str, runs: str | os.PathLike = "runs", folder: str | o
     from darom.experiments.presets import get_preset
     from darom.results.stats import run_scores, write_reliable, write_scores
     from darom.results.strips import write_run_scores_figure
-    from darom.results.tables import label_ablation, summaries_frame, write_table
+    from darom.results.tables import CAPTIONS, label_ablation, summaries_frame, write_table
 
     get_preset(preset)
     carried = read_carry(carry, preset, overrides) if carry is not None else {}  # before stale files go
@@ -191,7 +191,9 @@ def write_interim(preset: str, runs: str | os.PathLike = "runs", folder: str | o
         df = df.iloc[sorted(range(len(df)), key=lambda i: order[keys[i]])].reset_index(drop=True)
         if kind == "ablation":
             label_ablation(df)
-        write_table(df, name, table_kind, folder, caption=f"{name} of preset {preset}, rows evaluated so far")
+        part = result["tables"][name]["missing"]  # a part-way table says so in its caption
+        write_table(df, name, table_kind, folder, caption=None if not part else
+                    f"{CAPTIONS.get(name, name)} (preset {preset}; {len(part)} rows still to evaluate)")
         if scores is None:
             continue
         write_scores(scores, kind, folder)

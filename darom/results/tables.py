@@ -35,6 +35,12 @@ KINDS: dict[str, dict[str, Any]] = {
     "delay_profiles": {"keys": [("delay_profile", "Delay Profile")],
                        "metrics": ["success_rate", "collision_rate", "no_merge_rate", "avg_return", "override_share"]},
 }
+CAPTIONS = {  # table file -> its LaTeX caption, the same whichever writer (notebook or ``settle``) writes it
+    "table_main_results": "Comparative performance of DAROM variants and baselines",
+    "table_ablation": "Ablation study (Hard)",
+    "table_ablation_sc": "Ablation study with the safety controller on every row (Hard)",
+    "table_delay_profiles": "DAROM-GRU trained on uniform delays, evaluated on five profiles (Hard)",
+}
 
 
 def summaries_frame(summaries: Iterable[dict[str, Any]], preset: str | None = None) -> pd.DataFrame:
@@ -182,8 +188,11 @@ def with_reference(ablation: pd.DataFrame, main: str | os.PathLike) -> pd.DataFr
 def write_table(df: pd.DataFrame, name: str, kind: str = "main", folder: str | os.PathLike = "figures",
                 caption: str | None = None) -> dict[str, Path]:
     """Write ``<name>.csv`` (numbers), ``<name>.md`` and ``<name>.tex`` (booktabs) into ``folder``; an ablation
-    table gets the main table's DAROM-GRU w/o SC row from ``folder`` (:func:`with_reference`)."""
+    table gets the main table's DAROM-GRU w/o SC row from ``folder`` (:func:`with_reference`).
+
+    :param caption: the LaTeX caption; by default the table's own (:data:`CAPTIONS`)."""
     folder = Path(folder)
+    caption = CAPTIONS.get(name) if caption is None else caption
     if kind == "ablation":  # claim 4's reference without the controller, from the main table beside it
         df = label_ablation(with_reference(df, folder / "table_main_results.csv"))
     pretty = format_table(df, kind)
