@@ -21,6 +21,8 @@ CELLS = [
     "display({'text/plain': 'x' * 600_000}, raw=True)",
     "display({'application/pdf': 'JVBERi0=', 'text/plain': '<Figure>'}, raw=True)",
     "print('run directory:', OUT)",
+    "import sys\nsys.stderr.write('[grid 03:55:10] laptop: 54 training runs (0 cached)\\nwarning: kept\\n')\n"
+    "sys.stderr.write('[grid 03:55:11] done eval x\\n')\nprint('[grid 03:55:12] on stdout stays')",
     # a large multi-panel figure (about 200 kB of PNG): published shrunk, never as a removal note
     "import numpy as np\nfig, axes = plt.subplots(2, 3, figsize=(18, 9))\nrng = np.random.default_rng(0)\n"
     "for k, a in enumerate(axes.flat):\n    for j in range(6):\n"
@@ -70,6 +72,8 @@ def test_published_notebook_keeps_figures_and_drops_the_rest(executed):
     assert [c.id for c in injected] == ["injected-parameters"]  # not papermill's random one: reruns are equal
     assert str(executed) in nbformat.writes(raw) and str(executed) not in path.read_text()
     assert 'OUT = "runs/x"' in injected[0].source and code[6].outputs[0]["text"] == "run directory: runs/x\n"
+    logs = {o["name"]: o["text"] for o in code[7].outputs}  # the machine's clocked log lines go, the rest stays
+    assert logs == {"stderr": "warning: kept\n", "stdout": "[grid 03:55:12] on stdout stays\n"}, logs
 
 
 def test_a_too_large_figure_is_shrunk_not_removed(executed, tmp_path):

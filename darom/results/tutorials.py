@@ -16,6 +16,9 @@ code host:
   text sharp, then smaller sizes); any other single output above
   ``max_output_bytes`` is replaced by a one-line note, and then the largest
   outputs go the same way until the notebook fits in ``max_notebook_bytes``;
+- log lines stamped with a clock (``[grid 03:55:10] laptop: 54 training runs (0 cached, 54 archived)``,
+  :data:`CLOCKED_LOG`) are left out of stderr: they record the machine that ran the notebook (its clock, what
+  its run folder had cached), not the tutorial, so a clean clone publishes the same notebook byte for byte;
 - per-cell execution timings and papermill's machine paths are stripped
   (the notebook's parameters stay), so reruns give small diffs;
 - the repository's absolute path (``run_all.sh`` passes absolute folders as
@@ -36,6 +39,7 @@ from darom.utils import atomic_write_text
 KEEP_MIME = ("image/png", "image/gif", "text/plain", "text/markdown", "text/html", "text/latex")
 WIDGET_MIME = "application/vnd.jupyter.widget-view+json"
 STREAM_CHARS = 3000  # characters of a stream output kept (its end)
+CLOCKED_LOG = re.compile(r"^\[[a-z_-]+ \d{2}:\d{2}:\d{2}\][^\n]*(\n|$)", re.MULTILINE)  # "[grid 03:55:10] ..."
 MAX_OUTPUT_BYTES = 400_000  # one output larger than this is replaced by a note
 MAX_NOTEBOOK_BYTES = 3_000_000  # a published notebook is made to fit in this
 
@@ -92,6 +96,8 @@ def clean_output(output: Any, max_output_bytes: int = MAX_OUTPUT_BYTES) -> Any |
     """A published copy of one cell output, or ``None`` when nothing of it is kept."""
     if output.get("output_type") == "stream":
         text = _collapse_progress("".join(output.get("text", "")))
+        if output.get("name") == "stderr":
+            text = CLOCKED_LOG.sub("", text)
         text = re.sub(r"\n{3,}", "\n\n", text)
         if len(text) > STREAM_CHARS:
             text = f"[... {len(text) - STREAM_CHARS} characters cut when publishing ...]\n" + text[-STREAM_CHARS:]
