@@ -137,8 +137,12 @@ def test_a_killed_grid_resumes_with_only_the_missing_work(ray_session, tmp_path)
 
 def test_an_interrupted_grid_has_archived_each_run_it_finished(tmp_path):
     """A run joins the archive when it finishes, not at the grid's end: a grid killed after its first
-    run (``--jobs 1``, the second still training) leaves that run's record and policy in the archive,
-    which a fresh machine restores instead of training it again."""
+    run (``--jobs 1``) leaves the record and policy of each run it said it finished in the archive, which a
+    fresh machine restores instead of training it again, and no run it had not finished.
+
+    The kill races the second run (150 steps take seconds, and the worker starts it while the grid is
+    still archiving the first), so the test compares what the grid said with what it archived rather than
+    assuming the second run was still training (CI at stop 47 saw it finish first)."""
     from darom.agents.policy_file import find_policy
     from darom.experiments.archive import archived_run
 
@@ -147,22 +151,23 @@ def test_an_interrupted_grid_has_archived_each_run_it_finished(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen([sys.executable, "-m", "darom", *args], cwd=ROOT, env=env, start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline, first = time.time() + 600, None
+    deadline, said = time.time() + 600, []
     try:
         for line in proc.stdout:  # progress lines every second, so the deadline is looked at
-            found = re.search(r"done train (darom-gru/hard/s\d)", line)
-            if found or time.time() > deadline:
-                first = found and found.group(1)
+            said += re.findall(r"done train (darom-gru/hard/s\d)", line)
+            if said or time.time() > deadline:
                 break
     finally:
-        os.killpg(proc.pid, signal.SIGKILL)  # the grid dies with the other run unfinished
+        os.killpg(proc.pid, signal.SIGKILL)  # the grid dies before its end-of-grid archiving
+        said += re.findall(r"done train (darom-gru/hard/s\d)", proc.stdout.read())  # said before it died
         proc.wait()
-    assert first, "no training run finished"
-    finished = [d for d in out.glob("darom-gru/hard/s*-*") if (d / "done.json").exists()]
-    assert [f"darom-gru/hard/{d.name.split('-')[0]}" for d in finished] == [first]
+    assert said, "no training run finished"
+    assert proc.returncode == -signal.SIGKILL, "the grid ended before the kill: nothing was interrupted"
     entries = sorted(archive.glob("runs/darom-gru/hard/s*-*"))
-    assert [e.name for e in entries] == [finished[0].name]  # the finished run, and only it
-    assert archived_run(entries[0]) is not None and find_policy(entries[0]) is not None
+    assert sorted(f"darom-gru/hard/{e.name.split('-')[0]}" for e in entries) == sorted(said)
+    for entry in entries:  # each a finished run, with what a fresh machine restores
+        assert (out / "darom-gru" / "hard" / entry.name / "done.json").exists()
+        assert archived_run(entry) is not None and find_policy(entry) is not None
 
 
 def test_a_failed_run_is_counted_and_named_and_the_grid_goes_on(local_grid):

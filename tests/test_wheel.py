@@ -3,7 +3,11 @@
 The wheel is built from a copy of the tracked files (the checkout stays clean), then installed into a
 fresh ``python -m venv`` that has nothing else (no ``--system-site-packages``, no editable install, no
 PYTHONPATH): pip resolves ``pyproject.toml``'s dependencies from the package registries pip is configured
-with (pip.conf: its indexes and local wheel folders). From a folder outside the repository, that venv's
+with (pip.conf: its indexes and local wheel folders), with the lock as constraints (``-c environment.txt``,
+as ``docs/quickstart.md`` says): a constraint adds no package, so a dependency missing from
+``pyproject.toml`` is still missing, but each one comes at its locked version. Unconstrained, pip takes the
+newest torch the range allows, a CUDA build that pulls several GB of ``nvidia-*`` wheels (CI at stop 47
+ran out of disk doing so). From a folder outside the repository, that venv's
 Python imports ``darom``, makes the env with ``gym.make`` on real SUMO and runs one short evaluation of
 the MPC through ``darom.evaluate``. Minutes (the install of torch and SUMO dominates), so slow, but it
 runs with the rest of the suite in CI: a missing dependency in ``pyproject.toml`` is found here, not
@@ -78,7 +82,8 @@ def test_the_wheel_installs_into_a_fresh_venv_and_runs_an_evaluation(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV", "PYTHONHOME", "SUMO_HOME")}
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=120, env=env)
     python = str(venv / "bin" / "python")
-    install = subprocess.run([python, "-m", "pip", *pip, "install", "--no-compile", str(wheel)],
+    install = subprocess.run([python, "-m", "pip", *pip, "install", "--no-compile", str(wheel),
+                              "-c", str(ROOT / "environment.txt")],
                              capture_output=True, text=True, timeout=1200, env=env)
     assert install.returncode == 0, install.stderr[-3000:]
     cwd.mkdir()
