@@ -151,15 +151,15 @@ def test_an_interrupted_grid_has_archived_each_run_it_finished(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen([sys.executable, "-m", "darom", *args], cwd=ROOT, env=env, start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline, said = time.time() + 600, []
+    deadline, said, done = time.time() + 600, [], re.compile(r"done train (darom-gru/hard/s\d)")
     try:
         for line in proc.stdout:  # progress lines every second, so the deadline is looked at
-            said += re.findall(r"done train (darom-gru/hard/s\d)", line)
+            said += done.findall(line)
             if said or time.time() > deadline:
                 break
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the grid dies before its end-of-grid archiving
-        said += re.findall(r"done train (darom-gru/hard/s\d)", proc.stdout.read())  # said before it died
+        said += done.findall(proc.stdout.read())  # said before it died
         proc.wait()
     assert said, "no training run finished"
     assert proc.returncode == -signal.SIGKILL, "the grid ended before the kill: nothing was interrupted"
